@@ -89,10 +89,12 @@ async def run_show(
     rtk_types: set[int] | None = None,
     mqtt: BrokerConfig | None = None,
     mqtt_key: bytes | None = None,
+    resume: bool = False,
 ) -> WorkflowResult:
     """Fly ``assets`` over ``link``: forward RTK while the workflow runs, take operator commands, record
     the flight log at ``log_path``; ``ui`` shows the dashboard (which then reads the operator's keys
-    instead of stdin lines), ``mqtt`` (with the command HMAC ``mqtt_key``) bridges the view to a broker."""
+    instead of stdin lines), ``mqtt`` (with the command HMAC ``mqtt_key``) bridges the view to a broker;
+    ``resume`` reattaches to a fleet already flying this show (after a station restart) instead of starting it."""
     if mqtt is not None and mqtt_key is None:
         raise ValueError("an MQTT bridge needs the command key")
     async with forwarding_rtk(link, rtk_source, rtk_file_period_s, rtk_types):
@@ -115,7 +117,7 @@ async def run_show(
                 if mqtt is not None:
                     tasks["mqtt"] = asyncio.create_task(MqttBridge(view, actions, mqtt, mqtt_key).run(stop))
                 try:
-                    return await workflow.run()
+                    return await (workflow.reattach() if resume else workflow.run())
                 finally:
                     stop.set()
                     view_closed.set()

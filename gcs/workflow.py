@@ -12,7 +12,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import time
-from collections.abc import Callable
+from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -34,6 +34,10 @@ from gcs.retry import Backoff
 from gcs.upload import UploadPolicy, UploadResult, upload_fleet
 
 log = logging.getLogger("droneshow.workflow")
+
+StartAgreement = Callable[[float], Awaitable[float]]
+"""Several stations, one show: takes this station's proposed GPS start time (s) and returns the start
+time that every station of the show sets on its drones."""
 
 OPERATOR_BACKOFF = Backoff(max_retries=12, base_timeout_s=0.3, factor=1.5, max_timeout_s=2.0)
 """Operator commands (abort, land, return) are repeated this long until acknowledged."""
@@ -122,7 +126,8 @@ class WorkflowResult:
 class ShowWorkflow:
     """Runs one show over ``link``. ``operator`` delivers operator commands as text lines:
     ``abort``, ``hold``, ``land SLOT``, ``return``. ``to_show_frame`` converts WGS84 to the show frame;
-    ``unix_to_gps`` converts UNIX seconds to GPS seconds."""
+    ``unix_to_gps`` converts UNIX seconds to GPS seconds. ``agree_start`` (several stations) turns this
+    station's proposed start time into the one the whole show agreed on."""
 
     def __init__(
         self,
@@ -133,6 +138,7 @@ class ShowWorkflow:
         unix_to_gps: Callable[[float], float],
         operator: asyncio.Queue[str] | None = None,
         progress: Callable[[int], None] | None = None,
+        agree_start: StartAgreement | None = None,
     ) -> None:
         self.link = link
         self.assets = assets
@@ -141,6 +147,7 @@ class ShowWorkflow:
         self.unix_to_gps = unix_to_gps
         self.operator = operator if operator is not None else asyncio.Queue()
         self.progress = progress
+        self.agree_start = agree_start
         self.commands = CommandClient(link)
         self.params = ParamClient(link)
         self.result = WorkflowResult()
@@ -250,6 +257,8 @@ class ShowWorkflow:
     async def set_start_time(self, drones: list[DroneId]) -> float:
         self.phase = "start"
         start_gps_s = round(self.fleet_gps_now_s(drones) + self.assets.policy.countdown_s, 3)
+        if self.agree_start is not None:
+            start_gps_s = round(await self.agree_start(start_gps_s), 3)
         outcome = await self.params.set_start_time_fleet(drones, start_gps_s)
         for drone, reason in outcome.failures.items():
             self.result.fail(drone, reason)
@@ -394,6 +403,10 @@ class ShowWorkflow:
         return any(line.split()[:1] == ["abort"] for line in lines)
 
     # -- the whole show --------------------------------------------------------------------------
+
+    async def reattach(self) -> WorkflowResult:
+        """Take over a fleet already flying this show (after a station restart), without re-uploading."""
+        raise NotImplementedError("reattaching to a flying fleet is not built yet (issue 6)")
 
     async def run(self) -> WorkflowResult:
         """Every step in order; a no-go stops before arming."""
