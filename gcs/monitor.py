@@ -16,7 +16,7 @@ from scipy.spatial import cKDTree
 from fleet.mavlink.codec import mavlink2
 from fleet.stage import ShowStage
 from fleet.state import DroneId, FleetState
-from gcs.report import plan_at
+from gcs.flown import plan_at
 
 log = logging.getLogger("droneshow.monitor")
 

@@ -15,7 +15,7 @@ from fleet import gpstime
 from fleet.mavlink.link import MavlinkLink
 from fleet.stage import ShowStage
 from gcs.operation import show_frame_of
-from gcs.report import physics_times_s, start_shifts_s
+from gcs.flown import physics_times_s, start_shifts_s
 from gcs.rtk import RtkForwarder, file_source
 from gcs.upload import upload_file
 from gcs.workflow import ShowWorkflow, WorkflowOptions

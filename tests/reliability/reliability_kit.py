@@ -17,7 +17,7 @@ from gcs.commands import CommandClient
 from gcs.operation import show_frame_of
 from gcs.params import ParamClient
 from gcs.retry import Backoff
-from gcs.report import max_deviation_m, start_shifts_s
+from gcs.flown import max_deviation_m, start_shifts_s
 from gcs.rtk import RtkForwarder, file_source
 from gcs.workflow import ShowWorkflow, WorkflowOptions, WorkflowResult
 from sitl.faults import RtkOutage, faults_from_dict, load_faults

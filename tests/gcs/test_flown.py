@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from gcs.report import max_deviation_m, min_separation_m, plan_at, start_shifts_s
+from gcs.flown import max_deviation_m, min_separation_m, plan_at, start_shifts_s
 
 
 def _plan(n: int, dt: float = 0.04, duration_s: float = 12.0) -> np.ndarray:
@@ -46,7 +46,7 @@ def test_physics_times_undo_late_step_labels():
     scheduled = 1000.0 + dt * np.arange(300)
     wall = scheduled.copy()
     wall[100:104] += np.array([0.09, 0.06, 0.03, 0.005])  # a 90 ms stall, then catch-up steps back to back
-    from gcs.report import physics_times_s
+    from gcs.flown import physics_times_s
 
     rebuilt = physics_times_s({"gps_time_s": wall, "dt_s": np.float64(dt)})
     assert np.max(np.abs(rebuilt - scheduled)) < 1e-9
