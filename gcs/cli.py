@@ -23,6 +23,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "upload": ("gcs.cli_upload", "upload and verify show files on a fleet"),
     "rehearse": ("gcs.cli_rehearse", "fly a show on a simulated fleet that it starts"),
     "fly": ("gcs.cli_fly", "fly a show on a real fleet"),
+    "reattach": ("gcs.cli_reattach", "take over a fleet already flying a show, after a station restart"),
     "keygen": ("gcs.cli_keygen", "write a new 32-byte MAVLink signing key (mode 0600)"),
     "preview": ("gcs.cli_preview", "write an interactive 3D preview (HTML) or still frames of a show or plan"),
     "replay": ("gcs.cli_replay", "play a flight log back through the dashboard and rebuild the report"),
