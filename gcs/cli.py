@@ -25,6 +25,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "fly": ("gcs.cli_fly", "fly a show on a real fleet"),
     "reattach": ("gcs.cli_reattach", "take over a fleet already flying a show, after a station restart"),
     "keygen": ("gcs.cli_keygen", "write a new 32-byte MAVLink signing key (mode 0600)"),
+    "provision": ("gcs.cli_provision", "give every drone of a fleet the fleet file's signing key (SETUP_SIGNING)"),
     "preview": ("gcs.cli_preview", "write an interactive 3D preview (HTML) or still frames of a show or plan"),
     "replay": ("gcs.cli_replay", "play a flight log back through the dashboard and rebuild the report"),
 }
