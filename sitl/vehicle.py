@@ -14,10 +14,10 @@ import time
 from collections.abc import Callable
 
 from fleet.mavlink import params as P
-from fleet.mavlink.codec import AUTOPILOT_COMPONENT_ID, MAVLinkMessage, MavCodec, mavlink2
+from fleet.mavlink.codec import AUTOPILOT_COMPONENT_ID, MAVLinkMessage, MavCodec, RejectReason, mavlink2
 from fleet.mavlink.commands import ARM_FORCE_MAGIC, CommandRequest, MavCmd, MavResult, command_ack
 from fleet.mavlink.rtcm import RtcmReassembler, RtcmStreamParser
-from fleet.mavlink.signing import enable_signing
+from fleet.mavlink.signing import KEY_LEN, enable_signing, is_signed, timestamp_now
 from fleet.stage import ShowStage
 from sitl import telemetry
 from sitl.faults import DroneFaults
@@ -70,6 +70,7 @@ class SimVehicle(ShowFirmware, asyncio.DatagramProtocol):
             "PARAM_SET": self._on_param_set,
             "FILE_TRANSFER_PROTOCOL": self._on_ftp,
             "GPS_RTCM_DATA": self._on_rtcm,
+            "SETUP_SIGNING": self._on_setup_signing,
         }
 
     @property
@@ -221,6 +222,36 @@ class SimVehicle(ShowFirmware, asyncio.DatagramProtocol):
             return
         self.params.write(name, value, param_type)  # a refused write is answered with the unchanged value
         self.send_frame(self._param_frame(index), addr)
+
+    # ---- key provisioning ---------------------------------------------------------------------
+    @property
+    def holds_key(self) -> bool:
+        return self.codec.mav.signing.secret_key is not None
+
+    def _on_setup_signing(self, m, addr: Address) -> None:
+        """SETUP_SIGNING: set, rotate or (all-zero key, timestamp 0) remove the key, per docs/contracts.md.
+
+        Accepted only while disarmed, and only from the trusted setup link (no key held yet) or
+        signed with the key held; anything else is ignored and counted as ``bad_signature``.
+        """
+        if not self._for_me(m):
+            return
+        key = bytes(m.secret_key).ljust(KEY_LEN, b"\0")
+        removal = key == bytes(KEY_LEN)
+        if self.armed or (self.holds_key and not is_signed(m)) or (removal and m.initial_timestamp != 0):
+            self.codec.rejects[RejectReason.BAD_SIGNATURE] += 1
+            log.warning("drone %d %s: SETUP_SIGNING ignored (armed, unsigned or invalid)", self.number, self.stage.name)
+            return
+        signing = self.codec.mav.signing
+        if removal:
+            signing.secret_key = None
+            signing.sign_outgoing = False
+            log.info("drone %d %s: signing key removed", self.number, self.stage.name)
+            return
+        # outgoing timestamps never go back: the newest of the ground's, our last one and our GNSS clock's
+        own_clock = timestamp_now(self.world.clock.gps_to_unix(self.gps_time_s))
+        enable_signing(self.codec.mav, key, timestamp=max(m.initial_timestamp, signing.timestamp, own_clock))
+        log.info("drone %d %s: signing key provisioned", self.number, self.stage.name)
 
     # ---- MAVFTP and RTCM ----------------------------------------------------------------------
     def _on_ftp(self, m, addr: Address) -> None:

@@ -106,10 +106,9 @@ class FtpPeer:
 
 
 async def set_param(peer: GroundPeer, drone, name: str, value, target_system: int = 1):
-    """PARAM_SET ``name`` (its contract type, byte-wise) and return the value the drone echoes."""
-    codec = MavCodec(255, 190)
+    """PARAM_SET ``name`` (its contract type, byte-wise; signed when the peer signs) and return the value the drone echoes."""
     mark = peer.mark()
-    peer.send_raw(P.encode_param_set(codec, target_system, 1, name, value, P.SHOW_PARAMS[name].param_type), drone)
+    peer.send_raw(P.encode_param_set(peer.codec, target_system, 1, name, value, P.SHOW_PARAMS[name].param_type), drone)
     reply = await peer.expect("PARAM_VALUE", lambda m: P.decode_param(m)[0] == name, since=mark)
     return P.decode_param(reply)[1]
 
