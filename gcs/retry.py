@@ -24,12 +24,17 @@ class Backoff:
     """Exponential backoff: attempt k waits ``min(base_timeout_s * factor**k, max_timeout_s)``.
 
     ``max_retries`` counts the attempts after the first, so there are ``max_retries + 1`` in all.
+
+    The default is sized for Wi-Fi losing 20 % of datagrams each way (a round trip fails with
+    p = 0.36): 14 attempts fail together with p = 0.36**14 < 1e-6, so a 100-drone show with a few
+    dozen exchanges per drone loses none in practice, while a drone that is gone costs at most
+    about 15 s (0.3 + 0.45 + 0.68 + 1.01 + 10 × 1.2 s).
     """
 
-    max_retries: int = 5
+    max_retries: int = 13
     base_timeout_s: float = 0.3
-    factor: float = 1.6
-    max_timeout_s: float = 2.0
+    factor: float = 1.5
+    max_timeout_s: float = 1.2
 
     def timeouts_s(self) -> Iterator[float]:
         """The reply timeout of each attempt, in seconds."""

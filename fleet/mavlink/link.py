@@ -10,6 +10,11 @@ unsigned, wrongly signed and replayed frames are dropped and counted (``link.rej
 so an unsigned heartbeat never makes a drone known. Signing timestamps are tracked per
 (link id, system id, component id) stream *of each endpoint*, since system ids repeat across
 endpoints beyond 250 drones and one drone's timestamps must not make another's look replayed.
+
+The trusted setup link (key provisioning, :mod:`gcs.provision`) sets ``accept_unsigned``: unsigned
+frames from keyless drones are then heard too (``is_signed(message)`` tells them apart), while
+wrongly signed and replayed frames are still dropped. :meth:`MavlinkLink.set_signing` turns signing
+on, or changes the key, on an open link.
 """
 
 from __future__ import annotations
@@ -20,7 +25,8 @@ from collections import Counter, defaultdict
 from collections.abc import AsyncIterator, Callable, Iterable
 from dataclasses import dataclass, field
 
-from fleet.mavlink.codec import STATION_COMPONENT_ID, STATION_SYSTEM_ID, MavCodec, MAVLinkMessage
+from fleet.mavlink.codec import STATION_COMPONENT_ID, STATION_SYSTEM_ID, MavCodec, MAVLinkMessage, RejectReason, mavlink2
+from fleet.mavlink.signing import TimestampStore, enable_signing, timestamp_now
 from fleet.mavlink.telemetry import TelemetryDecoder
 from fleet.state import DroneId, FleetState
 
@@ -76,7 +82,9 @@ class MavlinkLink:
     ``broadcast``: an optional (host, port) that fleet-wide messages go to instead of each drone.
     ``signing``: an optional 32-byte MAVLink 2 signing key; when given, everything sent is signed
     and only frames received signed with it are accepted.
-    ``origin``: the show origin, forwarded to the telemetry decoder for show-frame positions.
+    ``accept_unsigned``: also accept unsigned frames (the setup link); may be changed at any time.
+    ``timestamps``: where outgoing signing timestamps are reserved, so that they stay monotonic
+    across restarts of the station (without one they start from the clock).
     """
 
     def __init__(
@@ -84,6 +92,9 @@ class MavlinkLink:
         bind: Endpoint = ("127.0.0.1", 0),
         broadcast: Endpoint | None = None,
         signing: bytes | None = None,
+        *,
+        accept_unsigned: bool = False,
+        timestamps: TimestampStore | None = None,
     ) -> None:
         self.bind = bind
         self.broadcast = broadcast
@@ -97,12 +108,34 @@ class MavlinkLink:
         self._new_drone = asyncio.Event()
         self._signed_streams: dict[Endpoint, dict] | None = None
         """Per endpoint, the signing timestamp of each of its streams (only endpoints that signed correctly)."""
+        self.accept_unsigned = accept_unsigned
+        self._timestamps = timestamps
         if signing is not None:
-            from fleet.mavlink.signing import enable_signing
+            self.set_signing(signing)
 
-            enable_signing(self._encoder.mav, signing)
-            enable_signing(self._decoder.mav, signing, sign_outgoing=False)
+    def set_signing(self, key: bytes) -> None:
+        """Sign everything sent from now on with ``key`` and accept only frames signed with it
+        (and unsigned ones while :attr:`accept_unsigned`). Outgoing timestamps never go back."""
+        previous = self._encoder.mav.signing.timestamp if self.signing_key is not None else 0
+        start = self._timestamps.initial() if self._timestamps is not None else timestamp_now()
+        enable_signing(self._encoder.mav, key, timestamp=max(start, previous + 1))
+        enable_signing(self._decoder.mav, key, sign_outgoing=False)
+        self._decoder.mav.signing.allow_unsigned_callback = lambda _mav, _message_id: self.accept_unsigned
+        if self._signed_streams is None:
             self._signed_streams = {}
+
+    @property
+    def signing_key(self) -> bytes | None:
+        """The key this link signs with, None when it does not sign."""
+        return self._encoder.mav.signing.secret_key
+
+    def fresh_signing_timestamp(self) -> int:
+        """A signing timestamp beyond every one this link has sent or accepted, and not behind the clock;
+        the link's own next frames carry later ones. For SETUP_SIGNING's ``initial_timestamp``."""
+        signing = self._encoder.mav.signing
+        fresh = max(timestamp_now(), signing.timestamp, self._decoder.mav.signing.timestamp + 1)
+        signing.timestamp = fresh + 1
+        return fresh
 
     async def __aenter__(self) -> MavlinkLink:
         loop = asyncio.get_running_loop()
@@ -135,6 +168,8 @@ class MavlinkLink:
             messages = self._decoder.parse_datagram(data)
         else:
             messages = self._parse_signed(data, endpoint)
+            if self.accept_unsigned:
+                messages = self._without_forged(messages)
         now = time.monotonic()
         fleet = self.fleet
         for message in messages:
@@ -153,6 +188,17 @@ class MavlinkLink:
                     subscription.offer(drone_id, message)
                 for subscription in subscriptions.get((mtype, drone_id), ()):
                     subscription.offer(drone_id, message)
+
+    def _without_forged(self, messages: list[MAVLinkMessage]) -> list[MAVLinkMessage]:
+        """Drop frames that carry a signature that failed (pymavlink let them through as unsigned)."""
+        kept = []
+        for message in messages:
+            frame = message._msgbuf
+            if not message._signed and frame[0] == mavlink2.PROTOCOL_MARKER_V2 and frame[2] & mavlink2.MAVLINK_IFLAG_SIGNED:
+                self._decoder.rejects[RejectReason.BAD_SIGNATURE] += 1
+            else:
+                kept.append(message)
+        return kept
 
     def _parse_signed(self, data: bytes, endpoint: Endpoint) -> list[MAVLinkMessage]:
         """Parse with ``endpoint``'s own stream table, kept once a frame of it passed the signature check."""
@@ -210,6 +256,7 @@ class MavlinkLink:
         """Send an already encoded frame (from :attr:`codec`) to one drone's endpoint."""
         assert self._transport is not None, "link not open"
         self._transport.sendto(frame, (drone_id.host, drone_id.port))
+        self._checkpoint()
 
     def send_to_endpoints(self, endpoints: Iterable[Endpoint], message: MAVLinkMessage) -> None:
         """Send one encoding of ``message`` to each endpoint (once per endpoint)."""
@@ -217,6 +264,11 @@ class MavlinkLink:
         frame = self._encoder.encode(message)
         for endpoint in endpoints:
             self._transport.sendto(frame, endpoint)
+        self._checkpoint()
+
+    def _checkpoint(self) -> None:
+        if self._timestamps is not None and self.signing_key is not None:
+            self._timestamps.checkpoint(self._encoder.mav.signing.timestamp)
 
     def send_fleet(self, message: MAVLinkMessage) -> None:
         """Send ``message`` to the configured broadcast address, or else to every known drone's endpoint."""
