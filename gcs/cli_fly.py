@@ -1,8 +1,13 @@
-"""``droneshow fly SHOW.yaml --fleet FLEET.yaml``: fly a show on real drones.
+"""``droneshow fly SHOW.yaml --fleet FLEET.yaml [--station A --drones 1-250]``: fly a show on real drones.
 
 The same workflow as ``droneshow rehearse``; the fleet file names the link endpoints, the
 drones, the signing key and optionally an MQTT broker. Bad show or fleet YAML stops here, before
 anything is sent. Every flight writes a JSONL flight log (``--log``).
+
+Several stations (``docs/stations.md``): ``--drones 1-250`` flies only those show slots (1-based);
+with ``--station A`` (one of the fleet file's ``stations.names``) this station agrees on the show and
+its GPS start time with the others through the fleet file's broker, and an abort reaches them all.
+``--generate N`` re-plans the show's generated formations for N drones (as ``rehearse --drones N``).
 """
 
 from __future__ import annotations
@@ -12,17 +17,28 @@ import asyncio
 from pathlib import Path
 
 from fleet.mavlink.link import MavlinkLink
+from fleet.state import DroneId
 from gcs.assets import assets_from_plan
 from gcs.console import setup_logging
-from gcs.fleet_config import load_fleet_config
+from gcs.fleet_config import FleetConfig, load_fleet_config
 from gcs.operation import default_log_path, run_show
+from gcs.stations import (
+    BrokerStartAgreement,
+    SlotRange,
+    StationAgreementError,
+    StationConfigError,
+    share_of,
+    show_digest,
+)
 from gcs.workflow import WorkflowOptions
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("show", type=Path, help="show YAML")
     parser.add_argument("--fleet", type=Path, required=True, help="fleet YAML (see config/fleet.example.yaml)")
-    parser.add_argument("--drones", type=int, help="re-generate the show's generated formations for N drones")
+    parser.add_argument("--drones", metavar="A-B", help="fly only the show's slots A..B (1-based), e.g. 1-250")
+    parser.add_argument("--station", help="this station's name in the fleet file's stations.names (several stations)")
+    parser.add_argument("--generate", type=int, metavar="N", help="re-generate the show's generated formations for N drones")
     parser.add_argument("--rtk", help="RTK source, overriding the fleet file's rtk_source")
     parser.add_argument("--exclude-failing", action="store_true", help="fly without drones failing preflight, if the show allows")
     parser.add_argument("--no-ui", action="store_true", help="plain log lines")
@@ -31,14 +47,30 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     fleet = load_fleet_config(args.fleet)  # before planning, so a bad fleet file is reported first
+    if args.station is not None and fleet.stations is None:
+        raise StationConfigError(f"--station: {args.fleet} has no stations: section naming the show's stations")
+    if args.station is not None and args.station not in fleet.stations.names:
+        raise StationConfigError(f"--station: {args.station!r} is not in {args.fleet}'s stations.names {list(fleet.stations.names)}")
+    if args.generate is not None and not 1 <= args.generate <= 5000:
+        raise StationConfigError(f"--generate: must be 1..5000, got {args.generate}")
     from planner.show import plan_show
 
-    assets = assets_from_plan(plan_show(args.show, args.drones))
+    plan = plan_show(args.show, args.generate)
+    n_slots = plan.positions.shape[1]
+    share = SlotRange.parse(args.drones, n_slots) if args.drones is not None else None
+    if args.station is not None and share is None:
+        raise StationConfigError("--station: needs --drones A-B, this station's share of the show's slots")
+    configured = _configured_in_share(fleet, share)
+    assets = assets_from_plan(share_of(plan, share) if share is not None else plan)
+    agreement = None
+    if args.station is not None:
+        agreement = BrokerStartAgreement(fleet.mqtt, fleet.signing_key, assets.name, n_slots, args.station,
+                                         fleet.stations, share, show_digest(plan))
     setup_logging(ui=not args.no_ui)
     options = WorkflowOptions(
         expected_drones=fleet.expected_drones or len(assets.files),
         discover_timeout_s=fleet.discover_timeout_s,
-        configured=fleet.drones,
+        configured=configured,
         exclude_failing=args.exclude_failing,
     )
 
@@ -47,11 +79,29 @@ def run(args: argparse.Namespace) -> int:
     async def fly():
         async with MavlinkLink(fleet.bind, fleet.broadcast, fleet.signing_key) as link:
             return await run_show(link, assets, options, not args.no_ui, args.rtk or fleet.rtk_source, log_path,
-                                  mqtt=fleet.mqtt, mqtt_key=fleet.signing_key)
+                                  mqtt=fleet.mqtt, mqtt_key=fleet.signing_key, agreement=agreement, share=share)
 
-    result = asyncio.run(fly())
+    try:
+        result = asyncio.run(fly())
+    except StationAgreementError as exc:
+        print(f"fly: NO-GO: {exc}")
+        print(f"fly: flight log written to {log_path}")
+        return 1
     print(f"fly: flight log written to {log_path}")
     for who, reason in result.failures.items():
         print(f"fly: {who}: {reason}")
     print(f"fly: {len(result.landed)}/{len(result.flying)} landed, go={result.go}, aborted={result.aborted}")
     return 0 if result.go and len(result.landed) == len(result.flying) and result.flying else 1
+
+
+def _configured_in_share(fleet: FleetConfig, share: SlotRange | None) -> dict[DroneId, int] | None:
+    """The fleet file's drone → show slot table in the workflow's slots of ``share``; every listed drone
+    must fly a slot of the share."""
+    if fleet.drones is None or share is None:
+        return fleet.drones
+    outside = {drone: slot for drone, slot in fleet.drones.items() if slot not in share.slots}
+    if outside:
+        drone, slot = next(iter(outside.items()))
+        raise StationConfigError(f"--drones {share}: the fleet file gives {drone} slot {slot}, outside this share "
+                                 f"(show slots {share.first}..{share.first + share.count - 1}, 0-based)")
+    return {drone: slot - share.first for drone, slot in fleet.drones.items()}

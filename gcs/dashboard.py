@@ -5,8 +5,8 @@ the fleet record, callables for the show phase and the GPS start time, and a str
 :class:`Event` s (alerts, workflow lines, operator commands) fed by :class:`EventTap` from the
 ``droneshow`` loggers. What they may do is an :class:`OperatorActions`: abort, land all, return all.
 
-Keys: ``a`` abort, ``l`` land all, ``r`` return all, each confirmed with ``y`` (any other key,
-or 5 s without one, cancels).
+Keys: ``a`` abort, ``l`` land all, ``r`` return all, ``h`` hold all, ``s`` land one drone (type its
+show slot, then Enter); each is confirmed with ``y`` (any other key, or 5 s without one, cancels).
 """
 
 from __future__ import annotations
@@ -112,25 +112,37 @@ class EventTap(logging.Handler):
 
 @dataclass(frozen=True)
 class OperatorActions:
-    """What an operator may do to the whole fleet; each callable may return an awaitable."""
+    """What an operator may do: to the whole fleet, or (``land_slot``) to the drone of one show slot.
+    Each callable may return an awaitable; an action that is None is not offered (e.g. to MQTT clients)."""
 
     abort: Callable[[], object]
     land_all: Callable[[], object]
     return_all: Callable[[], object]
+    hold_all: Callable[[], object] | None = None
+    land_slot: Callable[[int], object] | None = None
 
     @classmethod
     def to_queue(cls, operator: asyncio.Queue[str]) -> OperatorActions:
-        """Actions that put the workflow's operator lines (``abort``, ``land``, ``return``) on its queue."""
+        """Actions that put the workflow's operator lines (``abort``, ``land``, ``return``, ``hold``,
+        ``land SLOT``) on its queue."""
         return cls(
             abort=lambda: operator.put_nowait("abort"),
             land_all=lambda: operator.put_nowait("land"),
             return_all=lambda: operator.put_nowait("return"),
+            hold_all=lambda: operator.put_nowait("hold"),
+            land_slot=lambda slot: operator.put_nowait(f"land {slot}"),
         )
 
-    def invoke(self, name: str) -> None:
-        """Run the action called ``name`` (``abort``, ``land``, ``return``); awaitables become tasks."""
-        action = {"abort": self.abort, "land": self.land_all, "return": self.return_all}[name]
-        outcome = action()
+    def available(self, name: str) -> bool:
+        return {"hold": self.hold_all, "land slot": self.land_slot}.get(name, True) is not None
+
+    def invoke(self, name: str, slot: int | None = None) -> None:
+        """Run the action called ``name`` (``abort``, ``land``, ``return``, ``hold``, or ``land slot``
+        with ``slot``); awaitables become tasks."""
+        if name == "land slot":
+            outcome = self.land_slot(slot)
+        else:
+            outcome = {"abort": self.abort, "land": self.land_all, "return": self.return_all, "hold": self.hold_all}[name]()
         if isinstance(outcome, Awaitable):
             asyncio.ensure_future(outcome)
 
@@ -210,8 +222,10 @@ class Dashboard:
     :meth:`press` are the same logic without a terminal (tests, replay, benchmarks).
     """
 
-    KEYS = {"a": "abort", "l": "land", "r": "return"}
+    KEYS = {"a": "abort", "l": "land", "r": "return", "h": "hold"}
+    SLOT_KEY = "s"
     CONFIRM_TIMEOUT_S = 5.0
+    """How long a confirmation (or a slot being typed) waits for the operator's next key."""
     LISTED_PROBLEMS = 8
     LISTED_ALERTS = 8
 
@@ -229,41 +243,74 @@ class Dashboard:
         self.columns = columns
         self.refresh_hz = refresh_hz
         self.pending: str | None = None
+        """The action waiting for ``y`` (``land slot`` with :attr:`pending_slot`), or ``slot?`` while a slot is typed."""
+        self.pending_slot: int | None = None
+        self.typed = ""
         self.pending_since_s = 0.0
         self.status = Text("")
 
     # -- keys ------------------------------------------------------------------------------------
 
     def press(self, key: str) -> None:
-        """One key from the operator: ``a``/``l``/``r`` ask to confirm, ``y`` confirms, anything else cancels."""
+        """One key from the operator: ``a``/``l``/``r``/``h`` ask to confirm; ``s`` asks for a slot (digits,
+        Backspace, Enter), then to confirm; ``y`` confirms; anything else cancels."""
         now = time.monotonic()
         if self.pending is not None and now - self.pending_since_s > self.CONFIRM_TIMEOUT_S:
             self._cancel("confirmation timed out")
-        if self.pending is not None:
+        if self.pending == "slot?":
+            self._type_slot(key, now)
+        elif self.pending is not None:
             if key.lower() == "y":
-                name, self.pending = self.pending, None
-                self._invoke(name)
+                name, slot, self.pending = self.pending, self.pending_slot, None
+                self._invoke(name, slot)
             else:
                 self._cancel("cancelled")
-            return
-        name = self.KEYS.get(key.lower())
-        if name is None:
-            return
-        if self.actions is None:
-            self.status = Text(f"{name}: no operator actions on this view (replay)", style="grey50")
-            return
-        self.pending, self.pending_since_s = name, now
-        self.status = Text(f"Confirm {name.upper()} of the whole fleet? press y to confirm, any other key cancels",
-                           style="bold white on red")
+        elif key.lower() == self.SLOT_KEY:
+            if self._offer("land slot", now):
+                self.pending, self.typed = "slot?", ""
+                self._ask_slot()
+        elif (name := self.KEYS.get(key.lower())) is not None and self._offer(name, now):
+            self.pending = name
+            self.status = Text(f"Confirm {name.upper()} of the whole fleet? press y to confirm, any other key cancels",
+                               style="bold white on red")
+
+    def _offer(self, name: str, now: float) -> bool:
+        """Whether ``name`` can be asked for here (else the status says why); starts the confirmation clock."""
+        if self.actions is None or not self.actions.available(name):
+            self.status = Text(f"{name}: not available on this view", style="grey50")
+            return False
+        self.pending_since_s = now
+        return True
+
+    def _type_slot(self, key: str, now: float) -> None:
+        self.pending_since_s = now
+        if key.isdigit() and len(self.typed) < 5:
+            self.typed += key
+            self._ask_slot()
+        elif key in ("\x7f", "\b"):
+            self.typed = self.typed[:-1]
+            self._ask_slot()
+        elif key in ("\r", "\n") and self.typed:
+            self.pending, self.pending_slot = "land slot", int(self.typed)
+            self.status = Text(f"Confirm LAND of slot {self.pending_slot}? press y to confirm, any other key cancels",
+                               style="bold white on red")
+        else:
+            self._cancel("cancelled")
+
+    def _ask_slot(self) -> None:
+        self.status = Text(f"Land which show slot? {self.typed}_  (digits, Enter; any other key cancels)",
+                           style="bold black on yellow")
 
     def _cancel(self, why: str) -> None:
-        self.status = Text(f"{self.pending}: {why}", style="grey50")
-        self.pending = None
+        name = "land slot" if self.pending == "slot?" else self.pending
+        self.status = Text(f"{name}: {why}", style="grey50")
+        self.pending, self.pending_slot = None, None
 
-    def _invoke(self, name: str) -> None:
-        self.actions.invoke(name)
-        self.view.emit("command", name, "dashboard")
-        self.status = Text(f"{name.upper()} sent", style="bold red")
+    def _invoke(self, name: str, slot: int | None) -> None:
+        self.actions.invoke(name, slot)
+        text = f"land {slot}" if name == "land slot" else name
+        self.view.emit("command", text, "dashboard")
+        self.status = Text(f"{text.upper()} sent", style="bold red")
 
     # -- rendering -------------------------------------------------------------------------------
 
@@ -325,7 +372,8 @@ class Dashboard:
         return Panel(body, title=f"alerts ({len(self.view.alerts)})", title_align="left")
 
     def _footer(self) -> Text:
-        keys = Text("[a] abort  [l] land all  [r] return all  [q] close the view", style="bold")
+        keys = Text("[a] abort  [l] land all  [r] return all  [h] hold all  [s] land one slot  [q] close the view",
+                    style="bold")
         return Text.assemble(keys, "   ", self.status)
 
     # -- live ------------------------------------------------------------------------------------

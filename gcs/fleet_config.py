@@ -1,5 +1,6 @@
 """The fleet file (``config/fleet.example.yaml``): link endpoints, drone identities, signing key,
-and the optional ``mqtt:`` broker (whose operator commands are HMAC-checked with the signing key).
+the optional ``mqtt:`` broker (whose operator commands are HMAC-checked with the signing key), and
+the optional ``stations:`` of a show flown by several stations (they agree through that broker).
 
 Validated once at load time; every error names the file and the key. Defaults are loopback.
 """
@@ -13,6 +14,7 @@ from pathlib import Path
 from fleet.mavlink.signing import SigningKeyError, load_key
 from fleet.state import DroneId
 from gcs.mqtt import BrokerConfig, broker_config_from_dict
+from gcs.stations import StationsConfig, stations_config_from_dict
 from planner.errors import InputError
 from planner.yaml_input import read_yaml
 
@@ -33,6 +35,7 @@ class FleetConfig:
     discover_timeout_s: float = 20.0
     rtk_source: str | None = None
     mqtt: BrokerConfig | None = None
+    stations: StationsConfig | None = None
 
 
 def _endpoint(value, where: str) -> tuple[str, int]:
@@ -50,7 +53,8 @@ def load_fleet_config(path: str | Path) -> FleetConfig:
     raw = read_yaml(path, FleetConfigError) or {}
     if not isinstance(raw, dict):
         raise FleetConfigError(f"{path}: expected a mapping at the top level")
-    known = {"bind", "broadcast", "signing_key_file", "drones", "expected_drones", "discover_timeout_s", "rtk_source", "mqtt"}
+    known = {"bind", "broadcast", "signing_key_file", "drones", "expected_drones", "discover_timeout_s", "rtk_source", "mqtt",
+             "stations"}
     unknown = sorted(set(raw) - known)
     if unknown:
         raise FleetConfigError(f"{path}: {unknown[0]}: unknown key")
@@ -76,7 +80,10 @@ def load_fleet_config(path: str | Path) -> FleetConfig:
     mqtt = broker_config_from_dict(raw["mqtt"], f"{path}: mqtt") if raw.get("mqtt") is not None else None
     if mqtt is not None and key is None:
         raise FleetConfigError(f"{path}: mqtt: needs signing_key_file (its key checks the operator commands)")
-    return FleetConfig(bind, broadcast, key, drones, expected, float(timeout), source, mqtt)
+    stations = stations_config_from_dict(raw["stations"], f"{path}: stations") if raw.get("stations") is not None else None
+    if stations is not None and mqtt is None:
+        raise FleetConfigError(f"{path}: stations: needs the mqtt: broker (the stations agree through it)")
+    return FleetConfig(bind, broadcast, key, drones, expected, float(timeout), source, mqtt, stations)
 
 
 def _drones(entries, path: Path) -> dict[DroneId, int]:

@@ -7,7 +7,7 @@ before one is set). Kinds and their fields:
 - ``show``: ``name``, ``origin`` ([lat_deg, lon_deg, alt_m]), ``heading_deg``, ``drones`` (count)
 - ``phase``: ``phase``
 - ``telemetry``: ``drones``, a list of :func:`drone_record` dictionaries
-- ``command``: ``command`` (abort, land, return), ``source`` (dashboard, mqtt, ...)
+- ``command``: ``command`` (abort, land, return, hold, land SLOT), ``source`` (dashboard, mqtt, ...)
 - ``ack``: ``drone``, ``command`` (MAV_CMD id), ``result`` (MAV_RESULT)
 - ``alert``, ``event``: ``text``, ``source``
 

@@ -6,7 +6,9 @@ Topics, under ``droneshow/<show>/``:
   :func:`~gcs.flightlog.drone_record` plus ``t_gps``; each drone at most once per ``state_period_s``;
 - ``phase`` (retained): ``{"phase", "start_gps_s", "show_time_s"}``;
 - ``events/<kind>``: every view event (``alert``, ``event``, ``command``) as ``{"text", "source", "t_unix"}``;
-- ``cmd``: operator commands in, ``cmd/result`` the verdict on each out.
+- ``cmd``: operator commands in, ``cmd/result`` the verdict on each out. With several stations, a
+  station also publishes its local operator's abort there (:meth:`MqttBridge.send_command`), signed
+  like any operator client's, so that every other station acts on it; it ignores its own echo.
 
 A command needs both a broker login (the broker runs with ``allow_anonymous false``) and an
 HMAC-SHA256 with the show key over :func:`canonical_command` (version, show, command, timestamp
@@ -24,7 +26,7 @@ import json
 import logging
 import secrets
 import time
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -184,6 +186,17 @@ class MqttBridge:
         self.counters: Counter[str] = Counter()
         self.connected = asyncio.Event()
         self._events: asyncio.Queue[Event] = asyncio.Queue(EVENT_QUEUE_LIMIT)
+        self._outbox: deque[str] = deque(maxlen=EVENT_QUEUE_LIMIT)
+        self._outbox_ready = asyncio.Event()
+        self._own_nonces: set[str] = set()
+
+    def send_command(self, command: str) -> None:
+        """Publish ``command`` (abort, land, return) on ``cmd``, signed with the show key, for every other
+        station and client; sent as soon as the broker is connected (kept across reconnections)."""
+        if command not in COMMANDS:
+            raise ValueError(f"not a bridged command: {command!r}")
+        self._outbox.append(command)
+        self._outbox_ready.set()
 
     def _on_event(self, event: Event) -> None:
         if self._events.full():
@@ -228,7 +241,7 @@ class MqttBridge:
             self.connected.set()
             log.info("[%s] mqtt: connected to %s:%d as %s", self.view.phase(), b.host, b.port, b.username)
             tasks = [asyncio.create_task(self._publish(client)), asyncio.create_task(self._receive(client)),
-                     asyncio.create_task(stop.wait())]
+                     asyncio.create_task(self._send_outbox(client)), asyncio.create_task(stop.wait())]
             try:
                 done, _ = await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
             finally:
@@ -266,6 +279,20 @@ class MqttBridge:
                 self.counters["states_published"] += 1
             await asyncio.sleep(max(0.0, next_cycle_s - loop.time()))  # the publishing rate limit
 
+    async def _send_outbox(self, client: aiomqtt.Client) -> None:
+        """Sign and publish :meth:`send_command` s; one is removed only once the broker took it."""
+        while True:
+            await self._outbox_ready.wait()
+            while self._outbox:
+                nonce = secrets.token_hex(16)
+                self._own_nonces.add(nonce)  # signed now, so a reconnection never sends a stale command
+                payload = sign_command(self.verifier.key, self.view.name, self._outbox[0], nonce=nonce)
+                await client.publish(f"{self.root}/cmd", payload, qos=1)
+                log.warning("[%s] mqtt: operator command %s sent to the other stations", self.view.phase(), self._outbox[0])
+                self._outbox.popleft()
+                self.counters["commands_sent"] += 1
+            self._outbox_ready.clear()
+
     async def _receive(self, client: aiomqtt.Client) -> None:
         async for message in client.messages:
             await self._on_command(client, bytes(message.payload or b""))
@@ -275,6 +302,9 @@ class MqttBridge:
         try:
             with contextlib.suppress(ValueError, AttributeError):
                 nonce = json.loads(payload).get("nonce")
+            if isinstance(nonce, str) and nonce in self._own_nonces:
+                self.counters["own_commands_echoed"] += 1
+                return  # this station's own command, already acted on here
             command = self.verifier.verify(payload)
         except CommandRefused as exc:
             self.counters["commands_refused"] += 1

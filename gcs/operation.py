@@ -1,5 +1,5 @@
 """One show operation around the workflow: RTK forwarding, operator input, upload progress, the
-flight log, and (optionally) the live dashboard and the MQTT bridge.
+flight log, and (optionally) the live dashboard, the MQTT bridge and the other stations of the show.
 
 Shared by ``droneshow fly`` (real drones) and ``droneshow rehearse`` (the simulated fleet).
 """
@@ -10,7 +10,7 @@ import asyncio
 import contextlib
 import logging
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +23,7 @@ from gcs.dashboard import Dashboard, EventTap, OperatorActions, StationView
 from gcs.flightlog import FlightLog, FlightRecorder
 from gcs.mqtt import BrokerConfig, MqttBridge
 from gcs.rtk import RtkForwarder, open_source
+from gcs.stations import BrokerStartAgreement, SlotRange
 from gcs.workflow import ShowAssets, ShowWorkflow, WorkflowOptions, WorkflowResult
 
 log = logging.getLogger("droneshow.operation")
@@ -77,6 +78,35 @@ def tapping_events(view: StationView) -> Iterator[None]:
         logger.removeHandler(handler)
 
 
+def local_command(line: str, share: SlotRange | None) -> str | None:
+    """An operator line with its show slot (``land SLOT``, 0-based as in the fleet file) turned into the
+    workflow's slot of this station's ``share``; None (logged) for a slot another station flies."""
+    words = line.split()
+    if share is None or len(words) != 2 or words[0].lower() != "land" or not words[1].isdigit():
+        return line
+    slot = int(words[1])
+    if slot not in share.slots:
+        log.warning("[operator] land: show slot %d is not flown by this station (slots %d-%d)", slot, share.first,
+                    share.first + share.count - 1)
+        return None
+    return f"land {slot - share.first}"
+
+
+async def relay_operator(
+    local: asyncio.Queue[str], workflow: asyncio.Queue[str], share: SlotRange | None,
+    share_abort: Callable[[], None] | None,
+) -> None:
+    """Move this station's operator lines (stdin, signals, dashboard) to the workflow, in show slots of
+    ``share``; ``share_abort`` passes a local abort on to the other stations. Runs until cancelled."""
+    while True:
+        line = local_command(await local.get(), share)
+        if line is None:
+            continue
+        workflow.put_nowait(line)
+        if share_abort is not None and line.split()[:1] == ["abort"]:
+            share_abort()
+
+
 async def run_show(
     link: MavlinkLink,
     assets: ShowAssets,
@@ -90,35 +120,49 @@ async def run_show(
     mqtt: BrokerConfig | None = None,
     mqtt_key: bytes | None = None,
     resume: bool = False,
+    agreement: BrokerStartAgreement | None = None,
+    share: SlotRange | None = None,
 ) -> WorkflowResult:
     """Fly ``assets`` over ``link``: forward RTK while the workflow runs, take operator commands, record
     the flight log at ``log_path``; ``ui`` shows the dashboard (which then reads the operator's keys
     instead of stdin lines), ``mqtt`` (with the command HMAC ``mqtt_key``) bridges the view to a broker;
-    ``resume`` reattaches to a fleet already flying this show (after a station restart) instead of starting it."""
+    ``resume`` reattaches to a fleet already flying this show (after a station restart) instead of starting it.
+    Several stations: ``assets`` are this station's ``share`` of the show's slots (operators name show
+    slots), ``agreement`` sets the start time with the others, and a local abort reaches them all."""
     if mqtt is not None and mqtt_key is None:
         raise ValueError("an MQTT bridge needs the command key")
+    if agreement is not None and mqtt is None:
+        raise ValueError("stations agree through the MQTT broker: pass mqtt")
     async with forwarding_rtk(link, rtk_source, rtk_file_period_s, rtk_types):
         # the dashboard is the one live display when it is on, so the upload then reports in log lines
         with upload_progress(sum(len(f) for f in assets.files), ui=False) as progress:
+            local_operator = operator_commands(stdin and not ui)
             workflow = ShowWorkflow(
-                link, assets, options, show_frame_of(assets), gpstime.unix_to_gps,
-                operator_commands(stdin and not ui), progress,
+                link, assets, options, show_frame_of(assets), gpstime.unix_to_gps, asyncio.Queue(), progress,
+                agree_start=agreement,
             )
             view = StationView(link.fleet, phase=lambda: workflow.phase, start_gps_s=lambda: workflow.result.start_gps_s,
                                deviation_m=workflow.deviation_m, name=assets.name)
-            actions = OperatorActions.to_queue(workflow.operator)
             show_info = {"origin": list(assets.origin), "heading_deg": assets.heading_deg, "drones": len(assets.files)}
             stop, view_closed = asyncio.Event(), asyncio.Event()
             with FlightLog(log_path, gps_now_s=view.fleet_gps_now_s, start_gps_s=view.start_gps_s) as flight_log, \
                     tapping_events(view):
                 tasks = {"flight log": asyncio.create_task(FlightRecorder(view, flight_log, show_info, link=link).run(stop))}
                 if ui:
-                    tasks["dashboard"] = asyncio.create_task(Dashboard(view, actions).run(view_closed))
+                    tasks["dashboard"] = asyncio.create_task(
+                        Dashboard(view, OperatorActions.to_queue(local_operator)).run(view_closed))
+                bridge = None
                 if mqtt is not None:
-                    tasks["mqtt"] = asyncio.create_task(MqttBridge(view, actions, mqtt, mqtt_key).run(stop))
+                    bridge = MqttBridge(view, OperatorActions.to_queue(workflow.operator), mqtt, mqtt_key)
+                    tasks["mqtt"] = asyncio.create_task(bridge.run(stop))
+                share_abort = (lambda: bridge.send_command("abort")) if agreement is not None else None
+                relay = asyncio.create_task(relay_operator(local_operator, workflow.operator, share, share_abort))
                 try:
                     return await (workflow.reattach() if resume else workflow.run())
                 finally:
+                    relay.cancel()
+                    if agreement is not None:
+                        await agreement.withdraw()
                     stop.set()
                     view_closed.set()
                     await _finish(tasks)

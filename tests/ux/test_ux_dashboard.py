@@ -114,9 +114,51 @@ async def test_awaitable_actions_run_as_tasks():
 def test_queue_actions_speak_the_workflow_operator_lines():
     operator: asyncio.Queue[str] = asyncio.Queue()
     actions = OperatorActions.to_queue(operator)
-    for name in ("abort", "land", "return"):
+    for name in ("abort", "land", "return", "hold"):
         actions.invoke(name)
-    assert [operator.get_nowait() for _ in range(3)] == ["abort", "land", "return"]
+    actions.invoke("land slot", 17)
+    assert [operator.get_nowait() for _ in range(5)] == ["abort", "land", "return", "hold", "land 17"]
+
+
+def test_landing_one_slot_is_typed_then_confirmed_and_anything_else_cancels():
+    operator: asyncio.Queue[str] = asyncio.Queue()
+    view = StationView(_fleet(2, time.monotonic()))
+    commands: list[tuple[str, str]] = []
+    view.listeners.append(lambda e: commands.append((e.text, e.source)) if e.kind == "command" else None)
+    dashboard = Dashboard(view, OperatorActions.to_queue(operator))
+    console = recording_console()
+
+    def screen() -> str:
+        console.print(dashboard.render())
+        return console.export_text(clear=True)
+
+    for key in "s12":
+        dashboard.press(key)
+    assert "Land which show slot? 12_" in screen()
+    dashboard.press("\x7f")  # Backspace
+    dashboard.press("4")
+    dashboard.press("\r")
+    assert "Confirm LAND of slot 14?" in screen() and operator.empty()
+    dashboard.press("y")
+    assert operator.get_nowait() == "land 14" and commands == [("land 14", "dashboard")]
+    assert "LAND 14 sent" in screen()
+    for keys in ("s3x", "s\r", "s5\rn", "hn"):  # a letter, Enter with no digits, and a refused confirmation cancel
+        for key in keys:
+            dashboard.press(key)
+        assert dashboard.pending is None and "cancelled" in screen()
+    dashboard.press("h")
+    dashboard.press("y")
+    assert operator.get_nowait() == "hold" and operator.empty()
+    assert "[s] land one slot" in screen()
+
+
+def test_keys_for_actions_a_view_does_not_offer_only_say_so():
+    calls: list[str] = []
+    dashboard = Dashboard(StationView(FleetState()), OperatorActions(lambda: calls.append("abort"), lambda: None, lambda: None))
+    for key in "s1\ryhy":
+        dashboard.press(key)
+    assert calls == [] and dashboard.pending is None
+    assert "hold: not available" in dashboard.status.plain
 
 
 def test_conditions_take_the_worst_first():
@@ -156,3 +198,50 @@ def test_countdown_and_alerts_from_the_monitor_log():
     console.print(Dashboard(view).render())
     text = console.export_text()
     assert "T+01:05.0" in text and "battery low at show time 65.0 s" in text and "alerts (1)" in text
+
+
+async def test_dashboard_keys_land_one_drone_then_hold_and_land_the_rest_of_a_flying_fleet():
+    import sys
+    from pathlib import Path
+
+    from fleet import gpstime
+    from gcs.operation import show_frame_of
+    from gcs.workflow import ShowWorkflow, WorkflowOptions
+
+    sys.path.insert(0, str(Path(__file__).parents[1] / "gcs"))
+    from showkit import small_assets
+
+    n = 3
+    _, assets = small_assets(n)
+    async with MavlinkLink() as link, SimFleet(n, gcs=link.local_address, takeoff=assets.takeoff, origin=assets.origin) as sim:
+        rtk = asyncio.create_task(RtkForwarder(link, file_source(RTCM_CAPTURE, period_s=0.5)).run())
+        flow = ShowWorkflow(link, assets, WorkflowOptions(expected_drones=n), show_frame_of(assets), gpstime.unix_to_gps)
+        view = StationView(link.fleet, phase=lambda: flow.phase, start_gps_s=lambda: flow.result.start_gps_s)
+        dashboard = Dashboard(view, OperatorActions.to_queue(flow.operator))
+        console, stop = recording_console(), asyncio.Event()
+        live = asyncio.create_task(dashboard.run(stop, console=console, keys=False))
+        show = asyncio.create_task(flow.run())
+        try:
+            await sim.wait_until(lambda s: all(v.position[2] > 1.5 for v in s.vehicles), timeout_s=45)
+            vehicle_of_slot = {slot: next(v for v in sim.vehicles if v.port == drone.port)
+                               for drone, slot in flow.result.mapping.slots.items()}
+            for key in "s1\r":
+                dashboard.press(key)
+            await wait_for_output(console, lambda t: "Confirm LAND of slot 1?" in t, timeout_s=2.0)
+            dashboard.press("y")
+            await sim.wait_until(lambda s: vehicle_of_slot[1].stage in (ShowStage.LANDING, ShowStage.LANDED), timeout_s=5)
+            assert all(vehicle_of_slot[k].stage in (ShowStage.TAKEOFF, ShowStage.SHOW) for k in (0, 2))  # the others fly on
+            dashboard.press("h")
+            dashboard.press("y")
+            await sim.wait_until(lambda s: all(vehicle_of_slot[k].stage == ShowStage.HOLD for k in (0, 2)), timeout_s=5)
+            held_z = [vehicle_of_slot[k].position[2] for k in (0, 2)]
+            dashboard.press("l")
+            dashboard.press("y")
+            async with asyncio.timeout(40):
+                result = await show
+        finally:
+            stop.set()
+            await asyncio.wait_for(live, 5.0)
+            rtk.cancel()
+    assert min(held_z) > 1.0  # held in the air until the operator landed them
+    assert sorted(result.landed) == sorted(result.flying) and len(result.flying) == n

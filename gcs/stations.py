@@ -1,0 +1,283 @@
+"""Several stations, one show: each flies its share of the slots, and they agree on the show and its
+GPS start time through the MQTT broker (no home-made cluster).
+
+Each station publishes its start proposal, signed with the show key, retained under
+``droneshow/<show>/stations/<station>/start``: ``{"station", "round", "digest", "slots",
+"start_gps_s", "hmac"}``. A station waits (bounded) for a proposal of the same round from every
+station the fleet file lists, refuses a show digest or slot share that does not fit its own, and
+then all take the latest proposal. A new round begins when a preflight outlasts the countdown; every
+station must join it. Aborts travel on the show's signed command topic (``gcs/mqtt.py``).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+import hashlib
+import hmac
+import json
+import logging
+import secrets
+from collections import Counter
+from dataclasses import dataclass
+
+import aiomqtt
+import numpy as np
+
+from gcs.mqtt import BrokerConfig, topic_root
+from gcs.retry import Backoff
+from planner.errors import InputError
+
+log = logging.getLogger("droneshow.stations")
+
+PROPOSAL_VERSION = "droneshow-station-v1"
+CONNECT = Backoff(max_retries=5, base_timeout_s=0.5, factor=2.0, max_timeout_s=4.0)
+"""Waits between broker connection attempts of one agreement round."""
+
+
+class StationConfigError(InputError):
+    """A bad ``--station`` / ``--drones`` / ``stations:`` setting; the message names it."""
+
+
+class StationAgreementError(RuntimeError):
+    """The stations did not agree on a start time (missing station, other show, overlapping shares)."""
+
+
+# -- a station's share of the show ----------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class SlotRange:
+    """Show slots ``first .. first + count - 1`` (0-based, as the fleet file and the show files number
+    them); written 1-based on the command line: ``1-250`` is slots 0..249."""
+
+    first: int
+    count: int
+
+    @classmethod
+    def parse(cls, text: str, n_slots: int, source: str = "--drones") -> SlotRange:
+        """``A-B`` or ``A`` (1-based, inclusive) within a show of ``n_slots`` slots."""
+        low, _, high = text.partition("-")
+        if not low.strip().isdigit() or (high and not high.strip().isdigit()):
+            raise StationConfigError(f"{source}: expected a slot range like 1-250 (1-based), got {text!r}")
+        a, b = int(low), int(high or low)
+        if not 1 <= a <= b <= n_slots:
+            raise StationConfigError(f"{source}: {text!r} is outside the show's slots 1-{n_slots}")
+        return cls(a - 1, b - a + 1)
+
+    @property
+    def slots(self) -> range:
+        return range(self.first, self.first + self.count)
+
+    def overlaps(self, other: SlotRange) -> bool:
+        return self.first < other.first + other.count and other.first < self.first + self.count
+
+    def __str__(self) -> str:
+        return f"{self.first + 1}-{self.first + self.count}"
+
+
+def share_of(plan, share: SlotRange):
+    """``plan`` (a ``planner.show.ShowPlan``) cut down to the slots of ``share``; slot k of the result
+    is show slot ``share.first + k``."""
+    cut = slice(share.first, share.first + share.count)
+    return dataclasses.replace(plan, positions=plan.positions[:, cut], colors=plan.colors[:, cut], takeoff=plan.takeoff[cut])
+
+
+def show_digest(plan) -> str:
+    """A short hex digest of what every station must fly alike: show id, name, timing, origin, policy,
+    and every slot's trajectory (to the millimetre) and colours."""
+    h = hashlib.sha256()
+    meta = {"name": plan.name, "show_id": int(plan.show_id), "dt": float(plan.dt), "origin": [float(v) for v in plan.origin],
+            "heading_deg": float(plan.heading_deg), "policy": plan.policy}
+    h.update(json.dumps(meta, sort_keys=True).encode())
+    for array in (np.round(plan.positions * 1000).astype(np.int64), np.asarray(plan.colors, dtype=np.uint8),
+                  np.round(plan.takeoff * 1000).astype(np.int64)):
+        h.update(np.ascontiguousarray(array).tobytes())
+    return h.hexdigest()[:16]
+
+
+# -- the fleet file's stations: section ------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class StationsConfig:
+    """Every station of the show (names), and how long one agreement round may wait for all of them."""
+
+    names: tuple[str, ...]
+    agree_timeout_s: float = 60.0
+
+
+def stations_config_from_dict(raw: object, source: str = "stations") -> StationsConfig:
+    """Validate the fleet file's ``stations:`` mapping (``names``, ``agree_timeout_s``)."""
+    if not isinstance(raw, dict):
+        raise StationConfigError(f"{source}: expected a mapping with names (and agree_timeout_s)")
+    unknown = sorted(set(raw) - {"names", "agree_timeout_s"})
+    if unknown:
+        raise StationConfigError(f"{source}.{unknown[0]}: unknown key")
+    names = raw.get("names")
+    if not isinstance(names, list) or not names or not all(isinstance(n, str) and _valid_name(n) for n in names):
+        raise StationConfigError(f"{source}.names: expected a list of station names (letters, digits, - and _), got {names!r}")
+    if len(set(names)) != len(names):
+        raise StationConfigError(f"{source}.names: a station is listed twice: {names!r}")
+    timeout = raw.get("agree_timeout_s", StationsConfig.agree_timeout_s)
+    if isinstance(timeout, bool) or not isinstance(timeout, (int, float)) or not 0 < timeout <= 600:
+        raise StationConfigError(f"{source}.agree_timeout_s: must be seconds in (0, 600], got {timeout!r}")
+    return StationsConfig(tuple(names), float(timeout))
+
+
+def _valid_name(name: str) -> bool:
+    return bool(name) and all(c.isalnum() or c in "-_" for c in name)
+
+
+# -- signed proposals --------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Proposal:
+    """One station's start proposal for one agreement round."""
+
+    station: str
+    round: int
+    digest: str
+    slots: SlotRange
+    start_gps_s: float
+
+    def _canonical(self, show: str) -> bytes:
+        return (f"{PROPOSAL_VERSION}\n{show}\n{self.station}\n{self.round}\n{self.digest}\n{self.slots}\n"
+                f"{round(self.start_gps_s * 1000)}").encode()
+
+    def encode(self, key: bytes, show: str) -> bytes:
+        mac = hmac.new(key, self._canonical(show), hashlib.sha256).hexdigest()
+        return json.dumps({"station": self.station, "round": self.round, "digest": self.digest, "slots": str(self.slots),
+                           "start_gps_s": round(self.start_gps_s, 3), "hmac": mac}).encode()
+
+    @classmethod
+    def decode(cls, payload: bytes, key: bytes, show: str, n_slots: int) -> Proposal:
+        """The proposal in ``payload``; ValueError when it is malformed or not signed with ``key``."""
+        try:
+            data = json.loads(payload)
+            proposal = cls(str(data["station"]), int(data["round"]), str(data["digest"]),
+                           SlotRange.parse(str(data["slots"]), n_slots, "slots"), float(data["start_gps_s"]))
+            mac = str(data["hmac"])
+        except (UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
+            raise ValueError(f"malformed proposal ({exc})") from None
+        expected = hmac.new(key, proposal._canonical(show), hashlib.sha256).hexdigest()
+        if not hmac.compare_digest(expected, mac.lower()):
+            raise ValueError("bad signature")
+        return proposal
+
+
+class BrokerStartAgreement:
+    """The workflow's ``agree_start`` hook for one station of several (``gcs.workflow.StartAgreement``).
+
+    ``await agreement(proposed_gps_s)`` publishes this station's proposal for the next round and
+    returns the latest proposal of that round once every station in ``stations`` has one; raises
+    :class:`StationAgreementError` when a station stays silent past ``stations.agree_timeout_s``,
+    flies another show (digest) or claims slots of this station's share. A proposal whose start lies
+    more than ``agree_timeout_s`` before this station's own is a leftover of an earlier run (its
+    station no longer waits); each station clears its proposal when its show ends (:meth:`withdraw`).
+    """
+
+    def __init__(
+        self,
+        broker: BrokerConfig,
+        key: bytes,
+        show: str,
+        n_slots: int,
+        station: str,
+        stations: StationsConfig,
+        share: SlotRange,
+        digest: str,
+        connect: Backoff = CONNECT,
+    ) -> None:
+        self.broker, self.key, self.show, self.n_slots = broker, key, show, n_slots
+        self.station, self.stations, self.share, self.digest = station, stations, share, digest
+        self.connect = connect
+        self.root = topic_root(show)
+        self.round = 0
+        self.counters: Counter[str] = Counter()
+
+    async def __call__(self, proposed_gps_s: float) -> float:
+        self.round += 1
+        mine = Proposal(self.station, self.round, self.digest, self.share, proposed_gps_s)
+        delays = list(self.connect.timeouts_s())
+        for attempt in range(self.connect.max_retries + 1):
+            try:
+                return await self._round(mine)
+            except aiomqtt.MqttError as exc:
+                self.counters["connection_failures"] += 1
+                if attempt == self.connect.max_retries:
+                    raise StationAgreementError(
+                        f"stations: broker {self.broker.host}:{self.broker.port} unreachable ({exc})") from None
+                log.warning("[start] stations: broker %s:%d: %s; retrying in %.1f s", self.broker.host, self.broker.port,
+                            exc, delays[attempt])
+                await asyncio.sleep(delays[attempt])  # the backoff between connection attempts
+        raise AssertionError("unreachable")
+
+    async def _round(self, mine: Proposal) -> float:
+        b = self.broker
+        async with aiomqtt.Client(
+            b.host, b.port, username=b.username, password=b.password, keepalive=b.keepalive_s, timeout=b.timeout_s,
+            identifier=f"droneshow-{self.show}-{self.station}-start-{secrets.token_hex(4)}",
+        ) as client:
+            await client.subscribe(f"{self.root}/stations/+/start", qos=1)
+            await client.publish(f"{self.root}/stations/{self.station}/start", mine.encode(self.key, self.show),
+                                 qos=1, retain=True)
+            log.info("[start] stations: %s proposes GPS start %.3f s for slots %s (round %d, show %s)",
+                     self.station, mine.start_gps_s, mine.slots, mine.round, self.digest)
+            heard = {self.station: mine}
+            try:
+                async with asyncio.timeout(self.stations.agree_timeout_s):
+                    async for message in client.messages:
+                        proposal = self._accept(bytes(message.payload or b""), mine)
+                        if proposal is not None:
+                            heard[proposal.station] = proposal
+                        if set(heard) >= set(self.stations.names):
+                            break
+            except TimeoutError:
+                silent = sorted(set(self.stations.names) - set(heard))
+                raise StationAgreementError(
+                    f"stations: no round-{mine.round} start proposal from {', '.join(silent)} within "
+                    f"{self.stations.agree_timeout_s:.0f} s") from None
+        agreed = max(p.start_gps_s for p in heard.values())
+        log.info("[start] stations: %d stations agree on GPS start %.3f s (round %d)", len(heard), agreed, mine.round)
+        return agreed
+
+    def _accept(self, payload: bytes, mine: Proposal) -> Proposal | None:
+        """A current proposal of another station for ``mine``'s round; refusals raise, noise is counted."""
+        if not payload:
+            return None  # a cleared retained topic
+        try:
+            proposal = Proposal.decode(payload, self.key, self.show, self.n_slots)
+        except ValueError as exc:
+            self.counters["proposals_refused"] += 1
+            log.warning("[start] stations: proposal refused: %s", exc)
+            return None
+        if proposal.station == self.station or proposal.station not in self.stations.names:
+            if proposal.station != self.station:
+                self.counters["proposals_unknown_station"] += 1
+                log.warning("[start] stations: proposal from %r, who is not in stations.names", proposal.station)
+            return None
+        if proposal.round != mine.round or proposal.start_gps_s < mine.start_gps_s - self.stations.agree_timeout_s:
+            self.counters["proposals_stale"] += 1
+            return None
+        if proposal.digest != self.digest:
+            raise StationAgreementError(f"stations: station {proposal.station} flies another show "
+                                        f"(digest {proposal.digest}, ours {self.digest}): refusing to start")
+        if proposal.slots.overlaps(self.share):
+            raise StationAgreementError(f"stations: station {proposal.station} claims slots {proposal.slots}, "
+                                        f"which overlap ours ({self.share}): refusing to start")
+        return proposal
+
+    async def withdraw(self) -> None:
+        """Clear this station's retained proposal (at the end of its show), so that a later run does not
+        read it; bounded by the broker timeout, and a failure is only logged."""
+        b = self.broker
+        try:
+            async with asyncio.timeout(2 * b.timeout_s), aiomqtt.Client(
+                b.host, b.port, username=b.username, password=b.password, keepalive=b.keepalive_s, timeout=b.timeout_s,
+                identifier=f"droneshow-{self.show}-{self.station}-end-{secrets.token_hex(4)}",
+            ) as client:
+                await client.publish(f"{self.root}/stations/{self.station}/start", b"", qos=1, retain=True)
+        except (aiomqtt.MqttError, TimeoutError) as exc:
+            log.warning("[end] stations: could not clear %s's start proposal: %s", self.station, exc)
