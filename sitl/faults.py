@@ -58,6 +58,8 @@ class DroneFaults:
     battery_drain_pct_per_min: float = 0.0  # on top of the normal drain
     die_at_s: float | None = None  # stops answering and falls
     motor_failure_at_s: float | None = None  # keeps talking, falls, reports ERROR
+    reboot_at_s: float | None = None  # reboots as on MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN (246), armed or not
+    reboot_s: float = 2.0  # how long any reboot (fault or command) keeps the drone silent
 
     def rtk_outage_at(self, t_s: float) -> bool:
         return any(outage.covers(t_s) for outage in self.rtk_outages)
@@ -106,7 +108,9 @@ def faults_from_dict(data: Any, source: str = "faults") -> FaultPlan:
     return FaultPlan(fleet=fleet, drones=drones)
 
 
-_DRONE_KEYS = {"link", "clock_offset_s", "rtk_outages", "battery_drain_pct_per_min", "die_at_s", "motor_failure_at_s"}
+_DRONE_KEYS = {
+    "link", "clock_offset_s", "rtk_outages", "battery_drain_pct_per_min", "die_at_s", "motor_failure_at_s", "reboot_at_s", "reboot_s",
+}  # fmt: skip
 
 
 def _drone_faults(raw: Any, source: str, where: str = "") -> DroneFaults:
@@ -131,12 +135,16 @@ def _drone_faults(raw: Any, source: str, where: str = "") -> DroneFaults:
             raise FaultConfigError(f"{source}: {key}: must be a mapping with start_s, duration_s")
         _reject_unknown(item, {"start_s", "duration_s"}, source, key)
         outages.append(RtkOutage(*(_number(item.get(k), source, f"{key}.{k}") for k in ("start_s", "duration_s"))))
-    optional = {k: (None if raw.get(k) is None else _number(raw[k], source, f"{where}.{k}")) for k in ("die_at_s", "motor_failure_at_s")}
+    optional = {
+        k: (None if raw.get(k) is None else _number(raw[k], source, f"{where}.{k}"))
+        for k in ("die_at_s", "motor_failure_at_s", "reboot_at_s")
+    }
     return DroneFaults(
         link=LinkFaults(**link_values),
         clock_offset_s=_number(raw.get("clock_offset_s", 0.0), source, f"{where}.clock_offset_s", lower=None),
         rtk_outages=tuple(outages),
         battery_drain_pct_per_min=_number(raw.get("battery_drain_pct_per_min", 0.0), source, f"{where}.battery_drain_pct_per_min"),
+        reboot_s=_number(raw.get("reboot_s", DroneFaults.reboot_s), source, f"{where}.reboot_s"),
         **optional,
     )
 

@@ -55,6 +55,8 @@ class ShowFirmware:
         self.gps_time_s = world.clock.true_gps_s()
         self._hold_point: np.ndarray | None = None
         self._show_start_s = 0.0  # GPS start time of the show being flown
+        self.back_at_s = 0.0  # loop time at which a reboot ends (the drone is silent until then)
+        self._fault_reboot_done_at_s: float | None = None  # the fault plan's reboot_at_s, once done
 
     @property
     def airborne(self) -> bool:
@@ -64,6 +66,11 @@ class ShowFirmware:
     def position(self) -> np.ndarray:
         """True position (3,), world ENU metres."""
         return self.world.physics.position[self.index]
+
+    @property
+    def booting(self) -> bool:
+        """Rebooting: it neither hears nor sends anything."""
+        return self.world.loop_time() < self.back_at_s
 
     @property
     def current_a(self) -> float:
@@ -164,6 +171,20 @@ class ShowFirmware:
         self.params.put(P.SHOW_ORIG_ALT, alt)
         self.params.put(P.SHOW_HEADING, header.heading_deg)
 
+    def reboot(self) -> None:
+        """Restart: silent for ``faults.reboot_s``, then disarmed, stage IDLE, volatile parameters cleared.
+
+        The show file and the persistent parameters stay. In the air the motors stop: it falls.
+        """
+        log.warning("drone %d %s: rebooting for %.1f s", self.number, self.stage.name, self.faults.reboot_s)
+        self.disarm()
+        if not self.motor_failed:
+            self.stage = ShowStage.IDLE
+        self._hold_point = None
+        self._show_start_s = 0.0
+        self.params.reboot()
+        self.back_at_s = self.world.loop_time() + self.faults.reboot_s
+
     # ---- flight -------------------------------------------------------------------------------
     def _hold_at(self, point: np.ndarray) -> None:
         physics = self.world.physics
@@ -218,6 +239,9 @@ class ShowFirmware:
             return
         if f.motor_failure_at_s is not None and sim_time_s >= f.motor_failure_at_s and not self.motor_failed:
             self.fail_motor()
+        if f.reboot_at_s is not None and sim_time_s >= f.reboot_at_s and self._fault_reboot_done_at_s != f.reboot_at_s:
+            self._fault_reboot_done_at_s = f.reboot_at_s
+            self.reboot()
         self.gps_time_s = self.gnss.gps_time(true_gps_s)
         fix = self.gnss.fix_type(true_gps_s)
         if fix != self.fix_type:

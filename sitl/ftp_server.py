@@ -112,8 +112,13 @@ class FtpServer:
             self._on_write_closed(session.path, bytes(self.files[session.path]))
         return req.ack()
 
-    def _reset(self, req: FtpPayload) -> FtpPayload:
+    def reset_sessions(self) -> None:
+        """Close every session without running ``on_write_closed`` (ResetSessions, or a reboot)."""
         self._sessions.clear()
+        self._last_request, self._last_replies = None, []
+
+    def _reset(self, req: FtpPayload) -> FtpPayload:
+        self.reset_sessions()
         return req.ack()
 
     def _session(self, req: FtpPayload, writable: bool) -> _Session | None:

@@ -5,6 +5,10 @@ from __future__ import annotations
 from fleet.mavlink import params as P
 
 
+VOLATILE = (P.SHOW_AUTH, P.SHOW_START_S, P.SHOW_START_MS, P.SHOW_T0_S, P.SHOW_T0_MS)
+"""Cleared by a reboot; the others persist (``SHOW_CRC``/``SHOW_ID`` describe the kept show file)."""
+
+
 class ParamTable:
     """Values by name in a fixed order (the PARAM_VALUE index); read-only ones change only via ``put``."""
 
@@ -12,7 +16,7 @@ class ParamTable:
         self.specs = list(P.SHOW_PARAMS.values())
         self._index = {spec.name: i for i, spec in enumerate(self.specs)}
         self.values: dict[str, int | float] = {spec.name: spec.default for spec in self.specs}
-        self.written: set[str] = set()  # names the ground station has set since boot
+        self.written: set[str] = set()  # names the ground station has set (volatile ones: since boot)
 
     def __len__(self) -> int:
         return len(self.specs)
@@ -42,6 +46,12 @@ class ParamTable:
     def put(self, name: str, value: int | float) -> None:
         """A write by the drone itself (read-only parameters included)."""
         self.values[name] = value
+
+    def reboot(self) -> None:
+        """Back to the boot values of the ``VOLATILE`` parameters, as if never written."""
+        for name in VOLATILE:
+            self.values[name] = self.spec(name).default
+            self.written.discard(name)
 
     def start_time_gps_s(self) -> float | None:
         """The GPS start time (s) once SHOW_START_S and SHOW_START_MS are written and SHOW_START_S > 0."""

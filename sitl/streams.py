@@ -61,6 +61,11 @@ class StreamScheduler:
         self.next_due_s[drone, column] = now_s + (interval if math.isfinite(interval) else 0.0)
         return True
 
+    def reset(self, drone: int, first_due_s: float) -> None:
+        """Default rates for ``drone`` again (as after a reboot), nothing due before ``first_due_s``."""
+        self.interval_s[drone] = self.default_interval_s
+        self.next_due_s[drone] = first_due_s
+
     def pop_due(self, now_s: float, alive: np.ndarray) -> list[tuple[int, int]]:
         """(drone, msg_id) pairs due at ``now_s`` among ``alive`` (n,) drones; their deadlines move on."""
         due = (self.next_due_s <= now_s) & alive[:, None]

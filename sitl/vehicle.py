@@ -60,7 +60,7 @@ class SimVehicle(ShowFirmware, asyncio.DatagramProtocol):
         self._peers: dict[Address, float] = {}  # who talked to us, and when (monotonic s)
         self._targets: tuple[Address, ...] = (gcs,)
         self._targets_expiry_s = 0.0
-        self._boot_s = time.monotonic()
+        self._boot_s = world.loop_time()  # loop time of the last boot
         self.unusable = 0  # well-formed messages whose field values could not be used
         self._handlers: dict[str, Callable[[MAVLinkMessage, Address], None]] = {
             "COMMAND_LONG": self._on_command,
@@ -80,7 +80,20 @@ class SimVehicle(ShowFirmware, asyncio.DatagramProtocol):
 
     @property
     def time_boot_ms(self) -> int:
-        return int((time.monotonic() - self._boot_s) * 1000)
+        return int((self.world.loop_time() - self._boot_s) * 1000)
+
+    def reboot(self) -> None:
+        """The firmware's reboot (``ShowFirmware.reboot``), and the link's: sessions, peers and rates forgotten.
+
+        ``time_boot_ms`` restarts from 0 when it is back; the key and signing timestamps persist.
+        """
+        super().reboot()
+        self._boot_s = self.back_at_s
+        self.ftp.reset_sessions()
+        self.rtcm_reassembler = RtcmReassembler()
+        self._peers.clear()
+        self._targets_expiry_s = 0.0
+        self.world.scheduler.reset(self.index, self.back_at_s)
 
     # ---- asyncio protocol ---------------------------------------------------------------------
     def connection_made(self, transport) -> None:
@@ -88,7 +101,7 @@ class SimVehicle(ShowFirmware, asyncio.DatagramProtocol):
         self.port = transport.get_extra_info("sockname")[1]
 
     def datagram_received(self, data: bytes, addr: Address) -> None:
-        if not self.alive:
+        if not self.alive or self.booting:
             return
         self.shaper.incoming(data, lambda d: self._handle_datagram(d, addr))
 
@@ -96,7 +109,7 @@ class SimVehicle(ShowFirmware, asyncio.DatagramProtocol):
         log.debug("drone %d: socket error %s", self.number, exc)
 
     def _handle_datagram(self, data: bytes, addr: Address) -> None:
-        if not self.alive:
+        if not self.alive or self.booting:
             return
         for message in self.codec.parse_datagram(data):
             if addr not in self._peers:
@@ -118,7 +131,7 @@ class SimVehicle(ShowFirmware, asyncio.DatagramProtocol):
         self.send_frame(self.codec.encode(message, payload) if payload is None else payload, to)
 
     def send_frame(self, frame: bytes, to: Address | None = None) -> None:
-        if self.transport is None or not self.alive or self.transport.is_closing():
+        if self.transport is None or not self.alive or self.booting or self.transport.is_closing():
             return
         targets = (to,) if to is not None else self._stream_targets()
         if not self.shaper.active:
@@ -142,7 +155,8 @@ class SimVehicle(ShowFirmware, asyncio.DatagramProtocol):
         return self._targets
 
     def send_stream(self, msg_id: int) -> None:
-        self.send(telemetry.BUILDERS[msg_id](self))
+        if not self.booting:
+            self.send(telemetry.BUILDERS[msg_id](self))
 
     def _for_me(self, message: MAVLinkMessage) -> bool:
         target = getattr(message, "target_system", 0)
@@ -165,6 +179,7 @@ class SimVehicle(ShowFirmware, asyncio.DatagramProtocol):
             MavCmd.SET_MESSAGE_INTERVAL: self._cmd_message_interval,
             MavCmd.REQUEST_MESSAGE: self._cmd_request_message,
             MavCmd.REQUEST_AUTOPILOT_CAPABILITIES: self._cmd_request_capabilities,
+            mavlink2.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN: self._cmd_reboot,
         }.get(request.command)
         result, after = (MavResult.UNSUPPORTED, None) if handler is None else handler(request.params)
         self.send(command_ack(request, result, requester_system=m.get_srcSystem(), requester_component=m.get_srcComponent()), addr)
@@ -175,6 +190,14 @@ class SimVehicle(ShowFirmware, asyncio.DatagramProtocol):
         if _whole(p[1]) != ShowStage.HOLD:
             return MavResult.UNSUPPORTED, None
         return self.request_hold(), None
+
+    def _cmd_reboot(self, p):
+        """param1 = 1 reboots the autopilot, after the ack; refused while armed or in the air."""
+        if _whole(p[0]) != 1:
+            return MavResult.UNSUPPORTED, None
+        if self.armed or self.airborne:
+            return MavResult.TEMPORARILY_REJECTED, None
+        return MavResult.ACCEPTED, lambda addr: self.reboot()
 
     def _cmd_message_interval(self, p):
         now = self.world.loop_time()
