@@ -178,6 +178,8 @@ def _report(assets: ShowAssets, result: WorkflowResult, truth: dict, rejected: d
         failures=result.failures,
         alerts=len(result.alerts),
         truth=truth,
+        rtk_not_fixed_s=result.rtk_not_fixed_s,
+        last_known_m=result.last_known_m,
     )
     report.extra["monitor_cpu_fraction"] = round(result.monitor_cpu_fraction, 4)
     report.extra["link_rejected"] = rejected

@@ -1,4 +1,5 @@
-"""Map discovered drones to show slots: by configured identity, or by the nearest takeoff spot."""
+"""Map discovered drones to show slots: by configured identity, by the show file each holds (its
+SHOW_CRC), or by position (the nearest takeoff spot, or where each slot should be at this show time)."""
 
 from __future__ import annotations
 
@@ -37,16 +38,58 @@ def map_by_position(
     positions = np.asarray(positions_enu_m, dtype=float).reshape(-1, 3)
     takeoff = np.asarray(takeoff_enu_m, dtype=float).reshape(-1, 3)
     distance = np.linalg.norm(positions[:, None, :2] - takeoff[None, :, :2], axis=2)
-    cost = np.where(np.isfinite(distance), distance, 1e9)
-    rows, cols = linear_sum_assignment(cost)
-    mapping = SlotMapping()
-    for row, col in zip(rows, cols):
-        if cost[row, col] <= max_distance_m:
-            mapping.slots[drones[row]] = int(col)
-    mapped_slots = set(mapping.slots.values())
+    slots = _assign(distance, max_distance_m)
+    mapping = SlotMapping(slots={drones[row]: col for row, col in slots.items()})
     mapping.leftover = [d for d in drones if d not in mapping.slots]
-    mapping.missing = [slot for slot in range(len(takeoff)) if slot not in mapped_slots]
+    mapping.missing = _unfilled(mapping, len(takeoff))
     return mapping
+
+
+def map_by_crc(drones: list[DroneId], show_crcs: dict[DroneId, int], slot_crcs: list[int]) -> SlotMapping:
+    """Each drone to the slot whose show file it holds (``show_crcs``: its SHOW_CRC, the MAVFTP CRC32;
+    ``slot_crcs[i]``: slot i's file's). A drone with no, an unknown or a shared CRC is left over."""
+    slot_of_crc = {crc: slot for slot, crc in enumerate(slot_crcs) if slot_crcs.count(crc) == 1}
+    holders = [show_crcs.get(d) for d in drones]
+    mapping = SlotMapping()
+    for drone, crc in zip(drones, holders):
+        if crc in slot_of_crc and holders.count(crc) == 1:
+            mapping.slots[drone] = slot_of_crc[crc]
+        else:
+            mapping.leftover.append(drone)
+    mapping.missing = _unfilled(mapping, len(slot_crcs))
+    return mapping
+
+
+def fill_by_position(
+    mapping: SlotMapping, positions_enu_m: dict[DroneId, np.ndarray], targets_enu_m: np.ndarray, max_distance_m: float
+) -> SlotMapping:
+    """``mapping`` with its left-over drones given its missing slots by 3D distance (an assignment problem).
+
+    positions_enu_m: each drone's show-frame position (m). targets_enu_m: (n_slots, 3) where each slot
+    should be now (the plan at the current show time). A pair farther apart than ``max_distance_m`` stays unmapped.
+    """
+    drones, slots = list(mapping.leftover), list(mapping.missing)
+    if not drones or not slots:
+        return mapping
+    positions = np.array([positions_enu_m[d] for d in drones], dtype=float).reshape(-1, 3)
+    targets = np.asarray(targets_enu_m, dtype=float)[slots]
+    chosen = _assign(np.linalg.norm(positions[:, None, :] - targets[None, :, :], axis=2), max_distance_m)
+    filled = SlotMapping(slots={**mapping.slots, **{drones[row]: slots[col] for row, col in chosen.items()}})
+    filled.leftover = [d for d in drones if d not in filled.slots]
+    filled.missing = [slot for slot in slots if slot not in set(filled.slots.values())]
+    return filled
+
+
+def _assign(distance_m: np.ndarray, max_distance_m: float) -> dict[int, int]:
+    """Row → column of the minimum-total assignment of ``distance_m`` (NaN: impossible), pairs within the limit."""
+    cost = np.where(np.isfinite(distance_m), distance_m, 1e9)
+    rows, cols = linear_sum_assignment(cost)
+    return {int(row): int(col) for row, col in zip(rows, cols) if cost[row, col] <= max_distance_m}
+
+
+def _unfilled(mapping: SlotMapping, n_slots: int) -> list[int]:
+    mapped_slots = set(mapping.slots.values())
+    return [slot for slot in range(n_slots) if slot not in mapped_slots]
 
 
 def map_by_id(drones: list[DroneId], configured: dict[DroneId, int], n_slots: int) -> SlotMapping:
@@ -56,6 +99,5 @@ def map_by_id(drones: list[DroneId], configured: dict[DroneId, int], n_slots: in
         slots={drone: slot for drone, slot in configured.items() if drone in present},
         leftover=[drone for drone in drones if drone not in configured],
     )
-    mapped_slots = set(mapping.slots.values())
-    mapping.missing = [slot for slot in range(n_slots) if slot not in mapped_slots]
+    mapping.missing = _unfilled(mapping, n_slots)
     return mapping

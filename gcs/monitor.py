@@ -82,7 +82,13 @@ class ShowMonitor:
     alerts: list[str] = field(default_factory=list)
     rtk_samples: int = 0
     rtk_fixed_samples: int = 0
+    rtk_not_fixed_s: np.ndarray = field(init=False)
+    """(n,) seconds of show time (from time 0) each drone spent without RTK fixed, between samples."""
     _active: set[tuple[DroneId, str]] = field(default_factory=set)
+    _last_t_s: float | None = None
+
+    def __post_init__(self) -> None:
+        self.rtk_not_fixed_s = np.zeros(len(self.drones))
 
     def sample(self, t_s: float, now_s: float) -> MonitorSample:
         """The fleet at show time ``t_s`` (station monotonic ``now_s``); raises alerts on changes."""
@@ -104,6 +110,10 @@ class ShowMonitor:
         )
         self.rtk_samples += sample.rtk_fixed.size
         self.rtk_fixed_samples += int(sample.rtk_fixed.sum())
+        if t_s >= 0 and self._last_t_s is not None:
+            # the interval since the last sample counts against the state seen at its end
+            self.rtk_not_fixed_s[~sample.rtk_fixed] += t_s - max(self._last_t_s, 0.0)
+        self._last_t_s = t_s
         self._raise_alerts(sample, t_s >= 0)
         return sample
 

@@ -27,10 +27,18 @@ class ShowReport:
     rtk_fixed_fraction: float
     failures: list[str] = field(default_factory=list)
     alerts: int = 0
+    rtk_not_fixed_s: dict[str, float] = field(default_factory=dict)
+    """Per drone, seconds of show time without RTK fixed (station record); the fleet total is their sum."""
+    last_known_m: dict[str, list[float]] = field(default_factory=dict)
+    """Per drone that did not come down: its last reported position (show frame, m)."""
     extra: dict = field(default_factory=dict)
 
+    @property
+    def rtk_not_fixed_total_s(self) -> float:
+        return round(sum(self.rtk_not_fixed_s.values()), 1)
+
     def to_json(self, path: Path) -> None:
-        Path(path).write_text(json.dumps(asdict(self), indent=2) + "\n")
+        Path(path).write_text(json.dumps({**asdict(self), "rtk_not_fixed_total_s": self.rtk_not_fixed_total_s}, indent=2) + "\n")
 
     def summary(self) -> str:
         lines = [
@@ -39,6 +47,11 @@ class ShowReport:
             f"  max deviation {self.max_deviation_m:.2f} m, min separation {self.min_separation_m:.2f} m",
             f"  RTK fixed {100 * self.rtk_fixed_fraction:.1f} % of samples, {self.alerts} alerts",
         ]
+        without = {who: s for who, s in self.rtk_not_fixed_s.items() if s > 0}
+        if without:
+            worst = max(without, key=without.get)
+            lines.append(f"  without RTK fixed: {self.rtk_not_fixed_total_s:.1f} drone-seconds over {len(without)} drones "
+                         f"(most: {worst} {without[worst]:.1f} s)")
         if "sim_late_steps" in self.extra:
             lines.append(
                 f"  simulator: {self.extra['sim_late_steps']} late steps, largest gap {self.extra['sim_max_step_gap_ms']:.0f} ms"
@@ -62,12 +75,15 @@ def show_report(
     failures: dict[str, str],
     alerts: int,
     truth: dict[str, np.ndarray],
+    rtk_not_fixed_s: dict[str, float] | None = None,
+    last_known_m: dict[str, list[float]] | None = None,
 ) -> ShowReport:
     """The report of a rehearsal, with figures measured from the simulator's ground-truth ``truth``
     (``sitl.recorder`` npz: positions (k, n, 3) world ENU around the show origin, gps_time_s (k,)).
 
     planned: (steps, n_slots, 3) show frame; ``takeoff`` (n_slots, 3). ``flown_slots`` are the slots
-    whose drones were armed.
+    whose drones were armed. ``rtk_not_fixed_s`` and ``last_known_m`` come from the station's record
+    (:class:`gcs.workflow.WorkflowResult`).
     """
     flown_by_slot = truth_by_slot(truth, takeoff, heading_deg)
     figures = {"start_spread_ms": float("nan"), "max_deviation_m": float("nan")}
@@ -89,5 +105,7 @@ def show_report(
         rtk_fixed_fraction=round(rtk_fixed_fraction, 4),
         failures=[f"{who}: {reason}" for who, reason in failures.items()],
         alerts=alerts,
+        rtk_not_fixed_s=dict(rtk_not_fixed_s or {}),
+        last_known_m=dict(last_known_m or {}),
         extra={"start_shift_ms": figures.get("start_shift_ms", {}), **simulator_timing(truth)},
     )

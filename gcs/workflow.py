@@ -12,6 +12,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import time
+from collections import Counter
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
 
@@ -25,7 +26,8 @@ from fleet.mavlink.link import MavlinkLink
 from fleet.stage import ShowStage
 from fleet.state import DroneId
 from gcs.commands import CommandClient
-from gcs.mapping import SlotMapping, map_by_id, map_by_position
+from gcs.flown import plan_at
+from gcs.mapping import SlotMapping, fill_by_position, map_by_crc, map_by_id, map_by_position
 from gcs.monitor import MonitorLimits, MonitorSample, ShowMonitor, ToShowFrame
 from gcs.params import ParamClient
 from gcs.policy import ShowPolicy
@@ -95,6 +97,9 @@ class WorkflowOptions:
     telemetry_timeout_s: float = 15.0
     """How long discovery waits for positions, GNSS time and RTK fixed before mapping anyway."""
     landing_timeout_s: float = 60.0
+    """After the planned end, how long the monitor waits for the drones to land on their own before landing them."""
+    down_timeout_s: float = 60.0
+    """After that landing command, how long the monitor keeps watching until every drone still heard is down."""
     preflight: PreflightLimits = PreflightLimits()
     upload: UploadPolicy = UploadPolicy()
     monitor: MonitorLimits = MonitorLimits()
@@ -113,6 +118,10 @@ class WorkflowResult:
     failures: dict[str, str] = field(default_factory=dict)
     alerts: list[str] = field(default_factory=list)
     rtk_fixed_fraction: float = 0.0
+    rtk_not_fixed_s: dict[str, float] = field(default_factory=dict)
+    """Per monitored drone, seconds of show time (from time 0) without RTK fixed, from the station's record."""
+    last_known_m: dict[str, list[float]] = field(default_factory=dict)
+    """Per drone that did not come down: its last reported position (show frame, m)."""
     monitor_cpu_fraction: float = 0.0
     """Station process CPU seconds per wall second while monitoring (1.0 = one core)."""
     aborted: bool = False
@@ -173,7 +182,7 @@ class ShowWorkflow:
         self.phase = "discover"
         drones = await self.link.wait_for_drones(self.options.expected_drones, self.options.discover_timeout_s)
         self.say(f"{len(drones)} drones heard, {self.options.expected_drones} expected")
-        await self._await_telemetry(drones)
+        await self._await_telemetry(drones, self.assets.policy.rtk_required or self.options.configured is None)
         n_slots = len(self.assets.files)
         if self.options.configured is not None:
             mapping = map_by_id(drones, self.options.configured, n_slots)
@@ -190,13 +199,12 @@ class ShowWorkflow:
         self.result.mapping = mapping
         return mapping
 
-    async def _await_telemetry(self, drones: list[DroneId]) -> None:
+    async def _await_telemetry(self, drones: list[DroneId], need_rtk: bool) -> None:
         """Ask for positions at the monitoring rate; wait (bounded) for every drone's position and GNSS
-        time, and for RTK fixed when the show requires it or drones are mapped by position (which needs
-        RTK accuracy on a 3 m grid)."""
+        time, and for RTK fixed if ``need_rtk`` (the show requires it, or drones are mapped by takeoff
+        position, which needs RTK accuracy on a 3 m grid)."""
         for msg_id, interval_us in telemetry_streams(self.options.telemetry_rate_hz):
             await self.commands.command_fleet(drones, MavCmd.SET_MESSAGE_INTERVAL, (msg_id, interval_us))
-        need_rtk = self.assets.policy.rtk_required or self.options.configured is None
         deadline = time.monotonic() + self.options.telemetry_timeout_s
         while time.monotonic() < deadline:
             states = [self.link.fleet[d] for d in drones]
@@ -310,7 +318,10 @@ class ShowWorkflow:
         return [d for d in ordered if d in set(outcome.accepted)]
 
     async def monitor(self, drones: list[DroneId], mapping: SlotMapping, start_gps_s: float) -> None:
-        """Watch the show until every flying drone is down and disarmed; serve operator commands meanwhile."""
+        """Watch the show until every flying drone is down and disarmed; serve operator commands meanwhile.
+
+        At ``landing_timeout_s`` after the planned end the drones still up are sent NAV_LAND, and the
+        monitor keeps watching (at most ``down_timeout_s`` more) until every drone still heard is down."""
         self.phase = "show"
         monitor = ShowMonitor(
             self.link.fleet, drones, np.array([mapping.slots[d] for d in drones]), self.assets.positions,
@@ -318,6 +329,7 @@ class ShowWorkflow:
         )
         period_s = 1.0 / self.options.monitor_rate_hz
         deadline_gps_s = start_gps_s + self.assets.duration_s + self.options.landing_timeout_s
+        landing_sent = False
         operator_tasks: set[asyncio.Task] = set()
         last_line_s = -1e9
         cpu_start_s, wall_start_s = time.process_time(), time.monotonic()
@@ -331,12 +343,15 @@ class ShowWorkflow:
                 last_line_s = time.monotonic()
             if sample.done.all() and (now_gps_s > start_gps_s or self.result.aborted):
                 break
-            if now_gps_s > deadline_gps_s:
-                self.say("landing timeout: landing every drone still up")
-                await self.commands.command_fleet(
-                    [d for d, done in zip(drones, sample.done) if not done], MavCmd.NAV_LAND
-                )
+            silent = sample.link_age_s > self.options.monitor.link_timeout_s
+            if landing_sent and ((sample.done | silent).all() or now_gps_s > deadline_gps_s):
                 break
+            if now_gps_s > deadline_gps_s and not landing_sent:
+                up = [d for d, done, lost in zip(drones, sample.done, silent) if not done and not lost]
+                self.say(f"landing timeout: landing the {len(up)} drones still up and heard")
+                await self.commands.command_fleet(up, MavCmd.NAV_LAND)
+                landing_sent, deadline_gps_s = True, now_gps_s + self.options.down_timeout_s
+                continue
             while not self.operator.empty():
                 task = asyncio.create_task(self.operator_command(self.operator.get_nowait(), drones, mapping))
                 operator_tasks.add(task)
@@ -347,15 +362,29 @@ class ShowWorkflow:
         wall_s = time.monotonic() - wall_start_s
         self.result.monitor_cpu_fraction = (time.process_time() - cpu_start_s) / wall_s if wall_s > 0 else 0.0
         self.phase = "end"
+        self._report_outcome(drones, sample, monitor)
+
+    def _report_outcome(self, drones: list[DroneId], sample: MonitorSample, monitor: ShowMonitor) -> None:
+        """Landed drones, a failure line with the last known position of every other one, alerts and RTK figures."""
         done = dict(zip(drones, sample.done & (sample.stage == ShowStage.LANDED)))
         self.result.landed = [d for d in drones if done[d]]
-        for drone in drones:
-            if not done[drone]:
-                self.result.fail(drone, f"not landed and disarmed (stage {ShowStage(self.link.fleet[drone].stage).name})")
+        up = [d for d in drones if not done[d]]
+        now_s = time.monotonic()
+        for drone, position in zip(up, self.positions_of(up) if up else []):
+            state = self.link.fleet[drone]
+            self.result.last_known_m[str(drone)] = [round(float(v), 2) for v in position]
+            self.result.fail(
+                drone,
+                f"not landed and disarmed (stage {ShowStage(state.stage).name}); last known position "
+                f"x={position[0]:.1f} y={position[1]:.1f} z={position[2]:.1f} m (show frame), "
+                f"lat {state.lat_deg:.7f} lon {state.lon_deg:.7f}, heard {state.link_age_s(now_s):.1f} s ago",
+            )
         self.result.alerts = monitor.alerts
         self.result.rtk_fixed_fraction = monitor.rtk_fixed_fraction
+        self.result.rtk_not_fixed_s = {str(d): round(s, 1) for d, s in zip(drones, monitor.rtk_not_fixed_s.tolist())}
         self.say(
             f"{len(self.result.landed)}/{len(drones)} landed and disarmed, {len(monitor.alerts)} alerts, "
+            f"{monitor.rtk_not_fixed_s.sum():.1f} drone-seconds without RTK fixed, "
             f"station CPU {100 * self.result.monitor_cpu_fraction:.0f} % of a core while monitoring"
         )
 
@@ -405,8 +434,65 @@ class ShowWorkflow:
     # -- the whole show --------------------------------------------------------------------------
 
     async def reattach(self) -> WorkflowResult:
-        """Take over a fleet already flying this show (after a station restart), without re-uploading."""
-        raise NotImplementedError("reattaching to a flying fleet is not built yet (issue 6)")
+        """Take over a fleet already flying this show (after a station restart), without re-uploading:
+        learn the drones from telemetry, read back their show CRCs and start time, map them to slots
+        (configured ids, else show CRCs, else positions against the plan now), and monitor to the end."""
+        self.phase = "reattach"
+        drones = await self.link.wait_for_drones(self.options.expected_drones, self.options.discover_timeout_s)
+        self.say(f"{len(drones)} drones heard, {self.options.expected_drones} expected")
+        await self._await_telemetry(drones, need_rtk=False)
+        for name in (P.SHOW_CRC, P.SHOW_START_S, P.SHOW_START_MS):
+            _, silent = await self.params.get_fleet(drones, name)
+            for drone in silent:
+                self.result.fail(drone, f"{name} not read back")
+        start_gps_s = self._agreed_start_gps_s(drones)
+        if start_gps_s is None:
+            self.say("no drone reports a start time: nothing to reattach to")
+            return self.result
+        self.result.start_gps_s = start_gps_s
+        mapping = self.reattach_mapping(drones, self.fleet_gps_now_s(drones) - start_gps_s)
+        for line in mapping.lines():
+            self.say(line)
+        self.result.mapping = mapping
+        flying = [d for d in mapping.slots if self.link.fleet[d].armed or self.link.fleet[d].stage != ShowStage.IDLE]
+        self.say(f"reattached at show time {self.fleet_gps_now_s(drones) - start_gps_s:.1f} s "
+                 f"(GPS start {start_gps_s:.3f} s): {len(flying)} drones in the show")
+        self.result.go = True
+        self.result.flying = flying
+        if flying:
+            await self.monitor(flying, mapping, start_gps_s)
+        return self.result
+
+    def _agreed_start_gps_s(self, drones: list[DroneId]) -> float | None:
+        """The GPS start time (s) most drones hold (SHOW_START_S/MS); None when none holds one."""
+        starts = Counter()
+        for drone in drones:
+            params = self.link.fleet[drone].params
+            try:
+                starts[P.params_to_gps_start(int(params.get(P.SHOW_START_S, 0)), int(params.get(P.SHOW_START_MS, 0)))] += 1
+            except ValueError:
+                continue
+        if not starts:
+            return None
+        (start_gps_s, holders), *others = starts.most_common()
+        if others:
+            self.say(f"drones disagree on the start time: {holders}/{len(drones)} hold {start_gps_s:.3f} s, taking it")
+        return start_gps_s
+
+    def reattach_mapping(self, drones: list[DroneId], show_time_s: float) -> SlotMapping:
+        """Drones → slots without an upload: by configured id, else by the show file each holds (SHOW_CRC),
+        then the rest by position against where each slot should be at ``show_time_s``."""
+        n_slots = len(self.assets.files)
+        if self.options.configured is not None:
+            mapping = map_by_id(drones, self.options.configured, n_slots)
+        else:
+            slot_crcs = [mavftp_crc32(data) for data in self.assets.files]
+            mapping = map_by_crc(drones, {d: self.link.fleet[d].show_crc for d in drones}, slot_crcs)
+        if mapping.leftover and mapping.missing:
+            planned = plan_at(self.assets.positions, self.assets.dt, np.full(n_slots, show_time_s), np.arange(n_slots))
+            positions = dict(zip(mapping.leftover, self.positions_of(mapping.leftover)))
+            mapping = fill_by_position(mapping, positions, planned, self.options.max_mapping_distance_m)
+        return mapping
 
     async def run(self) -> WorkflowResult:
         """Every step in order; a no-go stops before arming."""

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import re
 
 import numpy as np
 import pytest
@@ -18,12 +19,12 @@ SAMPLE_S = 0.1
 SILENT_WAIT_S = 5.0  # how long after the planned end the station waits for a silent drone (60 s by default)
 
 
-async def not_fixed_seconds(link, seconds: dict) -> None:
-    """Add SAMPLE_S to ``seconds[drone]`` each sample in which the station's record shows the drone without RTK fixed."""
+async def not_fixed_seconds(sim, seconds: dict) -> None:
+    """Add SAMPLE_S to ``seconds[port]`` each sample in which simulated drone (at ``port``) is without RTK fixed."""
     while True:
-        for drone in link.drones:
-            if link.fleet[drone].fix_type != RTK_FIXED:
-                seconds[drone] = seconds.get(drone, 0.0) + SAMPLE_S
+        for (_, port), vehicle in zip(sim.endpoints, sim.vehicles):
+            if vehicle.fix_type != RTK_FIXED:
+                seconds[port] = seconds.get(port, 0.0) + SAMPLE_S
         await asyncio.sleep(SAMPLE_S)  # a sampling period, not a wait for a condition
 
 
@@ -46,23 +47,30 @@ async def test_drones_dying_mid_show_the_rest_land_and_the_dead_are_named(n, dyi
         assert all(z > 1.0 for z in (p[2] for p in died_at.values()))  # they really died in the air
 
 
-@pytest.mark.xfail(strict=True, reason="gcs/workflow.py monitor(): the failure line of a silent drone has no last known position")
 async def test_a_dead_drone_is_reported_with_its_last_known_position():
     n, k = 3, 1
     async with station(n) as (link, sim, assets):
         show = asyncio.create_task(workflow(link, assets, n, landing_timeout_s=SILENT_WAIT_S).run())
         await when_all_in_stage(sim, ShowStage.SHOW, timeout_s=RUN_TIMEOUT_S)
         die_in(sim, k, 0.0)
+        await sim.wait_until(lambda s: not s.vehicles[k].alive, 5.0)
+        died_at = sim.vehicles[k].position.copy()  # world ENU around the show origin = show frame (heading 0)
         result = await asyncio.wait_for(show, RUN_TIMEOUT_S)
         drone = next(d for d in result.mapping.slots if d.port == sim.endpoints[k][1])
-        state, reason = link.fleet[drone], result.failures[str(drone)]
-        assert f"{state.lat_deg:.6f}" in reason and f"{state.lon_deg:.6f}" in reason
+        reason = result.failures[str(drone)]
+        match = re.search(r"last known position x=(\S+) y=(\S+) z=(\S+) m \(show frame\)", reason)
+        assert match, reason
+        reported = np.array([float(v) for v in match.groups()])
+        # telemetry at 5 Hz: the last report is at most one period (and the fall of 0.2 s) before the death
+        assert np.linalg.norm(reported - died_at) < 1.0, (reported, died_at)
+        assert np.allclose(result.last_known_m[str(drone)], reported, atol=0.06)
+        assert died_at[2] > 1.0 and len(result.landed) == n - 1
 
 
 @contextlib.asynccontextmanager
-async def counting_rtk_loss(link):
+async def counting_rtk_loss(sim):
     seconds: dict = {}
-    task = asyncio.create_task(not_fixed_seconds(link, seconds))
+    task = asyncio.create_task(not_fixed_seconds(sim, seconds))
     try:
         yield seconds
     finally:
@@ -76,7 +84,7 @@ async def test_rtk_outage_of_10_s_alerts_and_with_continue_the_show_flies_on_and
     async with station(n, policy={"rtk_loss": "continue"}) as (link, sim, assets):
         show = asyncio.create_task(workflow(link, assets, n).run())
         await when_all_in_stage(sim, ShowStage.SHOW, timeout_s=RUN_TIMEOUT_S)
-        async with counting_rtk_loss(link) as not_fixed:
+        async with counting_rtk_loss(sim) as not_fixed:
             rtk_outage_in(sim, 0.0, OUTAGE_S)
             await sim.wait_until(lambda s: all(v.fix_type != RTK_FIXED for v in s.vehicles), 10.0)
             assert all(v.stage in (ShowStage.SHOW, ShowStage.LANDING, ShowStage.LANDED) for v in sim.vehicles)
@@ -86,7 +94,10 @@ async def test_rtk_outage_of_10_s_alerts_and_with_continue_the_show_flies_on_and
         assert len(rtk_alerts) >= n  # one per drone at least
         assert result.rtk_fixed_fraction < 0.9
         # corrections stop, the receiver falls back after its silence timeout, the show lands before they return
-        assert all(1.0 < not_fixed.get(d, 0.0) < OUTAGE_S + 3.0 for d in result.landed)
+        assert all(1.0 < not_fixed.get(d.port, 0.0) < OUTAGE_S + 3.0 for d in result.landed)
+        # the station's own figure per drone agrees with the simulator's truth (telemetry lags by a period or two)
+        for drone in result.landed:
+            assert abs(result.rtk_not_fixed_s[str(drone)] - not_fixed[drone.port]) < 1.5, (drone, result.rtk_not_fixed_s)
 
 
 async def test_rtk_outage_with_hold_policy_holds_in_place_and_lands_on_the_operator_command():
@@ -106,3 +117,17 @@ async def test_rtk_outage_with_hold_policy_holds_in_place_and_lands_on_the_opera
         result = await asyncio.wait_for(show, RUN_TIMEOUT_S)
         assert len(result.landed) == n
         assert any("RTK not fixed" in a for a in result.alerts)
+
+
+async def test_rtk_outage_with_hold_and_no_operator_ends_with_every_drone_landed_not_held():
+    n = 4
+    async with station(n, policy={"rtk_loss": "hold"}) as (link, sim, assets):
+        show = asyncio.create_task(workflow(link, assets, n, landing_timeout_s=2.0).run())
+        await when_all_in_stage(sim, ShowStage.SHOW, timeout_s=RUN_TIMEOUT_S)
+        rtk_outage_in(sim, 0.0, 3 * OUTAGE_S)  # outlasts the show and the landing timeout
+        await when_all_in_stage(sim, ShowStage.HOLD, timeout_s=10.0)
+        result = await asyncio.wait_for(show, RUN_TIMEOUT_S)
+        assert sorted(result.landed) == sorted(result.flying) and len(result.landed) == n, result.failures
+        assert result.failures == {}
+        assert all(v.stage == ShowStage.LANDED and not v.armed for v in sim.vehicles)
+        assert all(result.rtk_not_fixed_s[str(d)] > 2.0 for d in result.landed)

@@ -58,15 +58,16 @@ async def test_a_restarted_station_hears_the_same_flying_fleet_and_can_still_abo
         assert [v.params[P.SHOW_CRC] for v in sim.vehicles] == crcs  # nothing was uploaded again
 
 
-@pytest.mark.xfail(strict=True, reason="gcs/workflow.py has no reattach entry point (nor `droneshow fly --attach`): "
-                   "map drones to slots from SHOW_ID/telemetry, skip upload, resume monitor() at the drones' SHOW_T0")
 async def test_a_restarted_station_resumes_the_show_workflow_without_reupload():
     n = 6
     async with killed_mid_show(n) as (link, sim, assets, mapping):
+        crcs = [v.params[P.SHOW_CRC] for v in sim.vehicles]
         flow = workflow(link, assets, n)
         result = await asyncio.wait_for(flow.reattach(), RUN_TIMEOUT_S)
         assert result.mapping.slots == mapping.slots and result.upload is None
-        assert len(result.landed) == n
+        assert result.start_gps_s == pytest.approx(flow_start_s(sim), abs=1e-3)  # read back from the drones
+        assert len(result.landed) == n and result.failures == {}
+        assert [v.params[P.SHOW_CRC] for v in sim.vehicles] == crcs
 
 
 @pytest.mark.xfail(strict=True, reason="sitl/vehicle.py answers MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN (246) UNSUPPORTED; and "
@@ -84,6 +85,12 @@ async def test_a_drone_rebooting_before_the_start_blocks_the_go_until_rechecked(
         report = await flow.preflight(mapping)
         assert not report.go and [row.slot for row in report.failing] == [rebooting]
         assert "reboot" in "; ".join(report.failing[0].reasons)
+
+
+def flow_start_s(sim) -> float:
+    """The GPS start time the simulated drones hold (the first station set it)."""
+    (start_s,) = {v.params.start_time_gps_s() for v in sim.vehicles}
+    return start_s
 
 
 async def _until(condition, period_s: float = 0.05) -> None:

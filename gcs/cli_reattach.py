@@ -1,0 +1,55 @@
+"""``droneshow reattach SHOW.yaml --fleet FLEET.yaml``: take over a fleet already flying a show.
+
+After the station was killed or restarted mid-show: the same show and fleet file as ``droneshow fly``.
+Nothing is uploaded and nothing is armed: the drones are learnt from their telemetry, mapped to
+slots (fleet file ids, else the show file each holds, else positions), their start time is read back,
+and the show is monitored, with operator commands (``abort``, ``land N``, ``return``), until all are down.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+from pathlib import Path
+
+from fleet.mavlink.link import MavlinkLink
+from gcs.assets import assets_from_plan
+from gcs.console import setup_logging
+from gcs.fleet_config import load_fleet_config
+from gcs.operation import default_log_path, run_show
+from gcs.workflow import WorkflowOptions
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("show", type=Path, help="the show YAML the fleet is flying")
+    parser.add_argument("--fleet", type=Path, required=True, help="fleet YAML (see config/fleet.example.yaml)")
+    parser.add_argument("--drones", type=int, help="the N the show was planned for with `fly --drones N`")
+    parser.add_argument("--rtk", help="RTK source, overriding the fleet file's rtk_source")
+    parser.add_argument("--no-ui", action="store_true", help="plain log lines; operator commands from stdin")
+    parser.add_argument("--log", type=Path, help="flight log JSONL (default: logs/<show>-<time>.jsonl)")
+
+
+def run(args: argparse.Namespace) -> int:
+    fleet = load_fleet_config(args.fleet)  # before planning, so a bad fleet file is reported first
+    from planner.show import plan_show
+
+    assets = assets_from_plan(plan_show(args.show, args.drones))  # the same plan, so the same show file CRCs
+    setup_logging(ui=not args.no_ui)
+    options = WorkflowOptions(
+        expected_drones=fleet.expected_drones or len(assets.files),
+        discover_timeout_s=fleet.discover_timeout_s,
+        configured=fleet.drones,
+    )
+    log_path = args.log if args.log is not None else default_log_path(assets.name)
+
+    async def reattach():
+        async with MavlinkLink(fleet.bind, fleet.broadcast, fleet.signing_key) as link:
+            return await run_show(link, assets, options, not args.no_ui, args.rtk or fleet.rtk_source, log_path,
+                                  mqtt=fleet.mqtt, mqtt_key=fleet.signing_key, resume=True)
+
+    result = asyncio.run(reattach())
+    print(f"reattach: flight log written to {log_path}")
+    for who, reason in result.failures.items():
+        print(f"reattach: {who}: {reason}")
+    print(f"reattach: {len(result.landed)}/{len(result.flying)} landed, aborted={result.aborted}")
+    return 0 if result.flying and len(result.landed) == len(result.flying) else 1
