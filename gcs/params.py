@@ -37,26 +37,45 @@ class ParamClient:
 
     async def set_fleet(self, drones: Iterable[DroneId], name: str, value: int | float) -> FleetParamResult:
         """Set ``name`` to ``value`` on every drone and read it back from the PARAM_VALUE echo."""
-        param_type = SHOW_PARAMS[name].param_type
+        return await self.set_many_fleet(drones, {name: value})
+
+    async def set_many_fleet(self, drones: Iterable[DroneId], values: dict[str, int | float]) -> FleetParamResult:
+        """Set every parameter of ``values`` on every drone in one exchange, each read back from its echo.
+
+        Each attempt sends a drone one datagram holding a PARAM_SET per parameter it has not yet
+        echoed (in ``values`` order), so the fleet waits for one round of retries, not one per parameter.
+        """
         codec = self.link.codec
+        echoes: dict[DroneId, dict[str, int | float]] = {}
 
         def make_request(drone: DroneId, attempt: int) -> bytes:
-            return encode_param_set(codec, drone.sysid, AUTOPILOT_COMPONENT_ID, name, value, param_type)
+            echoed = echoes.setdefault(drone, {})
+            return b"".join(
+                encode_param_set(codec, drone.sysid, AUTOPILOT_COMPONENT_ID, name, value, SHOW_PARAMS[name].param_type)
+                for name, value in values.items()
+                if name not in echoed
+            )
 
-        def read_reply(drone: DroneId, message: MAVLinkMessage) -> int | float | None:
+        def read_reply(drone: DroneId, message: MAVLinkMessage) -> dict[str, int | float] | None:
             echoed_name, echoed, _ = decode_param(message)
-            return echoed if echoed_name == name else None
+            echoed_so_far = echoes.setdefault(drone, {})
+            if echoed_name in values and echoed_so_far.get(echoed_name) != values[echoed_name]:
+                echoed_so_far[echoed_name] = echoed  # a late echo of an older value is overtaken by the right one
+            return echoed_so_far if len(echoed_so_far) == len(values) else None
 
         results, silent = await request_fleet(
             self.link, drones, make_request, {"PARAM_VALUE"}, read_reply, self.backoff
         )
         outcome = FleetParamResult()
         for drone, echoed in results.items():
-            if echoed == value:
-                outcome.ok.append(drone)
+            wrong = [f"{name} read back {echoed[name]!r}, wanted {value!r}" for name, value in values.items() if echoed[name] != value]
+            if wrong:
+                outcome.failures[drone] = "; ".join(wrong)
             else:
-                outcome.failures[drone] = f"{name} read back {echoed!r}, wanted {value!r}"
-        outcome.failures.update({drone: f"{name} not acknowledged" for drone in silent})
+                outcome.ok.append(drone)
+        for drone in silent:
+            missing = [name for name in values if name not in echoes.get(drone, {})]
+            outcome.failures[drone] = f"{', '.join(missing)} not acknowledged"
         return outcome
 
     async def get_fleet(self, drones: Iterable[DroneId], name: str) -> tuple[dict[DroneId, int | float], list[DroneId]]:
@@ -75,9 +94,5 @@ class ParamClient:
 
     async def set_start_time_fleet(self, drones: Iterable[DroneId], start_gps_s: float) -> FleetParamResult:
         """Write the GPS start time as SHOW_START_S and SHOW_START_MS on every drone, each read back."""
-        drones = list(drones)
         values = gps_start_to_params(start_gps_s)
-        seconds = await self.set_fleet(drones, SHOW_START_S, values[SHOW_START_S])
-        millis = await self.set_fleet(seconds.ok, SHOW_START_MS, values[SHOW_START_MS])
-        millis.failures.update(seconds.failures)
-        return millis
+        return await self.set_many_fleet(drones, {SHOW_START_S: values[SHOW_START_S], SHOW_START_MS: values[SHOW_START_MS]})

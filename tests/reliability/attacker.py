@@ -1,11 +1,15 @@
 """An attacker on the show network: a separate pymavlink process that imports nothing of droneshow.
 
-    python attacker.py HOST PORT SYSID [--replay HEX] [--repeat N]
+    python attacker.py HOST PORT SYSID [--replay HEX] [--repeat N] [--as-drone] [--spoof-port P]
 
 Posing as the station (system 255, component 190), it sends to one drone: an unsigned disarm,
 land, SHOW_START_S write, GPS_RTCM_DATA and MAVFTP overwrite of /show/show.bin; a start time
 signed with a wrong key; and the ``--replay`` frame (a captured signed one) as it is. Then it
 listens for a second and prints ``sent=N replies=M`` (M: datagrams the drone sent back).
+
+``--as-drone``: posing as drone SYSID instead, it sends forged telemetry to the station at
+HOST:PORT, unsigned and signed with a wrong key (see :data:`FORGED`). ``--spoof-port P`` sends
+every datagram from 127.0.0.1:P (a raw socket, needs CAP_NET_RAW), i.e. from a real drone's endpoint.
 """
 
 from __future__ import annotations
@@ -20,6 +24,9 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 LISTEN_S = 1.0
 FORGED_START_S = 1_000_000_000
+FORGED = {"custom_mode": 8, "battery_remaining": 3, "lat": 0, "lon": 0, "SHOW_CRC": 0xBAD, "time_boot_ms": 7}
+"""Telemetry values a genuine drone does not send: stage ERROR, battery 3 %, position (0, 0), a
+show CRC, and a boot time that would look like a reboot."""
 
 
 def int32_as_float(value: int) -> float:
@@ -48,6 +55,28 @@ def attack_frames(mav: mavlink2.MAVLink, forger: mavlink2.MAVLink, sysid: int) -
     return packed
 
 
+def forged_telemetry(mav: mavlink2.MAVLink) -> list[bytes]:
+    """Telemetry of an armed drone in stage ERROR, far away, with a flat battery, a wrong show CRC and a fresh boot."""
+    messages = [
+        mav.heartbeat_encode(2, 12, mavlink2.MAV_MODE_FLAG_SAFETY_ARMED | 1, FORGED["custom_mode"], 4),
+        mav.sys_status_encode(0, 0, 0, 500, 10_000, -1, FORGED["battery_remaining"], 0, 0, 0, 0, 0, 0),
+        mav.global_position_int_encode(1000, FORGED["lat"], FORGED["lon"], 5000, 5000, 0, 0, 0, 0),
+        mav.param_value_encode(b"SHOW_CRC", struct.unpack("<f", struct.pack("<I", FORGED["SHOW_CRC"]))[0], 7, 13, 9),
+        mav.system_time_encode(int(time.time() * 1e6), FORGED["time_boot_ms"]),
+    ]
+    return [bytes(m.pack(mav)) for m in messages]
+
+
+def spoofing_sender(port: int):
+    """A function sending a datagram from 127.0.0.1:``port``: a raw UDP header (checksum 0, i.e. none)."""
+    raw = socket.socket(socket.AF_INET, socket.SOCK_RAW, socket.IPPROTO_UDP)
+
+    def send(frame: bytes, to: tuple[str, int]) -> None:
+        raw.sendto(struct.pack("!HHHH", port, to[1], 8 + len(frame), 0) + frame, (to[0], 0))
+
+    return send
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("host")
@@ -55,21 +84,28 @@ def main() -> None:
     parser.add_argument("sysid", type=int)
     parser.add_argument("--replay", default="", help="a captured frame, hex")
     parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--as-drone", action="store_true", help="forge drone SYSID's telemetry to a station")
+    parser.add_argument("--spoof-port", type=int, help="send from 127.0.0.1:PORT (raw socket)")
     args = parser.parse_args()
-    mav = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
-    forger = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
+    system, component = (args.sysid, 1) if args.as_drone else (255, 190)
+    mav = mavlink2.MAVLink(None, srcSystem=system, srcComponent=component)
+    forger = mavlink2.MAVLink(None, srcSystem=system, srcComponent=component)
     forger.signing.secret_key = os.urandom(32)
     forger.signing.sign_outgoing = True
     forger.signing.timestamp = int((time.time() - 1420070400) * 100_000) + 10**9  # far in the future
-    frames = attack_frames(mav, forger, args.sysid)
+    if args.as_drone:
+        frames = forged_telemetry(mav) + forged_telemetry(forger)
+    else:
+        frames = attack_frames(mav, forger, args.sysid)
     if args.replay:
         frames.append(bytes.fromhex(args.replay))
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", 0))
+    send = spoofing_sender(args.spoof_port) if args.spoof_port else sock.sendto
     sent = 0
     for _ in range(args.repeat):
         for frame in frames:
-            sock.sendto(frame, (args.host, args.port))
+            send(frame, (args.host, args.port))
             sent += 1
     replies = 0
     sock.settimeout(0.1)

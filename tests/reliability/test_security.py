@@ -6,6 +6,7 @@ import asyncio
 import base64
 import logging
 import os
+import socket
 import stat
 import subprocess
 import sys
@@ -19,10 +20,13 @@ from fleet.mavlink.codec import RejectReason, mavlink2
 from fleet.mavlink.commands import MavCmd, command_long
 from fleet.mavlink.signing import SigningKeyError, load_key
 from fleet.stage import ShowStage
+from fleet.state import DroneId
 from planner.errors import InputError
 from reliability_kit import REPO, RUN_TIMEOUT_S, flown_figures, landed_at_s, station, when_all_in_stage, workflow
 
 ATTACKER = Path(__file__).with_name("attacker.py")
+sys.path.insert(0, str(ATTACKER.parent))
+from attacker import FORGED  # noqa: E402
 STATION_STREAM = (0, 255, 190)  # (link id, system, component) of the station's signed frames
 
 
@@ -105,3 +109,67 @@ async def test_a_drone_provisioned_with_setup_signing_ignores_unsigned_commands(
             link.send(drone, command_long(drone.sysid, 1, MavCmd.REQUEST_MESSAGE, 148))  # unsigned: must be ignored now
             with pytest.raises(TimeoutError):
                 await acks.get(1.0)
+
+
+def raw_sockets_allowed() -> bool:
+    try:
+        socket.socket(socket.AF_INET, socket.SOCK_RAW, socket.IPPROTO_UDP).close()
+    except PermissionError:
+        return False
+    return True
+
+
+TELEMETRY = {"HEARTBEAT", "SYS_STATUS", "GLOBAL_POSITION_INT", "PARAM_VALUE", "SYSTEM_TIME"}
+
+
+def forged_values_in(message) -> list[str]:
+    """Which of the attacker's forged values ``message`` carries."""
+    found = []
+    kind = message.get_type()
+    if kind == "HEARTBEAT" and message.custom_mode == FORGED["custom_mode"]:
+        found.append("stage")
+    if kind == "SYS_STATUS" and message.battery_remaining == FORGED["battery_remaining"]:
+        found.append("battery")
+    if kind == "GLOBAL_POSITION_INT" and (message.lat, message.lon) == (FORGED["lat"], FORGED["lon"]):
+        found.append("position")
+    if kind == "PARAM_VALUE" and P.decode_param(message)[:2] == (P.SHOW_CRC, FORGED["SHOW_CRC"]):
+        found.append("show CRC")
+    if kind == "SYSTEM_TIME" and message.time_boot_ms == FORGED["time_boot_ms"]:
+        found.append("boot time")
+    return found
+
+
+@pytest.mark.parametrize("spoofed", [False, True], ids=["own-endpoint", "spoofed-drone-endpoint"])
+async def test_forged_telemetry_to_a_signed_station_is_rejected_counted_and_leaves_the_fleet_record_alone(spoofed):
+    if spoofed and not raw_sockets_allowed():
+        pytest.skip("sending from a drone's endpoint needs a raw socket (CAP_NET_RAW)")
+    key, n, target = os.urandom(32), 3, 1
+    async with station(n, key=key, rtk=False) as (link, sim, assets):
+        await link.wait_for_drones(n, timeout_s=10.0)
+        host, port = sim.endpoints[target]
+        drone = DroneId(host, port, sim.vehicles[target].system_id)
+        with link.subscribe({"HEARTBEAT"}, drone) as beats:
+            _, genuine = await beats.get(5.0)
+        known, before = set(link.drones), link.rejected["bad_signature"]
+        station_host, station_port = link.local_address
+        command = [sys.executable, str(ATTACKER), station_host, str(station_port), str(drone.sysid), "--as-drone"]
+        if spoofed:  # from the drone's own endpoint, with a replay of its genuine signed heartbeat
+            command += ["--spoof-port", str(port), "--replay", bytes(genuine._msgbuf).hex()]
+        with link.subscribe(TELEMETRY) as heard:
+            attacker = await asyncio.create_subprocess_exec(*command, stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE)
+            out, err = await asyncio.wait_for(attacker.communicate(), 30.0)
+            assert attacker.returncode == 0, err.decode()
+            sent = int(dict(item.split("=") for item in out.decode().split())["sent"])
+            await asyncio.wait_for(_until(lambda: link.rejected["bad_signature"] - before >= sent), 5.0)
+            accepted = [heard.queue.get_nowait() for _ in range(heard.queue.qsize())]
+        assert link.rejected["bad_signature"] - before == sent  # every forged frame, and nothing genuine
+        assert accepted and not [(d, forged_values_in(m)) for d, m in accepted if forged_values_in(m)]
+        assert set(link.drones) == known  # no phantom drone
+        record = link.fleet[drone]
+        assert record.stage != FORGED["custom_mode"] and record.battery_pct != FORGED["battery_remaining"]
+        assert record.lat_deg == pytest.approx(assets.origin[0], abs=0.01)
+
+
+async def _until(condition) -> None:
+    while not condition():
+        await asyncio.sleep(0.02)  # the link has no change notification for counters; the caller bounds it
