@@ -57,8 +57,8 @@ class SlotRange:
     @classmethod
     def parse(cls, text: str, n_slots: int, source: str = "--drones") -> SlotRange:
         """``A-B`` or ``A`` (1-based, inclusive) within a show of ``n_slots`` slots."""
-        low, _, high = text.partition("-")
-        if not low.strip().isdigit() or (high and not high.strip().isdigit()):
+        low, dash, high = text.partition("-")
+        if not low.strip().isdigit() or (dash and not high.strip().isdigit()):
             raise StationConfigError(f"{source}: expected a slot range like 1-250 (1-based), got {text!r}")
         a, b = int(low), int(high or low)
         if not 1 <= a <= b <= n_slots:

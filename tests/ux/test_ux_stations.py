@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import dataclasses
 import json
 import os
 import shutil
@@ -21,6 +22,18 @@ from fleet.mavlink import params as P
 from fleet.mavlink.signing import write_key
 from fleet.stage import ShowStage
 from gcs.flightlog import read_flight_log
+from gcs.mqtt import BrokerConfig
+from gcs.operation import local_command
+from gcs.stations import (
+    BrokerStartAgreement,
+    Proposal,
+    SlotRange,
+    StationAgreementError,
+    StationConfigError,
+    StationsConfig,
+    share_of,
+    show_digest,
+)
 from sitl.fleet import SimFleet
 
 from ux_helpers import RTCM_CAPTURE, Mosquitto
@@ -55,17 +68,21 @@ def free_udp_port() -> int:
         return probe.getsockname()[1]
 
 
-def station_fleet_file(directory: Path, name: str, port: int, broker: Mosquitto, n: int) -> Path:
+def station_fleet_file(directory: Path, name: str, port: int, broker: Mosquitto, sim: SimFleet | None = None) -> Path:
+    """Station ``name``'s fleet file; with ``sim``, its drones are pinned to their show slots by identity."""
     directory.mkdir(exist_ok=True)
     write_key(directory / "fleet.key", KEY, overwrite=True)
     user = f"station-{name.lower()}"
-    path = directory / "fleet.yaml"
-    path.write_text(yaml.safe_dump({
-        "bind": f"127.0.0.1:{port}", "signing_key_file": "fleet.key", "expected_drones": n, "discover_timeout_s": 15,
+    fleet = {
+        "bind": f"127.0.0.1:{port}", "signing_key_file": "fleet.key", "expected_drones": 3, "discover_timeout_s": 15,
         "rtk_source": f"file:{RTCM_CAPTURE}",
         "mqtt": {"host": "127.0.0.1", "port": broker.port, "username": user, "password": USERS[user]},
         "stations": {"names": ["A", "B"], "agree_timeout_s": 30},
-    }))
+    }
+    if sim is not None:
+        fleet["drones"] = [{"slot": v.number, "endpoint": f"127.0.0.1:{v.port}", "sysid": v.system_id} for v in sim.vehicles]
+    path = directory / "fleet.yaml"
+    path.write_text(yaml.safe_dump(fleet))
     return path
 
 
@@ -86,12 +103,14 @@ async def test_two_stations_fly_their_shares_from_one_start_and_a_local_abort_on
     plan = plan_show(show)
     ports = {"A": free_udp_port(), "B": free_udp_port()}
     shares = {"A": (0, 3), "B": (3, 6)}  # 0-based show slots [first, end)
-    fleets = {name: station_fleet_file(tmp_path / name, name, ports[name], broker, 3) for name in ports}
     logs = {name: tmp_path / f"{name}.jsonl" for name in ports}
     async with contextlib.AsyncExitStack() as stack:
         sims = {name: await stack.enter_async_context(SimFleet(
             3, gcs=("127.0.0.1", ports[name]), takeoff=plan.takeoff[first:end], origin=plan.origin, signing_key=KEY,
             first_drone=first)) for name, (first, end) in shares.items()}
+        # A maps its drones by position; B's fleet file pins each drone to its show slot (3, 4, 5)
+        fleets = {"A": station_fleet_file(tmp_path / "A", "A", ports["A"], broker),
+                  "B": station_fleet_file(tmp_path / "B", "B", ports["B"], broker, sims["B"])}
         stations = {name: await start_fly(show, fleets[name], name, f"{first + 1}-{end}", logs[name])
                     for name, (first, end) in shares.items()}
         try:
@@ -130,3 +149,177 @@ async def test_two_stations_fly_their_shares_from_one_start_and_a_local_abort_on
                 for name, path in logs.items()}
     assert commands["B"] == [("abort", "mqtt")]  # station B acted on A's abort, once
     assert "ABORT by operator" in outputs["B"] and "ABORT by operator" in outputs["A"]
+
+
+# -- the pieces on their own ---------------------------------------------------------------------------
+
+
+def test_slot_ranges_are_1_based_on_the_command_line_and_checked_against_the_show():
+    share = SlotRange.parse("251-500", 500)
+    assert (share.first, share.count, list(share.slots)[:2], str(share)) == (250, 250, [250, 251], "251-500")
+    assert SlotRange.parse("7", 10).slots == range(6, 7)
+    assert share.overlaps(SlotRange.parse("500", 500)) and not share.overlaps(SlotRange.parse("1-250", 500))
+    for bad in ("0-3", "3-2", "1-11", "a-b", "1-", "-3", ""):
+        with pytest.raises(StationConfigError, match=r"^--drones: "):
+            SlotRange.parse(bad, 10)
+
+
+@pytest.fixture(scope="module")
+def duo_plan(tmp_path_factory):
+    from planner.show import plan_show
+
+    path = tmp_path_factory.mktemp("duo") / "duo.yaml"
+    path.write_text(SHOW)
+    return plan_show(path)
+
+
+def test_a_share_is_the_shows_slots_and_the_digest_sees_every_slot(duo_plan):
+    plan = duo_plan
+    share = share_of(plan, SlotRange.parse("2-4", 6))
+    assert np.array_equal(share.positions, plan.positions[:, 1:4]) and np.array_equal(share.takeoff, plan.takeoff[1:4])
+    assert np.array_equal(share.colors, plan.colors[:, 1:4])
+    digest = show_digest(plan)
+    assert show_digest(dataclasses.replace(plan, positions=plan.positions.copy())) == digest
+    moved = dataclasses.replace(plan, positions=plan.positions.copy())
+    moved.positions[100, 5, 0] += 0.01  # the last slot 1 cm off at one instant
+    assert show_digest(moved) != digest
+    assert show_digest(dataclasses.replace(plan, show_id=plan.show_id + 1)) != digest
+
+
+def test_a_proposal_is_signed_and_a_tampered_or_garbled_one_is_refused():
+    mine = Proposal("A", 2, "abc123", SlotRange.parse("1-3", 6), 1_400_000_123.456)
+    payload = mine.encode(KEY, "duo")
+    assert Proposal.decode(payload, KEY, "duo", 6) == mine
+    tampered = json.loads(payload)
+    tampered["start_gps_s"] += 10.0
+    for bad, why in ((json.dumps(tampered).encode(), "bad signature"), (payload, "bad signature"),
+                     (b"\xff{", "malformed"), (b'{"station": "A"}', "malformed")):
+        with pytest.raises(ValueError, match=why):
+            Proposal.decode(bad, KEY if bad is not payload else b"\x02" * 32, "duo", 6)
+    with pytest.raises(ValueError, match="bad signature"):
+        Proposal.decode(payload, KEY, "other-show", 6)
+
+
+def agreement(broker: Mosquitto, station: str, share: str, digest: str = "d1", timeout_s: float = 10.0, names=("A", "B")):
+    user = f"station-{station.lower()}"
+    return BrokerStartAgreement(BrokerConfig("127.0.0.1", broker.port, user, USERS[user]), KEY, "duo", 6, station,
+                                StationsConfig(tuple(names), timeout_s), SlotRange.parse(share, 6), digest)
+
+
+@needs_mosquitto
+async def test_stations_take_the_latest_proposal_round_after_round(broker):
+    a, b = agreement(broker, "A", "1-3"), agreement(broker, "B", "4-6")
+    first = {"A": 1_400_000_010.0, "B": 1_400_000_012.5}
+    async with asyncio.timeout(30):
+        agreed = await asyncio.gather(a(first["A"]), b(first["B"]))
+        assert agreed == [max(first.values())] * 2
+        second = {"A": 1_400_000_031.25, "B": 1_400_000_030.0}  # a preflight outlasted the countdown: round 2
+        b_late = asyncio.create_task(b(second["B"]))
+        assert await a(second["A"]) == max(second.values())
+        assert await b_late == max(second.values())
+    assert a.round == b.round == 2
+
+
+@needs_mosquitto
+async def test_another_show_or_an_overlapping_share_is_refused_and_a_silent_station_times_out(broker):
+    async with asyncio.timeout(30):
+        results = await asyncio.gather(agreement(broker, "A", "1-3", "d1")(1_400_000_000.0),
+                                       agreement(broker, "B", "4-6", "d2")(1_400_000_000.0), return_exceptions=True)
+        assert all(isinstance(r, StationAgreementError) and "flies another show" in str(r) for r in results)
+        results = await asyncio.gather(agreement(broker, "A", "1-3")(1_400_000_100.0),
+                                       agreement(broker, "B", "3-6")(1_400_000_100.0), return_exceptions=True)
+        assert all(isinstance(r, StationAgreementError) and "overlap" in str(r) for r in results)
+        # B withdraws its (retained, overlapping) proposal; A then waits for B in vain, bounded
+        await agreement(broker, "B", "3-6").withdraw()
+        with pytest.raises(StationAgreementError, match=r"no round-1 start proposal from B within 2 s"):
+            await agreement(broker, "A", "1-3", timeout_s=2.0)(1_400_000_100.0)
+
+
+@needs_mosquitto
+async def test_a_leftover_proposal_of_an_earlier_run_is_not_taken_for_a_station(broker):
+    with pytest.raises(StationAgreementError):  # B proposed, gave up and crashed: its proposal stays retained
+        await agreement(broker, "B", "4-6", names=("B", "C"), timeout_s=1.0)(1_400_000_000.0)
+    a = agreement(broker, "A", "1-3", timeout_s=2.0)
+    with pytest.raises(StationAgreementError, match="from B"):
+        await a(1_400_000_000.0 + 3600.0)  # an hour later, B's round-1 proposal is history
+    assert a.counters["proposals_stale"] == 1
+
+
+@needs_mosquitto
+async def test_a_command_one_station_sends_is_acted_on_by_the_other_and_not_twice_by_itself(broker):
+    from gcs.dashboard import OperatorActions, StationView
+    from gcs.mqtt import MqttBridge
+    from fleet.state import FleetState
+
+    calls: dict[str, list[str]] = {"A": [], "B": []}
+    arrived = asyncio.Event()
+
+    def note(name: str):
+        return lambda: (calls[name].append("abort"), arrived.set())
+
+    bridges, stop = {}, asyncio.Event()
+    for name in ("A", "B"):
+        user = f"station-{name.lower()}"
+        bridges[name] = MqttBridge(StationView(FleetState(), name="duo"), OperatorActions(note(name), lambda: None, lambda: None),
+                                   BrokerConfig("127.0.0.1", broker.port, user, USERS[user]), KEY)
+    tasks = [asyncio.create_task(bridge.run(stop)) for bridge in bridges.values()]
+    try:
+        async with asyncio.timeout(15):
+            await asyncio.gather(*(bridge.connected.wait() for bridge in bridges.values()))
+            bridges["A"].send_command("abort")
+            await arrived.wait()
+            while bridges["A"].counters["own_commands_echoed"] < 1:
+                await asyncio.sleep(0.05)  # polling the counter, bounded by the timeout
+    finally:
+        stop.set()
+        await asyncio.wait_for(asyncio.gather(*tasks), 10)
+    assert calls == {"A": [], "B": ["abort"]}
+    assert bridges["B"].counters["commands_accepted"] == 1 and bridges["A"].counters["commands_sent"] == 1
+
+
+def test_operator_slots_are_show_slots_turned_into_the_shares_own():
+    share = SlotRange.parse("4-6", 6)  # show slots 3..5
+    assert local_command("land 4", share) == "land 1"
+    assert local_command("land 1", share) is None
+    assert local_command("land 4", None) == "land 4"
+    assert local_command("abort", share) == "abort" and local_command("hold", share) == "hold"
+
+
+def test_bad_station_settings_are_one_line_errors_with_exit_2(tmp_path, capsys):
+    from gcs.cli import main
+    from gcs.fleet_config import FleetConfigError, load_fleet_config
+
+    show = tmp_path / "duo.yaml"
+    show.write_text(SHOW)
+    write_key(tmp_path / "fleet.key", KEY, overwrite=True)
+    mqtt = {"host": "127.0.0.1", "port": 1883, "username": "station-a", "password": "pw-a"}
+
+    def fleet(**sections) -> Path:
+        path = tmp_path / "fleet.yaml"
+        path.write_text(yaml.safe_dump({"bind": "127.0.0.1:0", "signing_key_file": "fleet.key", **sections}))
+        return path
+
+    good = load_fleet_config(fleet(mqtt=mqtt, stations={"names": ["A", "B"], "agree_timeout_s": 12}))
+    assert good.stations == StationsConfig(("A", "B"), 12.0)
+    with pytest.raises(FleetConfigError, match=r"fleet.yaml: stations: needs the mqtt: broker"):
+        load_fleet_config(fleet(stations={"names": ["A"]}))
+    for stations, key in (({"names": []}, "names"), ({"names": ["A", "A"]}, "names"), ({"names": ["A/B"]}, "names"),
+                          ({"names": ["A"], "agree_timeout_s": 0}, "agree_timeout_s"), ({"names": ["A"], "who": 1}, "who")):
+        with pytest.raises(StationConfigError, match=rf"fleet.yaml: stations.{key}"):
+            load_fleet_config(fleet(mqtt=mqtt, stations=stations))
+
+    path = fleet(mqtt=mqtt, stations={"names": ["A", "B"]})
+    for args, message in (
+        (["--station", "C", "--drones", "1-3"], "--station: 'C' is not in"),
+        (["--station", "A"], "--station: needs --drones A-B"),
+        (["--station", "A", "--drones", "4-7"], "--drones: '4-7' is outside the show's slots 1-6"),
+        (["--drones", "two"], "--drones: expected a slot range like 1-250"),
+    ):
+        assert main(["fly", str(show), "--fleet", str(path), "--no-ui", *args]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("droneshow fly: error: ") and message in err and err.count("\n") == 1, err
+    assert main(["fly", str(show), "--fleet", str(fleet()), "--station", "A", "--drones", "1-3"]) == 2
+    assert "has no stations: section" in capsys.readouterr().err
+    pinned = fleet(drones=[{"slot": 3, "endpoint": "127.0.0.1:15001", "sysid": 4}])  # show slot 3 is the 4th, not in 1-3
+    assert main(["fly", str(show), "--fleet", str(pinned), "--drones", "1-3", "--no-ui"]) == 2
+    assert "gives 127.0.0.1:15001/4 slot 3, outside this share (show slots 0..2, 0-based)" in capsys.readouterr().err
