@@ -21,6 +21,8 @@ from fleet.mavlink.commands import MavCmd, command_long
 from fleet.mavlink.signing import SigningKeyError, load_key
 from fleet.stage import ShowStage
 from fleet.state import DroneId
+from gcs.commands import CommandClient
+from gcs.provision import provision_fleet
 from planner.errors import InputError
 from reliability_kit import REPO, RUN_TIMEOUT_S, flown_figures, landed_at_s, station, when_all_in_stage, workflow
 
@@ -98,7 +100,6 @@ async def test_an_attacker_cannot_disarm_land_retime_or_overwrite_a_flying_signe
         assert spelling not in captured_text
 
 
-@pytest.mark.xfail(strict=True, reason="sitl/vehicle.py has no SETUP_SIGNING (msg 256) handler: a drone cannot be provisioned over the setup link")
 async def test_a_drone_provisioned_with_setup_signing_ignores_unsigned_commands(tmp_path):
     key = keygen(tmp_path / "show.key")
     async with station(1) as (link, sim, assets):
@@ -109,6 +110,11 @@ async def test_a_drone_provisioned_with_setup_signing_ignores_unsigned_commands(
             link.send(drone, command_long(drone.sysid, 1, MavCmd.REQUEST_MESSAGE, 148))  # unsigned: must be ignored now
             with pytest.raises(TimeoutError):
                 await acks.get(1.0)
+        # the station's side of provisioning confirms the key and then commands the drone signed
+        outcome = await provision_fleet(link, [drone], key)
+        assert outcome.provisioned == [drone] and link.signing_key == key
+        accepted = await CommandClient(link).command_fleet([drone], MavCmd.REQUEST_MESSAGE, (148,))
+        assert accepted.accepted == [drone]
 
 
 def raw_sockets_allowed() -> bool:
