@@ -188,6 +188,8 @@ class MqttBridge:
         self._events: asyncio.Queue[Event] = asyncio.Queue(EVENT_QUEUE_LIMIT)
         self._outbox: deque[str] = deque(maxlen=EVENT_QUEUE_LIMIT)
         self._outbox_ready = asyncio.Event()
+        self._outbox_sent = asyncio.Event()
+        self._outbox_sent.set()
         self._own_nonces: set[str] = set()
 
     def send_command(self, command: str) -> None:
@@ -196,7 +198,16 @@ class MqttBridge:
         if command not in COMMANDS:
             raise ValueError(f"not a bridged command: {command!r}")
         self._outbox.append(command)
+        self._outbox_sent.clear()
         self._outbox_ready.set()
+
+    async def flush(self, timeout_s: float) -> bool:
+        """Wait (at most ``timeout_s``) until the broker took every :meth:`send_command`; whether it did."""
+        try:
+            await asyncio.wait_for(self._outbox_sent.wait(), timeout_s)
+        except TimeoutError:
+            return False
+        return True
 
     def _on_event(self, event: Event) -> None:
         if self._events.full():
@@ -292,6 +303,7 @@ class MqttBridge:
                 self._outbox.popleft()
                 self.counters["commands_sent"] += 1
             self._outbox_ready.clear()
+            self._outbox_sent.set()
 
     async def _receive(self, client: aiomqtt.Client) -> None:
         async for message in client.messages:

@@ -23,12 +23,14 @@ from gcs.dashboard import Dashboard, EventTap, OperatorActions, StationView
 from gcs.flightlog import FlightLog, FlightRecorder
 from gcs.mqtt import BrokerConfig, MqttBridge
 from gcs.rtk import RtkForwarder, open_source
-from gcs.stations import BrokerStartAgreement, SlotRange
+from gcs.stations import BrokerStartAgreement, SlotRange, StationAgreementError
 from gcs.workflow import ShowAssets, ShowWorkflow, WorkflowOptions, WorkflowResult
 
 log = logging.getLogger("droneshow.operation")
 SIDE_TASKS_STOP_TIMEOUT_S = 15.0
 """How long the recorder, dashboard and MQTT bridge get to finish once the workflow has returned."""
+STATION_ABORT_TIMEOUT_S = 10.0
+"""How long a station that cannot fly its share waits for the broker to take its abort for the others."""
 
 
 def show_frame_of(assets: ShowAssets):
@@ -159,6 +161,14 @@ async def run_show(
                 relay = asyncio.create_task(relay_operator(local_operator, workflow.operator, share, share_abort))
                 try:
                     return await (workflow.reattach() if resume else workflow.run())
+                except StationAgreementError as exc:
+                    if bridge is not None and not assets.policy.allow_exclude:
+                        # the show flies whole or not at all: this station's share cannot, so nobody's does
+                        log.error("[start] %s; the show does not allow excluding drones: aborting every station", exc)
+                        bridge.send_command("abort")
+                        if not await bridge.flush(STATION_ABORT_TIMEOUT_S):
+                            log.error("[start] the abort did not reach the broker within %.0f s", STATION_ABORT_TIMEOUT_S)
+                    raise
                 finally:
                     relay.cancel()
                     if agreement is not None:

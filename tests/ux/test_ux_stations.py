@@ -68,7 +68,8 @@ def free_udp_port() -> int:
         return probe.getsockname()[1]
 
 
-def station_fleet_file(directory: Path, name: str, port: int, broker: Mosquitto, sim: SimFleet | None = None) -> Path:
+def station_fleet_file(directory: Path, name: str, port: int, broker: Mosquitto, sim: SimFleet | None = None,
+                       stations: dict | None = None) -> Path:
     """Station ``name``'s fleet file; with ``sim``, its drones are pinned to their show slots by identity."""
     directory.mkdir(exist_ok=True)
     write_key(directory / "fleet.key", KEY, overwrite=True)
@@ -77,7 +78,7 @@ def station_fleet_file(directory: Path, name: str, port: int, broker: Mosquitto,
         "bind": f"127.0.0.1:{port}", "signing_key_file": "fleet.key", "expected_drones": 3, "discover_timeout_s": 15,
         "rtk_source": f"file:{RTCM_CAPTURE}",
         "mqtt": {"host": "127.0.0.1", "port": broker.port, "username": user, "password": USERS[user]},
-        "stations": {"names": ["A", "B"], "agree_timeout_s": 30},
+        "stations": stations or {"names": ["A", "B"], "agree_timeout_s": 30},
     }
     if sim is not None:
         fleet["drones"] = [{"slot": v.number, "endpoint": f"127.0.0.1:{v.port}", "sysid": v.system_id} for v in sim.vehicles]
@@ -149,6 +150,45 @@ async def test_two_stations_fly_their_shares_from_one_start_and_a_local_abort_on
                 for name, path in logs.items()}
     assert commands["B"] == [("abort", "mqtt")]  # station B acted on A's abort, once
     assert "ABORT by operator" in outputs["B"] and "ABORT by operator" in outputs["A"]
+
+
+@needs_mosquitto
+async def test_a_station_that_cannot_agree_aborts_every_station_when_the_show_allows_no_exclusion(tmp_path, broker):
+    from planner.show import plan_show
+
+    show = tmp_path / "duo.yaml"
+    show.write_text(SHOW)  # allow_exclude: false
+    plan = plan_show(show)
+    ports = {"A": free_udp_port(), "B": free_udp_port()}
+    shares = {"A": (0, 3), "B": (3, 6)}
+    # a misconfiguration: A waits for a station C that B's fleet file does not list, and nobody runs it.
+    # A gives up 8 s after proposing, when B (5 s countdown) is already flying.
+    fleets = {"A": station_fleet_file(tmp_path / "A", "A", ports["A"], broker,
+                                      stations={"names": ["A", "B", "C"], "agree_timeout_s": 8}),
+              "B": station_fleet_file(tmp_path / "B", "B", ports["B"], broker)}
+    async with contextlib.AsyncExitStack() as stack:
+        sims = {name: await stack.enter_async_context(SimFleet(
+            3, gcs=("127.0.0.1", ports[name]), takeoff=plan.takeoff[first:end], origin=plan.origin, signing_key=KEY,
+            first_drone=first)) for name, (first, end) in shares.items()}
+        stations = {name: await start_fly(show, fleets[name], name, f"{first + 1}-{end}", tmp_path / f"{name}.jsonl")
+                    for name, (first, end) in shares.items()}
+        try:
+            outputs = {name: (await asyncio.wait_for(p.communicate(), 60))[0].decode() for name, p in stations.items()}
+        finally:
+            for process in stations.values():
+                if process.returncode is None:
+                    process.kill()
+                    await process.wait()
+        truth = {name: sim.recorder.arrays() for name, sim in sims.items()}
+        start_b = sims["B"].vehicles[0].params.start_time_gps_s()
+    assert stations["A"].returncode == 1 and "fly: NO-GO: stations: no round-1 start proposal from C" in outputs["A"]
+    assert "aborting every station" in outputs["A"]
+    assert truth["A"]["positions"][:, :, 2].max() < 0.5  # A's drones never left the ground
+    assert "stations agree on GPS start" in outputs["B"]  # B had A's proposal and went on
+    assert "ABORT by operator" in outputs["B"] and "aborted=True" in outputs["B"], outputs["B"][-3000:]
+    landed = np.all(truth["B"]["stages"] == ShowStage.LANDED, axis=1)
+    landed_at = truth["B"]["gps_time_s"][np.argmax(landed)] - start_b
+    assert landed[-1] and landed_at < plan.duration_s - 10.0  # B's drones were brought down by A's abort
 
 
 # -- the pieces on their own ---------------------------------------------------------------------------
