@@ -10,7 +10,6 @@ import logging
 
 import numpy as np
 
-from fleet import geo
 from fleet.mavlink import params as P
 from fleet.mavlink.commands import MavResult
 from fleet.stage import ShowStage
@@ -18,7 +17,7 @@ from sitl.faults import DroneFaults
 from sitl.gnss import FixType, GnssReceiver
 from sitl.param_table import ParamTable
 from sitl.physics import FlightMode
-from sitl.show_loader import ShowLoadError, load_show_program
+from sitl.show_loader import LoadedShow, ShowLoadError, load_show_program
 from sitl.show_program import ShowProgram
 
 log = logging.getLogger(__name__)
@@ -32,6 +31,8 @@ HOVER_CURRENT_A, IDLE_CURRENT_A = 12.0, 0.5
 TAKEOFF_DEFAULT_ALT_M = 2.5
 RTL_ARRIVED_M = 0.5
 _SHOW_STAGES = (ShowStage.TAKEOFF, ShowStage.SHOW, ShowStage.LANDING)
+FRAME_TOLERANCES = {P.SHOW_ORIG_LAT: 1, P.SHOW_ORIG_LON: 1, P.SHOW_ORIG_ALT: 0.01, P.SHOW_HEADING: 0.01}
+"""How far (degE7, degE7, m, deg) a written show-frame parameter may be from the file header's value."""
 
 
 class ShowFirmware:
@@ -45,6 +46,7 @@ class ShowFirmware:
         self.gnss = GnssReceiver(world.gnss_config, faults.clock_offset_s)
         self.params = ParamTable()
         self.program: ShowProgram | None = None
+        self.loaded: LoadedShow | None = None  # what the header of the flyable file says
         self.armed = False
         self.alive = True
         self.motor_failed = False
@@ -78,37 +80,56 @@ class ShowFirmware:
 
     # ---- requests from the ground -------------------------------------------------------------
     def arming_refusal(self) -> tuple[int, str] | None:
-        """(MAV_RESULT, reason) why arming is refused now, or None when it is allowed."""
+        """(MAV_RESULT, reason of at most 50 characters) why arming is refused now, or None when it is allowed."""
         if self.program is None:
-            return MavResult.DENIED, "no valid show file"
+            return MavResult.DENIED, "arm: no valid show file"
         if self.motor_failed:
-            return MavResult.FAILED, "motor failure"
+            return MavResult.FAILED, "arm: motor failure"
         if self.airborne:
-            return MavResult.DENIED, "not on the ground"
+            return MavResult.DENIED, "arm: not on the ground"
+        mismatch = self.frame_mismatch()
+        if mismatch is not None:
+            return MavResult.DENIED, f"arm: {mismatch} differs from show file"
         if self.params[P.SHOW_RTK_REQ] == 1 and self.fix_type != FixType.RTK_FIXED:
-            return MavResult.TEMPORARILY_REJECTED, "RTK fix required"
+            return MavResult.TEMPORARILY_REJECTED, "arm: RTK fix required"
         offset = self.position[:2] - self.program.first_point[:2]
         if float(np.hypot(*offset)) > ARM_TOLERANCE_M:
-            return MavResult.DENIED, "not at the show's first point"
+            return MavResult.DENIED, "arm: not at the show's first point"
         return None
 
-    def request_arm(self, arm: bool, force: bool = False) -> MavResult:
-        """COMPONENT_ARM_DISARM: arm when ``arming_refusal`` allows; disarm on the ground or when forced."""
+    def frame_mismatch(self) -> str | None:
+        """The first show-frame parameter the station wrote that disagrees with the file header (``FRAME_TOLERANCES``)."""
+        header = self.loaded.frame_params()
+        for name, tolerance in FRAME_TOLERANCES.items():
+            if name not in self.params.written:
+                continue
+            difference = float(self.params[name]) - float(header[name])
+            if name == P.SHOW_HEADING:
+                difference = (difference + 180.0) % 360.0 - 180.0
+            if not abs(difference) <= tolerance:  # NaN disagrees too
+                return name
+        return None
+
+    def request_arm(self, arm: bool, force: bool = False) -> tuple[MavResult, str | None]:
+        """COMPONENT_ARM_DISARM: arm when ``arming_refusal`` allows; disarm on the ground or when forced.
+
+        Returns the result and, for a refused arming, its reason.
+        """
         if arm:
             if self.armed:
-                return MavResult.ACCEPTED
+                return MavResult.ACCEPTED, None
             refusal = self.arming_refusal()
             if refusal is not None:
-                log.info("drone %d %s: arming refused: %s", self.number, self.stage.name, refusal[1])
-                return refusal[0]
+                log.info("drone %d %s: %s", self.number, self.stage.name, refusal[1])
+                return refusal
             self.armed = True
             if self.stage == ShowStage.LANDED:
                 self.stage = ShowStage.IDLE  # ready for the next show
-            return MavResult.ACCEPTED
+            return MavResult.ACCEPTED, None
         if self.airborne and not force:
-            return MavResult.DENIED
+            return MavResult.DENIED, None
         self.disarm()
-        return MavResult.ACCEPTED
+        return MavResult.ACCEPTED, None
 
     def request_takeoff(self, altitude_m: float) -> MavResult:
         """NAV_TAKEOFF: climb ``altitude_m`` (default when not in 0..100 m, e.g. NaN) and hold."""
@@ -150,6 +171,8 @@ class ShowFirmware:
         """(Re)load the show file: fly it from now on, or refuse it and report SHOW_CRC 0.
 
         While armed the loaded show stays: a file written then is ignored until the next write.
+        The header's origin and heading fill only the SHOW_ORIG_* / SHOW_HEADING the station has
+        not written; what it wrote stays, and arming checks it against the header.
         """
         if self.armed:
             log.warning("drone %d %s: show file written while armed, ignored", self.number, self.stage.name)
@@ -158,18 +181,16 @@ class ShowFirmware:
             program, header = load_show_program(data, self.world)
         except ShowLoadError as exc:
             log.warning("drone %d %s: show file refused: %s", self.number, self.stage.name, exc)
-            self.program = None
+            self.program = self.loaded = None
             self.params.put(P.SHOW_CRC, 0)
             self.params.put(P.SHOW_ID, 0)
             return
-        self.program = program
+        self.program, self.loaded = program, header
         self.params.put(P.SHOW_CRC, header.crc32)
         self.params.put(P.SHOW_ID, header.show_id)
-        lat, lon, alt = header.origin
-        self.params.put(P.SHOW_ORIG_LAT, geo.deg_to_e7(lat))
-        self.params.put(P.SHOW_ORIG_LON, geo.deg_to_e7(lon))
-        self.params.put(P.SHOW_ORIG_ALT, alt)
-        self.params.put(P.SHOW_HEADING, header.heading_deg)
+        for name, value in header.frame_params().items():
+            if name not in self.params.written:
+                self.params.put(name, value)
 
     def reboot(self) -> None:
         """Restart: silent for ``faults.reboot_s``, then disarmed, stage IDLE, volatile parameters cleared.

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from fleet import showfile
+from fleet import geo, showfile
+from fleet.mavlink import params as P
 from fleet.mavlink.ftp import mavftp_crc32
 from sitl.show_program import ShowProgram
 
@@ -23,6 +24,12 @@ class LoadedShow:
     show_id: int
     origin: tuple[float, float, float]
     heading_deg: float
+
+    def frame_params(self) -> dict[str, int | float]:
+        """The header's show frame as the parameters SHOW_ORIG_LAT/LON (degE7), SHOW_ORIG_ALT (m), SHOW_HEADING (deg)."""
+        lat, lon, alt = self.origin
+        return {P.SHOW_ORIG_LAT: geo.deg_to_e7(lat), P.SHOW_ORIG_LON: geo.deg_to_e7(lon), P.SHOW_ORIG_ALT: alt,
+                P.SHOW_HEADING: self.heading_deg}  # fmt: skip
 
 
 def load_show_program(data: bytes, world) -> tuple[ShowProgram, LoadedShow]:

@@ -112,6 +112,11 @@ def autopilot_version(v) -> MAVLinkMessage:
     )
 
 
+def statustext(text: str, severity: int = mavlink2.MAV_SEVERITY_WARNING) -> MAVLinkMessage:
+    """A one-chunk STATUSTEXT; ``text`` is at most 50 characters."""
+    return mavlink2.MAVLink_statustext_message(severity, text.encode("ascii", "replace")[:50], 0, 0)
+
+
 BUILDERS: dict[int, Callable[[object], MAVLinkMessage]] = {
     mavlink2.MAVLINK_MSG_ID_HEARTBEAT: heartbeat,
     mavlink2.MAVLINK_MSG_ID_SYS_STATUS: sys_status,

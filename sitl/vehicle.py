@@ -171,7 +171,7 @@ class SimVehicle(ShowFirmware, asyncio.DatagramProtocol):
             return
         request = CommandRequest.from_message(m)
         handler = {
-            MavCmd.COMPONENT_ARM_DISARM: lambda p: (self.request_arm(p[0] >= 0.5, p[1] == ARM_FORCE_MAGIC), None),
+            MavCmd.COMPONENT_ARM_DISARM: self._cmd_arm,
             MavCmd.NAV_TAKEOFF: lambda p: (self.request_takeoff(p[6]), None),
             MavCmd.NAV_LAND: lambda p: (self.request_land(), None),
             MavCmd.NAV_RETURN_TO_LAUNCH: lambda p: (self.request_rtl(), None),
@@ -185,6 +185,13 @@ class SimVehicle(ShowFirmware, asyncio.DatagramProtocol):
         self.send(command_ack(request, result, requester_system=m.get_srcSystem(), requester_component=m.get_srcComponent()), addr)
         if after is not None:
             after(addr)
+
+    def _cmd_arm(self, p):
+        """Arm or disarm; a refused arming also goes out as a STATUSTEXT with its reason, before the ack."""
+        result, reason = self.request_arm(p[0] >= 0.5, p[1] == ARM_FORCE_MAGIC)
+        if reason is not None:
+            self.send(telemetry.statustext(reason))
+        return result, None
 
     def _cmd_set_mode(self, p):
         if _whole(p[1]) != ShowStage.HOLD:
