@@ -31,6 +31,8 @@ log = logging.getLogger("droneshow.rtk")
 READ_TIMEOUT_S = 10.0
 """A live source silent this long is reconnected (at most ``RECONNECTS`` times in a row)."""
 RECONNECTS = 5
+THREAD_POLL_S = 0.5
+"""How often a thread-backed source (serial, NTRIP) checks that its worker is still alive."""
 
 
 class RtkSourceError(InputError):
@@ -91,7 +93,7 @@ async def _thread_source(produce, describe: str) -> AsyncIterator[bytes]:
     try:
         while True:
             try:
-                item = await asyncio.to_thread(out.get, True, READ_TIMEOUT_S)
+                item = await asyncio.to_thread(out.get, True, THREAD_POLL_S)
             except queue.Empty:
                 if not worker.is_alive():
                     raise ConnectionError(f"RTK source {describe}: stopped") from None
@@ -109,7 +111,11 @@ def serial_source(device: str, baud: int = 115200) -> AsyncIterator[bytes]:
 
         with serial.Serial(device, baud, timeout=1.0) as port:
             while not stop.is_set():
-                chunk = port.read(4096)
+                try:
+                    chunk = port.read(4096)
+                except serial.SerialException as exc:  # unplugged: the source ends (the forwarder reports it)
+                    log.warning("[rtk] serial:%s: %s", device, exc)
+                    return
                 if chunk:
                     out.put(chunk)
 

@@ -9,7 +9,7 @@ import pytest
 
 from fleet.mavlink.codec import RejectReason
 from fleet.stage import ShowStage
-from reliability_kit import LOSSY_LINK_RETRIES, RUN_TIMEOUT_S, flown_figures, station, workflow
+from reliability_kit import RUN_TIMEOUT_S, flown_figures, station, workflow
 
 
 LOSSY_COUNTDOWN_S = 12  # arming on a lossy link needs more than the demo's countdown; a late preflight re-sets the start
@@ -18,7 +18,7 @@ LOSSY_COUNTDOWN_S = 12  # arming on a lossy link needs more than the demo's coun
 async def fly(n: int, faults: str | None):
     """Fly the small show on ``n`` drones under ``faults``; returns (result, figures, link rejects, drone rejects)."""
     async with station(n, policy={"countdown_s": LOSSY_COUNTDOWN_S}, faults=faults) as (link, sim, assets):
-        result = await asyncio.wait_for(workflow(link, assets, n, retries=LOSSY_LINK_RETRIES).run(), RUN_TIMEOUT_S)
+        result = await asyncio.wait_for(workflow(link, assets, n).run(), RUN_TIMEOUT_S)
         figures = flown_figures(result, sim, assets)
         drone_rejects = sum(v.codec.rejects[RejectReason.BAD_CRC] for v in sim.vehicles)
         assert result.failures == {} and result.go and len(result.flying) == n
