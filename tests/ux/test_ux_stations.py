@@ -191,6 +191,38 @@ async def test_a_station_that_cannot_agree_aborts_every_station_when_the_show_al
     assert landed[-1] and landed_at < plan.duration_s - 10.0  # B's drones were brought down by A's abort
 
 
+@pytest.mark.xfail(strict=True, reason="sitl/firmware.py request_land/request_hold: cancelling a wait for the start "
+                   "sets IDLE but keeps the drone armed, so the next tick waits again and the show still starts")
+async def test_an_abort_during_the_countdown_keeps_the_fleet_on_the_ground():
+    from fleet import gpstime
+    from gcs.operation import show_frame_of
+    from gcs.rtk import RtkForwarder, file_source
+    from gcs.workflow import ShowWorkflow, WorkflowOptions
+    from fleet.mavlink.link import MavlinkLink
+
+    sys.path.insert(0, str(Path(__file__).parents[1] / "gcs"))
+    from showkit import small_assets
+
+    n = 2
+    _, assets = small_assets(n)
+    async with MavlinkLink() as link, SimFleet(n, gcs=link.local_address, takeoff=assets.takeoff, origin=assets.origin) as sim:
+        rtk = asyncio.create_task(RtkForwarder(link, file_source(RTCM_CAPTURE, period_s=0.5)).run())
+        flow = ShowWorkflow(link, assets, WorkflowOptions(expected_drones=n), show_frame_of(assets), gpstime.unix_to_gps)
+        show = asyncio.create_task(flow.run())
+        try:
+            await sim.wait_until(lambda s: all(v.stage == ShowStage.WAITING for v in s.vehicles), timeout_s=40)
+            flow.operator.put_nowait("abort")  # e.g. another station's abort, during the countdown
+            async with asyncio.timeout(40):
+                result = await show
+            # the workflow is done; watch the drones until well past the start time it had set
+            await sim.wait_until(lambda s: s.vehicles[0].gps_time_s > result.start_gps_s + 4.0, timeout_s=30)
+        finally:
+            rtk.cancel()
+        highest_m = sim.recorder.arrays()["positions"][:, :, 2].max()
+    assert result.aborted
+    assert highest_m < 0.5
+
+
 # -- the pieces on their own ---------------------------------------------------------------------------
 
 
