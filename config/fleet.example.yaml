@@ -1,4 +1,6 @@
 # A real fleet for `droneshow fly SHOW.yaml --fleet FLEET.yaml` and `droneshow upload SHOWDIR --fleet FLEET.yaml`.
+# Several stations (docs/stations.md): each has its own fleet file (its bind, its drones) with the same
+# stations: list and broker, and runs `droneshow fly SHOW.yaml --fleet FLEET.yaml --station A --drones 1-250`.
 # Every key is optional; the defaults are loopback (127.0.0.1:14550, no broadcast, no signing,
 # drones mapped to show slots automatically by the nearest takeoff spot).
 
@@ -20,6 +22,7 @@ discover_timeout_s: 30
 rtk_source: "serial:/dev/ttyACM0@115200"
 
 # Optional: pin drones to show slots by identity (endpoint + system id). Leave out to map by position.
+# Slots are the show's (0-based), also when this station flies only a share of them (--drones).
 drones:
   - {slot: 0, endpoint: "192.168.10.11:14555", sysid: 1}
   - {slot: 1, endpoint: "192.168.10.12:14555", sysid: 2}
@@ -32,3 +35,10 @@ drones:
 #   port: 1883
 #   username: station-a
 #   password: change-me
+
+# Optional, needs mqtt: several stations fly one show. Every station of the show is listed here (the same
+# list in each station's fleet file); they agree on the show and its GPS start time through the broker
+# above, each waiting at most agree_timeout_s for the others, and an abort at any of them stops all.
+# stations:
+#   names: [A, B]
+#   agree_timeout_s: 60
