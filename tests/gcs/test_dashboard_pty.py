@@ -1,4 +1,5 @@
-"""``droneshow rehearse`` with the dashboard on a real pseudo-terminal: keys reach the workflow."""
+"""``droneshow rehearse`` with the dashboard on a real pseudo-terminal: keys reach the workflow
+(land one slot, typed and confirmed, then abort)."""
 
 from __future__ import annotations
 
@@ -52,6 +53,13 @@ async def test_the_operator_aborts_a_rehearsal_with_the_dashboards_keys(tmp_path
     loop.add_reader(master, readable)
     try:
         await wait_for_screen(b"phase show", 90)
+        os.write(master, b"s3")  # land the drone of show slot 3: type the slot, Enter, confirm
+        await wait_for_screen(b"Land which show slot? 3_", 10)
+        os.write(master, b"\r")
+        await wait_for_screen(b"Confirm LAND of slot 3?", 10)
+        os.write(master, b"y")
+        await wait_for_screen(b"LAND 3 sent", 10)
+        await wait_for_screen(b"acknowledged", 10)  # the workflow's "land: 1/1 acknowledged" (rich colours the figures)
         os.write(master, b"a")
         await wait_for_screen(b"Confirm ABORT", 10)
         os.write(master, b"y")
@@ -67,6 +75,10 @@ async def test_the_operator_aborts_a_rehearsal_with_the_dashboards_keys(tmp_path
             rehearsal.kill()
         rehearsal.wait(timeout=10)
         os.close(master)
-    commands = [r for r in read_flight_log(log_path).records if r["kind"] == "command"]
-    assert [(c["command"], c["source"]) for c in commands] == [("abort", "dashboard")]
+    records = read_flight_log(log_path).records
+    commands = [r for r in records if r["kind"] == "command"]
+    assert [(c["command"], c["source"]) for c in commands] == [("land 3", "dashboard"), ("abort", "dashboard")]
+    between = records[records.index(commands[0]):records.index(commands[1])]
+    land_acks = {r["drone"] for r in between if r["kind"] == "ack" and r["command"] == 21}  # MAV_CMD_NAV_LAND
+    assert len(land_acks) == 1  # only the one drone landed before the abort
     assert b"ABORT by operator" in screen
