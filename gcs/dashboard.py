@@ -68,6 +68,8 @@ class StationView:
     now_s: Callable[[], float] = time.monotonic
     gps_now_s: Callable[[], float] | None = None
     name: str = "show"
+    label: str = ""
+    """Which part of the show this station flies, when several do (e.g. ``station A, slots 1-250``)."""
     alerts: deque[Event] = field(default_factory=lambda: deque(maxlen=200))
     listeners: list[Callable[[Event], None]] = field(default_factory=list)
 
@@ -322,7 +324,8 @@ class Dashboard:
         states = list(view.fleet.values())
         conditions = [drone_condition(s, now, deviations.get(s.drone_id), self.limits) for s in states]
         header = Text.assemble(
-            (f"{view.name}  ", "bold"), (f"phase {view.phase()}  ", "bold cyan"), countdown_text(view.show_time_s()),
+            (f"{view.name}  ", "bold"), (f"{view.label}  " if view.label else "", "bold magenta"),
+            (f"phase {view.phase()}  ", "bold cyan"), countdown_text(view.show_time_s()),
             f"  {len(states)} drones",
         )
         return Group(

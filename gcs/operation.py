@@ -80,6 +80,12 @@ def tapping_events(view: StationView) -> Iterator[None]:
         logger.removeHandler(handler)
 
 
+def station_label(agreement: BrokerStartAgreement | None, share: SlotRange | None) -> str:
+    """``station A, slots 1-250`` (1-based, as on the command line), or "" for a station flying the whole show."""
+    parts = ([f"station {agreement.station}"] if agreement is not None else []) + ([f"slots {share}"] if share else [])
+    return ", ".join(parts)
+
+
 def local_command(line: str, share: SlotRange | None) -> str | None:
     """An operator line with its show slot (``land SLOT``, 0-based as in the fleet file) turned into the
     workflow's slot of this station's ``share``; None (logged) for a slot another station flies."""
@@ -144,7 +150,7 @@ async def run_show(
                 agree_start=agreement,
             )
             view = StationView(link.fleet, phase=lambda: workflow.phase, start_gps_s=lambda: workflow.result.start_gps_s,
-                               deviation_m=workflow.deviation_m, name=assets.name)
+                               deviation_m=workflow.deviation_m, name=assets.name, label=station_label(agreement, share))
             show_info = {"origin": list(assets.origin), "heading_deg": assets.heading_deg, "drones": len(assets.files)}
             stop, view_closed = asyncio.Event(), asyncio.Event()
             with FlightLog(log_path, gps_now_s=view.fleet_gps_now_s, start_gps_s=view.start_gps_s) as flight_log, \

@@ -7,6 +7,7 @@ import asyncio
 import contextlib
 import dataclasses
 import json
+import logging
 import os
 import shutil
 import signal
@@ -135,6 +136,9 @@ async def test_two_stations_fly_their_shares_from_one_start_and_a_local_abort_on
         assert "stations agree on GPS start" in out, out[-3000:]
     # one start time for the six drones of both stations, and they really started together
     assert len(set(starts)) == 1 and starts[0] is not None
+    logging.getLogger("test.stations").warning("measured: 6 drones of 2 stations started within %.1f ms of each other, "
+                                               "%.1f ms of the agreed start at most", 1e3 * (max(t0) - min(t0)),
+                                               1e3 * max(abs(t - starts[0]) for t in t0))
     assert max(t0) - min(t0) < 0.05
     assert all(abs(t - starts[0]) < 0.05 for t in t0)
     # each sub-fleet flew its own share of the show: the planned positions of its slots
@@ -347,6 +351,25 @@ async def test_a_command_one_station_sends_is_acted_on_by_the_other_and_not_twic
         await asyncio.wait_for(asyncio.gather(*tasks), 10)
     assert calls == {"A": [], "B": ["abort"]}
     assert bridges["B"].counters["commands_accepted"] == 1 and bridges["A"].counters["commands_sent"] == 1
+
+
+def test_the_dashboard_header_says_which_station_and_share_it_shows():
+    from fleet.state import FleetState
+    from gcs.dashboard import Dashboard, StationView
+    from gcs.operation import station_label
+
+    from ux_helpers import recording_console
+
+    share = SlotRange.parse("251-500", 500)
+    label = station_label(agreement_of("B", share), share)
+    console = recording_console()
+    console.print(Dashboard(StationView(FleetState(), name="duo", label=label)).render())
+    assert "duo  station B, slots 251-500  phase idle" in console.export_text()
+    assert station_label(None, share) == "slots 251-500" and station_label(None, None) == ""
+
+
+def agreement_of(station: str, share: SlotRange) -> BrokerStartAgreement:
+    return BrokerStartAgreement(BrokerConfig(), KEY, "duo", 500, station, StationsConfig(("A", "B")), share, "d")
 
 
 def test_operator_slots_are_show_slots_turned_into_the_shares_own():
