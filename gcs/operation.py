@@ -101,18 +101,19 @@ def local_command(line: str, share: SlotRange | None) -> str | None:
 
 
 async def relay_operator(
-    local: asyncio.Queue[str], workflow: asyncio.Queue[str], share: SlotRange | None,
-    share_abort: Callable[[], None] | None,
+    source: asyncio.Queue[str], workflow: asyncio.Queue[str], share: SlotRange | None,
+    on_abort: list[Callable[[], None]],
 ) -> None:
-    """Move this station's operator lines (stdin, signals, dashboard) to the workflow, in show slots of
-    ``share``; ``share_abort`` passes a local abort on to the other stations. Runs until cancelled."""
+    """Move operator lines from ``source`` to the workflow, show slots turned into those of ``share``;
+    every ``on_abort`` callable runs for an abort (telling the other stations). Runs until cancelled."""
     while True:
-        line = local_command(await local.get(), share)
+        line = local_command(await source.get(), share)
         if line is None:
             continue
         workflow.put_nowait(line)
-        if share_abort is not None and line.split()[:1] == ["abort"]:
-            share_abort()
+        if line.split()[:1] == ["abort"]:
+            for callback in on_abort:
+                callback()
 
 
 async def run_show(
@@ -159,12 +160,16 @@ async def run_show(
                 if ui:
                     tasks["dashboard"] = asyncio.create_task(
                         Dashboard(view, OperatorActions.to_queue(local_operator)).run(view_closed))
-                bridge = None
+                bridge, remote_operator = None, asyncio.Queue()
                 if mqtt is not None:
-                    bridge = MqttBridge(view, OperatorActions.to_queue(workflow.operator), mqtt, mqtt_key)
+                    bridge = MqttBridge(view, OperatorActions.to_queue(remote_operator), mqtt, mqtt_key)
                     tasks["mqtt"] = asyncio.create_task(bridge.run(stop))
-                share_abort = (lambda: bridge.send_command("abort")) if agreement is not None else None
-                relay = asyncio.create_task(relay_operator(local_operator, workflow.operator, share, share_abort))
+                # with several stations, an abort from anywhere cancels this station's start proposal, and
+                # one from this station's own operator goes to the other stations
+                on_remote_abort = [agreement.abort] if agreement is not None else []
+                on_local_abort = on_remote_abort + ([lambda: bridge.send_command("abort")] if agreement is not None else [])
+                relays = [asyncio.create_task(relay_operator(local_operator, workflow.operator, share, on_local_abort)),
+                          asyncio.create_task(relay_operator(remote_operator, workflow.operator, None, on_remote_abort))]
                 try:
                     return await (workflow.reattach() if resume else workflow.run())
                 except StationAgreementError as exc:
@@ -176,7 +181,8 @@ async def run_show(
                             log.error("[start] the abort did not reach the broker within %.0f s", STATION_ABORT_TIMEOUT_S)
                     raise
                 finally:
-                    relay.cancel()
+                    for relay in relays:
+                        relay.cancel()
                     if agreement is not None:
                         await agreement.withdraw()
                     stop.set()

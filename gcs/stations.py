@@ -195,24 +195,33 @@ class BrokerStartAgreement:
         self.connect = connect
         self.root = topic_root(show)
         self.round = 0
+        self.aborted = False
         self.counters: Counter[str] = Counter()
 
+    def abort(self) -> None:
+        """The show was aborted (here or at another station): from now on this station proposes nothing,
+        so no other station can agree on a start with it."""
+        self.aborted = True
+
     async def __call__(self, proposed_gps_s: float) -> float:
+        if self.aborted:
+            raise StationAgreementError("stations: the show was aborted before its start; not proposing one")
         self.round += 1
         mine = Proposal(self.station, self.round, self.digest, self.share, proposed_gps_s)
-        delays = list(self.connect.timeouts_s())
-        for attempt in range(self.connect.max_retries + 1):
+        waits_s = list(self.connect.timeouts_s())[: self.connect.max_retries]  # between connection attempts
+        attempt = 0
+        while True:  # bounded: at most max_retries + 1 attempts
             try:
                 return await self._round(mine)
             except aiomqtt.MqttError as exc:
                 self.counters["connection_failures"] += 1
-                if attempt == self.connect.max_retries:
-                    raise StationAgreementError(
-                        f"stations: broker {self.broker.host}:{self.broker.port} unreachable ({exc})") from None
+                if attempt == len(waits_s):
+                    raise StationAgreementError(f"stations: broker {self.broker.host}:{self.broker.port} unreachable "
+                                                f"({attempt + 1} attempts): {exc}") from None
                 log.warning("[start] stations: broker %s:%d: %s; retrying in %.1f s", self.broker.host, self.broker.port,
-                            exc, delays[attempt])
-                await asyncio.sleep(delays[attempt])  # the backoff between connection attempts
-        raise AssertionError("unreachable")
+                            exc, waits_s[attempt])
+                await asyncio.sleep(waits_s[attempt])  # the backoff between connection attempts
+                attempt += 1
 
     async def _round(self, mine: Proposal) -> float:
         b = self.broker

@@ -418,3 +418,23 @@ def test_bad_station_settings_are_one_line_errors_with_exit_2(tmp_path, capsys):
     pinned = fleet(drones=[{"slot": 3, "endpoint": "127.0.0.1:15001", "sysid": 4}])  # show slot 3 is the 4th, not in 1-3
     assert main(["fly", str(show), "--fleet", str(pinned), "--drones", "1-3", "--no-ui"]) == 2
     assert "gives 127.0.0.1:15001/4 slot 3, outside this share (show slots 0..2, 0-based)" in capsys.readouterr().err
+
+
+@needs_mosquitto
+async def test_an_aborted_station_proposes_nothing_and_an_unreachable_broker_is_a_bounded_error(broker):
+    from gcs.retry import Backoff
+
+    a = agreement(broker, "A", "1-3")
+    a.abort()  # e.g. its operator aborted during the upload
+    with pytest.raises(StationAgreementError, match="aborted before its start"):
+        await a(1_400_000_000.0)
+    with pytest.raises(StationAgreementError, match="from A"):  # so B cannot start with it
+        await agreement(broker, "B", "4-6", timeout_s=1.0)(1_400_000_000.0)
+
+    broker.stop()
+    gone = agreement(broker, "A", "1-3")
+    gone.connect = Backoff(max_retries=2, base_timeout_s=0.1, factor=2.0, max_timeout_s=1.0)
+    async with asyncio.timeout(20):
+        with pytest.raises(StationAgreementError, match=r"unreachable \(3 attempts\)"):
+            await gone(1_400_000_000.0)
+    assert gone.counters["connection_failures"] == 3
