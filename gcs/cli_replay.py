@@ -89,6 +89,7 @@ class LogPlayer:
         kind = record["kind"]
         if kind == "show":
             self.view.name = str(record.get("name", self.view.name))
+            self.view.label = str(record.get("label", ""))
         elif kind == "phase":
             self.phase = str(record.get("phase"))
         elif kind == "telemetry":
@@ -211,6 +212,7 @@ def log_report(contents: LogContents) -> LogReport:
         failures=failures,
         extra={
             "source": "flight log",
+            "station": show.get("label", ""),
             "start_gps_s": start,
             "commands": kinds["command"],
             "acks_by_result": dict(acks),

@@ -4,7 +4,8 @@ Every record carries ``kind``, ``t_unix`` (host UNIX seconds), ``t_gps`` (GPS se
 GNSS time when the station knows it) and ``t_show`` (seconds since the GPS start time, or null
 before one is set). Kinds and their fields:
 
-- ``show``: ``name``, ``origin`` ([lat_deg, lon_deg, alt_m]), ``heading_deg``, ``drones`` (count)
+- ``show``: ``name``, ``origin`` ([lat_deg, lon_deg, alt_m]), ``heading_deg``, ``drones`` (count),
+  ``label`` (which station and share of the slots, when several stations fly: ``station A, slots 1-250``)
 - ``phase``: ``phase``
 - ``telemetry``: ``drones``, a list of :func:`drone_record` dictionaries
 - ``command``: ``command`` (abort, land, return, hold, land SLOT), ``source`` (dashboard, mqtt, ...)

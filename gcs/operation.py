@@ -152,7 +152,8 @@ async def run_show(
             )
             view = StationView(link.fleet, phase=lambda: workflow.phase, start_gps_s=lambda: workflow.result.start_gps_s,
                                deviation_m=workflow.deviation_m, name=assets.name, label=station_label(agreement, share))
-            show_info = {"origin": list(assets.origin), "heading_deg": assets.heading_deg, "drones": len(assets.files)}
+            show_info = {"origin": list(assets.origin), "heading_deg": assets.heading_deg, "drones": len(assets.files),
+                         "label": view.label}
             stop, view_closed = asyncio.Event(), asyncio.Event()
             with FlightLog(log_path, gps_now_s=view.fleet_gps_now_s, start_gps_s=view.start_gps_s) as flight_log, \
                     tapping_events(view):

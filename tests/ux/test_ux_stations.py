@@ -153,6 +153,10 @@ async def test_two_stations_fly_their_shares_from_one_start_and_a_local_abort_on
     commands = {name: [(r["command"], r["source"]) for r in read_flight_log(path).records if r["kind"] == "command"]
                 for name, path in logs.items()}
     assert commands["B"] == [("abort", "mqtt")]  # station B acted on A's abort, once
+    from gcs.cli_replay import log_report
+
+    replayed = log_report(read_flight_log(logs["B"]))  # B's log says whose share it is and rebuilds its outcome
+    assert replayed.extra["station"] == "station B, slots 4-6" and replayed.landed == replayed.drones == 3
     assert "ABORT by operator" in outputs["B"] and "ABORT by operator" in outputs["A"]
 
 
