@@ -223,12 +223,13 @@ class BrokerStartAgreement:
                 await asyncio.sleep(waits_s[attempt])  # the backoff between connection attempts
                 attempt += 1
 
-    async def _round(self, mine: Proposal) -> float:
+    def _client(self, purpose: str) -> aiomqtt.Client:
         b = self.broker
-        async with aiomqtt.Client(
-            b.host, b.port, username=b.username, password=b.password, keepalive=b.keepalive_s, timeout=b.timeout_s,
-            identifier=f"droneshow-{self.show}-{self.station}-start-{secrets.token_hex(4)}",
-        ) as client:
+        return aiomqtt.Client(b.host, b.port, username=b.username, password=b.password, keepalive=b.keepalive_s,
+                              timeout=b.timeout_s, identifier=f"droneshow-{self.show}-{self.station}-{purpose}-{secrets.token_hex(4)}")
+
+    async def _round(self, mine: Proposal) -> float:
+        async with self._client("start") as client:
             await client.subscribe(f"{self.root}/stations/+/start", qos=1)
             await client.publish(f"{self.root}/stations/{self.station}/start", mine.encode(self.key, self.show),
                                  qos=1, retain=True)
@@ -281,12 +282,8 @@ class BrokerStartAgreement:
     async def withdraw(self) -> None:
         """Clear this station's retained proposal (at the end of its show), so that a later run does not
         read it; bounded by the broker timeout, and a failure is only logged."""
-        b = self.broker
         try:
-            async with asyncio.timeout(2 * b.timeout_s), aiomqtt.Client(
-                b.host, b.port, username=b.username, password=b.password, keepalive=b.keepalive_s, timeout=b.timeout_s,
-                identifier=f"droneshow-{self.show}-{self.station}-end-{secrets.token_hex(4)}",
-            ) as client:
+            async with asyncio.timeout(2 * self.broker.timeout_s), self._client("end") as client:
                 await client.publish(f"{self.root}/stations/{self.station}/start", b"", qos=1, retain=True)
         except (aiomqtt.MqttError, TimeoutError) as exc:
             log.warning("[end] stations: could not clear %s's start proposal: %s", self.station, exc)
