@@ -165,21 +165,12 @@ async def run_show(
                 if mqtt is not None:
                     bridge = MqttBridge(view, OperatorActions.to_queue(remote_operator), mqtt, mqtt_key)
                     tasks["mqtt"] = asyncio.create_task(bridge.run(stop))
-                # with several stations, an abort from anywhere cancels this station's start proposal, and
-                # one from this station's own operator goes to the other stations
-                on_remote_abort = [agreement.abort] if agreement is not None else []
-                on_local_abort = on_remote_abort + ([lambda: bridge.send_command("abort")] if agreement is not None else [])
-                relays = [asyncio.create_task(relay_operator(local_operator, workflow.operator, share, on_local_abort)),
-                          asyncio.create_task(relay_operator(remote_operator, workflow.operator, None, on_remote_abort))]
+                relays = _operator_relays(local_operator, remote_operator, workflow.operator, share, agreement, bridge)
                 try:
                     return await (workflow.reattach() if resume else workflow.run())
                 except StationAgreementError as exc:
                     if bridge is not None and not assets.policy.allow_exclude:
-                        # the show flies whole or not at all: this station's share cannot, so nobody's does
-                        log.error("[start] %s; the show does not allow excluding drones: aborting every station", exc)
-                        bridge.send_command("abort")
-                        if not await bridge.flush(STATION_ABORT_TIMEOUT_S):
-                            log.error("[start] the abort did not reach the broker within %.0f s", STATION_ABORT_TIMEOUT_S)
+                        await _abort_every_station(bridge, exc)
                     raise
                 finally:
                     for relay in relays:
@@ -189,6 +180,27 @@ async def run_show(
                     stop.set()
                     view_closed.set()
                     await _finish(tasks)
+
+
+def _operator_relays(
+    local: asyncio.Queue[str], remote: asyncio.Queue[str], workflow: asyncio.Queue[str], share: SlotRange | None,
+    agreement: BrokerStartAgreement | None, bridge: MqttBridge | None,
+) -> list[asyncio.Task]:
+    """The tasks that feed the workflow this station's operator lines (``local``) and the MQTT bridge's
+    (``remote``). With several stations an abort from anywhere cancels this station's start proposal,
+    and one from this station's own operator goes to the other stations."""
+    on_remote_abort = [agreement.abort] if agreement is not None else []
+    on_local_abort = on_remote_abort + ([lambda: bridge.send_command("abort")] if agreement is not None else [])
+    return [asyncio.create_task(relay_operator(local, workflow, share, on_local_abort)),
+            asyncio.create_task(relay_operator(remote, workflow, None, on_remote_abort))]
+
+
+async def _abort_every_station(bridge: MqttBridge, why: Exception) -> None:
+    """The show flies whole or not at all: this station's share cannot, so nobody's does."""
+    log.error("[start] %s; the show does not allow excluding drones: aborting every station", why)
+    bridge.send_command("abort")
+    if not await bridge.flush(STATION_ABORT_TIMEOUT_S):
+        log.error("[start] the abort did not reach the broker within %.0f s", STATION_ABORT_TIMEOUT_S)
 
 
 async def _finish(tasks: dict[str, asyncio.Task]) -> None:
