@@ -85,11 +85,15 @@ class SimVehicle(ShowFirmware, asyncio.DatagramProtocol):
     def reboot(self) -> None:
         """The firmware's reboot (``ShowFirmware.reboot``), and the link's: sessions, peers and rates forgotten.
 
+        It boots from the stored show file (a half-written one is refused: SHOW_CRC 0).
         ``time_boot_ms`` restarts from 0 when it is back; the key and signing timestamps persist.
         """
         super().reboot()
         self._boot_s = self.back_at_s
         self.ftp.reset_sessions()
+        stored = self.ftp.files.get(SHOW_PATH)
+        if stored is not None:
+            self.load_show(bytes(stored))
         self.rtcm_reassembler = RtcmReassembler()
         self._peers.clear()
         self._targets_expiry_s = 0.0

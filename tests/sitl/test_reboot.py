@@ -11,7 +11,7 @@ from fleet import geo, gpstime
 from fleet.mavlink import params as P
 from fleet.mavlink.codec import RejectReason, make_mavlink, mavlink2
 from fleet.mavlink.commands import MavResult, arm_disarm, command_long, request_message
-from fleet.mavlink.ftp import mavftp_crc32
+from fleet.mavlink.ftp import FtpOpcode, mavftp_crc32, path_data
 from fleet.mavlink.signing import enable_signing
 from fleet.stage import ShowStage
 from planner.errors import InputError
@@ -114,6 +114,21 @@ async def test_a_reboot_fault_before_the_start_leaves_the_drone_disarmed_on_the_
         assert heartbeat.custom_mode == ShowStage.IDLE and not heartbeat.base_mode & ARMED
         await fleet.wait_until(lambda f: f.vehicles[0].gps_time_s > start_gps_s + 0.5, 3.0)
         assert vehicle.stage == ShowStage.IDLE and not vehicle.airborne and vehicle.params.start_time_gps_s() is None
+
+
+async def test_a_reboot_during_an_upload_boots_from_the_half_written_file_and_refuses_it(peer):
+    async with SimFleet(1, gcs=peer.address, faults=FaultPlan(fleet={"reboot_s": 0.3})) as fleet:
+        drone = fleet.endpoints[0]
+        ftp = FtpPeer(peer, drone)
+        await ftp.upload(SHOW_PATH, show_file_bytes(hop_positions(fleet.takeoff_show[0])))
+        assert await get_param(peer, drone, P.SHOW_CRC) != 0
+        _, reply = await ftp.op(FtpOpcode.CREATE_FILE, data=path_data(SHOW_PATH))  # a new upload, cut by the reboot
+        _, written = await ftp.op(FtpOpcode.WRITE_FILE, reply.session, 0, b"half a show file")
+        written.raise_for_nak()
+        assert (await command(peer, drone, reboot())).result == MavResult.ACCEPTED
+        await fleet.wait_until(lambda f: not f.vehicles[0].booting, 2.0)
+        assert await get_param(peer, drone, P.SHOW_CRC) == 0
+        assert (await command(peer, drone, arm_disarm(1, 1, True))).result == MavResult.DENIED
 
 
 def test_the_reboot_fault_loads_from_yaml_and_bad_values_name_the_key():
