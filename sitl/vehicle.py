@@ -31,6 +31,7 @@ log = logging.getLogger(__name__)
 Address = tuple[str, int]
 
 PEER_MEMORY_S = 10.0  # a peer that has been silent this long gets no more telemetry
+SIGNING_CLOCK_SYNC_S = 1.0  # how often the outgoing signing timestamp is moved up to the GNSS clock
 MAX_PEERS = 8
 
 
@@ -61,6 +62,7 @@ class SimVehicle(ShowFirmware, asyncio.DatagramProtocol):
         self._targets: tuple[Address, ...] = (gcs,)
         self._targets_expiry_s = 0.0
         self._boot_s = world.loop_time()  # loop time of the last boot
+        self._signing_sync_due_gps_s = 0.0
         self.unusable = 0  # well-formed messages whose field values could not be used
         self._handlers: dict[str, Callable[[MAVLinkMessage, Address], None]] = {
             "COMMAND_LONG": self._on_command,
@@ -98,6 +100,24 @@ class SimVehicle(ShowFirmware, asyncio.DatagramProtocol):
         self._peers.clear()
         self._targets_expiry_s = 0.0
         self.world.scheduler.reset(self.index, self.back_at_s)
+
+    def tick(self, true_gps_s: float, sim_time_s: float, dt_s: float) -> None:
+        """The firmware's step, and once a second the signing clock (``SIGNING_CLOCK_SYNC_S``).
+
+        pymavlink adds only 10 us per signed frame, so without this the drone's timestamps would
+        fall behind real time by most of a second per second, and a station started later (which
+        refuses a new stream more than a minute behind its clock) would drop everything it sends.
+        ArduPilot likewise moves its signing timestamp up to GPS time.
+        """
+        super().tick(true_gps_s, sim_time_s, dt_s)
+        if self.holds_key and true_gps_s >= self._signing_sync_due_gps_s:
+            self._signing_sync_due_gps_s = true_gps_s + SIGNING_CLOCK_SYNC_S
+            signing = self.codec.mav.signing
+            signing.timestamp = max(signing.timestamp, self._signing_clock())
+
+    def _signing_clock(self) -> int:
+        """The signing timestamp (10 us since 2015) of the drone's GNSS clock now."""
+        return timestamp_now(self.world.clock.gps_to_unix(self.gps_time_s))
 
     # ---- asyncio protocol ---------------------------------------------------------------------
     def connection_made(self, transport) -> None:
@@ -283,8 +303,7 @@ class SimVehicle(ShowFirmware, asyncio.DatagramProtocol):
             log.info("drone %d %s: signing key removed", self.number, self.stage.name)
             return
         # outgoing timestamps never go back: the newest of the ground's, our last one and our GNSS clock's
-        own_clock = timestamp_now(self.world.clock.gps_to_unix(self.gps_time_s))
-        enable_signing(self.codec.mav, key, timestamp=max(m.initial_timestamp, signing.timestamp, own_clock))
+        enable_signing(self.codec.mav, key, timestamp=max(m.initial_timestamp, signing.timestamp, self._signing_clock()))
         log.info("drone %d %s: signing key provisioned", self.number, self.stage.name)
 
     # ---- MAVFTP and RTCM ----------------------------------------------------------------------

@@ -7,7 +7,7 @@ import pytest
 
 from fleet.mavlink.codec import RejectReason, make_mavlink, mavlink2
 from fleet.mavlink.commands import MavResult, arm_disarm, request_message
-from fleet.mavlink.signing import enable_signing, is_signed
+from fleet.mavlink.signing import TICKS_PER_S, enable_signing, is_signed, timestamp_now
 from sitl.faults import FaultPlan
 from sitl.fleet import SimFleet
 from sitl_helpers import command
@@ -33,6 +33,23 @@ async def test_a_drone_with_a_key_answers_only_signed_frames_and_rejects_replays
         with pytest.raises(TimeoutError):
             await peer.expect("COMMAND_ACK", since=peer.mark(), timeout_s=0.5)
         assert vehicle.codec.rejects[RejectReason.BAD_SIGNATURE] >= 3
+
+
+async def test_a_keyed_drone_signs_with_timestamps_that_keep_up_with_its_gnss_clock(peer):
+    """A station started later refuses a new stream over a minute behind its clock, so the drone's must keep up."""
+    async with SimFleet(1, gcs=peer.address, signing_key=KEY) as fleet:
+        enable_signing(peer.mav, KEY)
+        started = timestamp_now()
+        heartbeat = await peer.expect(
+            "HEARTBEAT", lambda m: signing_timestamp(m) >= started + 2 * TICKS_PER_S, since=peer.mark(), timeout_s=5.0
+        )
+        assert is_signed(heartbeat)
+        assert abs(signing_timestamp(heartbeat) - timestamp_now()) < 1.1 * TICKS_PER_S
+
+
+def signing_timestamp(message) -> int:
+    """The 48-bit timestamp in the signature block of a received signed frame."""
+    return int.from_bytes(bytes(message.get_msgbuf()[-12:-6]), "little")
 
 
 async def test_downlink_loss_drops_about_the_configured_share_of_telemetry(peer):
