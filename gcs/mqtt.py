@@ -4,7 +4,8 @@ Topics, under ``droneshow/<show>/``:
 
 - ``drones/<host>:<port>:<sysid>/state`` (retained): one drone's telemetry, the flight log's
   :func:`~gcs.flightlog.drone_record` plus ``t_gps``; each drone at most once per ``state_period_s``;
-- ``phase`` (retained): ``{"phase", "start_gps_s", "show_time_s"}``;
+- ``phase`` (retained): ``{"phase", "start_gps_s", "show_time_s"}``; with several stations each
+  publishes its own, ``stations/<station>/phase``, and its events carry ``"station"``;
 - ``events/<kind>``: every view event (``alert``, ``event``, ``command``) as ``{"text", "source", "t_unix"}``;
 - ``cmd``: operator commands in, ``cmd/result`` the verdict on each out. With several stations, a
   station also publishes its local operator's abort there (:meth:`MqttBridge.send_command`), signed
@@ -165,6 +166,7 @@ class MqttBridge:
 
     ``await bridge.run(stop)`` until ``stop`` is set; it reconnects per ``reconnect`` and returns
     (logging an error) after that many failed attempts in a row. The show never waits on it.
+    ``station`` names this station when several fly the show (its phase topic and events say so).
     """
 
     def __init__(
@@ -175,6 +177,7 @@ class MqttBridge:
         key: bytes,
         state_period_s: float = 1.0,
         reconnect: Backoff = RECONNECT,
+        station: str | None = None,
     ) -> None:
         self.view = view
         self.actions = actions
@@ -183,6 +186,8 @@ class MqttBridge:
         self.verifier = CommandVerifier(key, view.name)
         self.state_period_s = state_period_s
         self.reconnect = reconnect
+        self.station = station
+        self.phase_topic = f"{self.root}/stations/{station}/phase" if station else f"{self.root}/phase"
         self.counters: Counter[str] = Counter()
         self.connected = asyncio.Event()
         self._events: asyncio.Queue[Event] = asyncio.Queue(EVENT_QUEUE_LIMIT)
@@ -273,11 +278,12 @@ class MqttBridge:
             phase = {"phase": self.view.phase(), "start_gps_s": self.view.start_gps_s(),
                      "show_time_s": self.view.show_time_s()}
             if phase["phase"] != last_phase:
-                await client.publish(f"{self.root}/phase", json.dumps(phase), qos=1, retain=True)
+                await client.publish(self.phase_topic, json.dumps(phase), qos=1, retain=True)
                 last_phase = phase["phase"]
             while not self._events.empty():
                 event = self._events.get_nowait()
-                payload = json.dumps({"text": event.text, "source": event.source, "t_unix": event.t_unix})
+                fields = {"text": event.text, "source": event.source, "t_unix": event.t_unix}
+                payload = json.dumps(fields | {"station": self.station} if self.station else fields)
                 await client.publish(f"{self.root}/events/{event.kind}", payload, qos=1)
                 self.counters["events_published"] += 1
             now_s = self.view.now_s()

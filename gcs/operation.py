@@ -163,7 +163,8 @@ async def run_show(
                         Dashboard(view, OperatorActions.to_queue(local_operator)).run(view_closed))
                 bridge, remote_operator = None, asyncio.Queue()
                 if mqtt is not None:
-                    bridge = MqttBridge(view, OperatorActions.to_queue(remote_operator), mqtt, mqtt_key)
+                    bridge = MqttBridge(view, OperatorActions.to_queue(remote_operator), mqtt, mqtt_key,
+                                        station=agreement.station if agreement is not None else None)
                     tasks["mqtt"] = asyncio.create_task(bridge.run(stop))
                 relays = _operator_relays(local_operator, remote_operator, workflow.operator, share, agreement, bridge)
                 try:

@@ -15,6 +15,7 @@ import socket
 import sys
 from pathlib import Path
 
+import aiomqtt
 import numpy as np
 import pytest
 import yaml
@@ -340,19 +341,28 @@ async def test_a_command_one_station_sends_is_acted_on_by_the_other_and_not_twic
     bridges, stop = {}, asyncio.Event()
     for name in ("A", "B"):
         user = f"station-{name.lower()}"
-        bridges[name] = MqttBridge(StationView(FleetState(), name="duo"), OperatorActions(note(name), lambda: None, lambda: None),
-                                   BrokerConfig("127.0.0.1", broker.port, user, USERS[user]), KEY)
+        view = StationView(FleetState(), phase=lambda n=name: f"show at {n}", name="duo")
+        bridges[name] = MqttBridge(view, OperatorActions(note(name), lambda: None, lambda: None),
+                                   BrokerConfig("127.0.0.1", broker.port, user, USERS[user]), KEY, station=name)
     tasks = [asyncio.create_task(bridge.run(stop)) for bridge in bridges.values()]
     try:
-        async with asyncio.timeout(15):
+        async with asyncio.timeout(15), aiomqtt.Client("127.0.0.1", broker.port, username="operator",
+                                                       password=USERS["operator"]) as client:
+            await client.subscribe("droneshow/duo/stations/+/phase")
             await asyncio.gather(*(bridge.connected.wait() for bridge in bridges.values()))
             bridges["A"].send_command("abort")
             await arrived.wait()
             while bridges["A"].counters["own_commands_echoed"] < 1:
                 await asyncio.sleep(0.05)  # polling the counter, bounded by the timeout
+            phases = {}
+            async for message in client.messages:  # each station's own retained phase, side by side
+                phases[message.topic.value] = json.loads(message.payload)["phase"]
+                if len(phases) == 2:
+                    break
     finally:
         stop.set()
         await asyncio.wait_for(asyncio.gather(*tasks), 10)
+    assert phases == {"droneshow/duo/stations/A/phase": "show at A", "droneshow/duo/stations/B/phase": "show at B"}
     assert calls == {"A": [], "B": ["abort"]}
     assert bridges["B"].counters["commands_accepted"] == 1 and bridges["A"].counters["commands_sent"] == 1
 
