@@ -101,20 +101,6 @@ class SimVehicle(ShowFirmware, asyncio.DatagramProtocol):
         self._targets_expiry_s = 0.0
         self.world.scheduler.reset(self.index, self.back_at_s)
 
-    def tick(self, true_gps_s: float, sim_time_s: float, dt_s: float) -> None:
-        """The firmware's step, and once a second the signing clock (``SIGNING_CLOCK_SYNC_S``).
-
-        pymavlink adds only 10 us per signed frame, so without this the drone's timestamps would
-        fall behind real time by most of a second per second, and a station started later (which
-        refuses a new stream more than a minute behind its clock) would drop everything it sends.
-        ArduPilot likewise moves its signing timestamp up to GPS time.
-        """
-        super().tick(true_gps_s, sim_time_s, dt_s)
-        if self.holds_key and true_gps_s >= self._signing_sync_due_gps_s:
-            self._signing_sync_due_gps_s = true_gps_s + SIGNING_CLOCK_SYNC_S
-            signing = self.codec.mav.signing
-            signing.timestamp = max(signing.timestamp, self._signing_clock())
-
     def _signing_clock(self) -> int:
         """The signing timestamp (10 us since 2015) of the drone's GNSS clock now."""
         return timestamp_now(self.world.clock.gps_to_unix(self.gps_time_s))
@@ -179,8 +165,25 @@ class SimVehicle(ShowFirmware, asyncio.DatagramProtocol):
         return self._targets
 
     def send_stream(self, msg_id: int) -> None:
-        if not self.booting:
-            self.send(telemetry.BUILDERS[msg_id](self))
+        if self.booting:
+            return
+        if self.codec.mav.signing.sign_outgoing:
+            self._keep_signing_clock_up()
+        self.send(telemetry.BUILDERS[msg_id](self))
+
+    def _keep_signing_clock_up(self) -> None:
+        """Once a second (``SIGNING_CLOCK_SYNC_S``), move the outgoing signing timestamp up to the GNSS clock.
+
+        pymavlink adds only 10 us per signed frame, so without this the drone's timestamps would
+        fall behind real time by most of a second per second, and a station started later (which
+        refuses a new stream more than a minute behind its clock) would drop everything it sends.
+        ArduPilot likewise moves its signing timestamp up to GPS time.
+        """
+        if self.gps_time_s < self._signing_sync_due_gps_s:
+            return
+        self._signing_sync_due_gps_s = self.gps_time_s + SIGNING_CLOCK_SYNC_S
+        signing = self.codec.mav.signing
+        signing.timestamp = max(signing.timestamp, self._signing_clock())
 
     def _for_me(self, message: MAVLinkMessage) -> bool:
         target = getattr(message, "target_system", 0)
