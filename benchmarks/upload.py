@@ -12,7 +12,10 @@ with CRC32 readback three ways in the same run:
 - stop-and-wait per drone, drones overlapped (64 at a time);
 - ours: 8 writes in flight per drone, 64 drones at a time (the defaults of ``gcs.upload``).
 
-Prints a table of files/s and the ratio to stop-and-wait.
+Prints a table of files/s, the ratio to stop-and-wait, and the CPU each side used during the upload
+(station: this process; simulator: the ``sitl`` process tree), in % of one core: a side near 100 %
+is what limits the throughput. ``--faults FILE`` adds a run over that fault file's link (e.g.
+config/faults/lossy-wifi.yaml).
 """
 
 from __future__ import annotations
@@ -63,14 +66,22 @@ async def start_sitl(n: int, gcs: tuple[str, int], faults: Path) -> asyncio.subp
     return sitl
 
 
-async def main(n: int, seconds: float, latencies_ms: list[float]) -> None:
+def cpu_s(pid: int) -> float:
+    """User + system CPU seconds of process ``pid`` and its waited-for children (Linux /proc)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return sum(int(x) for x in fields[11:15]) / os.sysconf("SC_CLK_TCK")
+
+
+async def main(n: int, seconds: float, latencies_ms: list[float], faults: Path | None) -> None:
     files = show_files(n, seconds)
     print(f"{n} show files of {np.mean([len(f) for f in files]):.0f} bytes on average ({seconds:.0f} s of show each)")
     for latency_ms in latencies_ms:
-        await measure(n, files, latency_ms)
+        await measure(n, files, f"fleet:\n  link:\n    latency_s: {latency_ms / 1000}\n", f"{latency_ms:g} ms one-way latency")
+    if faults is not None:
+        await measure(n, files, faults.read_text(), faults.name)
 
 
-async def measure(n: int, files: list[bytes], latency_ms: float) -> None:
+async def measure(n: int, files: list[bytes], faults_yaml: str, label: str) -> None:
     configurations = [
         ("stop-and-wait, one drone at a time", UploadPolicy(concurrency=1, window=1)),
         ("stop-and-wait per drone, 64 drones overlapped", UploadPolicy(concurrency=64, window=1)),
@@ -79,7 +90,7 @@ async def measure(n: int, files: list[bytes], latency_ms: float) -> None:
     ]
     rows = []
     faults = Path(tempfile.mkstemp(suffix=".yaml")[1])
-    faults.write_text(f"fleet:\n  link:\n    latency_s: {latency_ms / 1000}\n")
+    faults.write_text(faults_yaml)
     async with MavlinkLink(bind=("127.0.0.1", 0)) as link:
         sitl = await start_sitl(n, link.local_address, faults)
         try:
@@ -87,10 +98,11 @@ async def measure(n: int, files: list[bytes], latency_ms: float) -> None:
             assert len(drones) == n, f"only {len(drones)} of {n} drones heard"
             by_drone = dict(zip(sorted(drones, key=lambda d: d.port), files))
             for name, policy in configurations:
-                started = time.perf_counter()
+                started, station_cpu, sitl_cpu = time.perf_counter(), time.process_time(), cpu_s(sitl.pid)
                 result = await upload_fleet(link, by_drone, policy)
                 elapsed = time.perf_counter() - started
-                rows.append((name, elapsed, len(result.verified), len(result.failures)))
+                cpu = (time.process_time() - station_cpu, cpu_s(sitl.pid) - sitl_cpu)
+                rows.append((name, elapsed, len(result.verified), cpu))
                 for drone, reason in list(result.failures.items())[:3]:
                     print(f"  {name}: {drone}: {reason}")
         finally:
@@ -98,9 +110,11 @@ async def measure(n: int, files: list[bytes], latency_ms: float) -> None:
             await asyncio.wait_for(sitl.wait(), 30)
             faults.unlink()
     baseline = n / rows[0][1]
-    print(f"\n{f'upload to {n} drones, {latency_ms:g} ms one-way latency':50s} {'time s':>8s} {'files/s':>9s} {'vs stop-and-wait':>17s} {'verified':>9s}")
-    for name, elapsed, verified, failed in rows:
-        print(f"{name:50s} {elapsed:8.2f} {n / elapsed:9.1f} {n / elapsed / baseline:16.1f}x {verified:5d}/{n}")
+    print(f"\n{f'upload to {n} drones, {label}':50s} {'time s':>8s} {'files/s':>9s} {'vs stop-and-wait':>17s} "
+          f"{'verified':>9s} {'station CPU':>12s} {'sitl CPU':>9s}")  # fmt: skip
+    for name, elapsed, verified, (station_cpu, sitl_cpu) in rows:
+        print(f"{name:50s} {elapsed:8.2f} {n / elapsed:9.1f} {n / elapsed / baseline:16.1f}x {verified:5d}/{n} "
+              f"{100 * station_cpu / elapsed:11.0f}% {100 * sitl_cpu / elapsed:8.0f}%")  # fmt: skip
 
 
 if __name__ == "__main__":
@@ -108,5 +122,6 @@ if __name__ == "__main__":
     parser.add_argument("--drones", type=int, default=100)
     parser.add_argument("--seconds", type=float, default=90.0, help="show length per file (sets the file size)")
     parser.add_argument("--latency-ms", type=float, nargs="+", default=[0.0, 5.0], help="one-way link latencies to run")
+    parser.add_argument("--faults", type=Path, help="also run over this fault file's link (config/faults/*.yaml)")
     args = parser.parse_args()
-    asyncio.run(main(args.drones, args.seconds, args.latency_ms))
+    asyncio.run(main(args.drones, args.seconds, args.latency_ms, args.faults))

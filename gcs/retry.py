@@ -25,16 +25,16 @@ class Backoff:
 
     ``max_retries`` counts the attempts after the first, so there are ``max_retries + 1`` in all.
 
-    The default is sized for Wi-Fi losing 20 % of datagrams each way (a round trip fails with
-    p = 0.36): 14 attempts fail together with p = 0.36**14 < 1e-6, so a 100-drone show with a few
-    dozen exchanges per drone loses none in practice, while a drone that is gone costs at most
-    about 15 s (0.3 + 0.45 + 0.68 + 1.01 + 10 × 1.2 s).
+    The default is sized for lossy field links. At 20 % datagram loss each way a round trip fails
+    with p = 0.36, and 21 attempts fail together with p < 1e-9; with 1 % of bytes corrupted (40 %
+    of datagrams each way, p = 0.64) with p < 1e-4. A drone that is gone costs at most about 18 s
+    (0.3 + 0.45 + 0.68 + 18 x 1.0 s) per exchange.
     """
 
-    max_retries: int = 13
+    max_retries: int = 20
     base_timeout_s: float = 0.3
     factor: float = 1.5
-    max_timeout_s: float = 1.2
+    max_timeout_s: float = 1.0
 
     def timeouts_s(self) -> Iterator[float]:
         """The reply timeout of each attempt, in seconds."""

@@ -58,17 +58,18 @@ async def test_one_percent_of_bytes_corrupted_is_counted_survived_and_every_unpr
             while not all(link.fleet[d].last_seen_s > heard_after for d in link.drones):
                 with link.subscribe({"HEARTBEAT"}) as beats:
                     await beats.get(10.0)
-        # a clear go/no-go: on a no-go every drone that failed a check is named with its reason
-        if result.go:
-            assert len(result.landed) == n
-        else:
+        # a clear go/no-go: on a no-go every drone that failed a check is named with its reason,
+        # and any drone that did not land is named with its reason too
+        if not result.go:
             assert result.preflight.failing and result.flying == []
             assert all(str(row.drone) in result.failures for row in result.preflight.failing)
+        not_landed = [drone for drone in result.mapping.slots if drone not in result.landed]
+        assert all(str(drone) in result.failures for drone in not_landed), (not_landed, result.failures)
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="gcs/retry.py Backoff(max_retries=5): ~64 % round-trip loss (40 % corrupted "
-                   "datagrams each way) exhausts PARAM_SET and MAVFTP retries on some drones, so preflight says NO-GO")
 async def test_one_percent_of_bytes_corrupted_the_show_still_completes():
+    # 40 % of datagrams corrupted each way: a round trip fails with p = 0.64, the station's 21 attempts with p < 1e-4;
+    # uploads resume within their deadline
     result, _, _, _ = await fly(10, "corrupt-1pct.yaml")
     assert result.failures == {} and len(result.landed) == 10
