@@ -3,6 +3,9 @@
 The composition root of a rehearsal: plans the show (``planner.show``), starts
 ``droneshow sitl`` as a subprocess on loopback (on the other core), runs the same workflow as
 ``droneshow fly``, stops the simulator and measures the report from its ground-truth record.
+
+With ``--signing-key FILE`` the simulated fleet starts keyless, as drones fresh from the bench: the
+station provisions the key with SETUP_SIGNING (``gcs.provision``) and signs everything from then on.
 """
 
 from __future__ import annotations
@@ -53,6 +56,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--truth", type=Path, help="keep the simulator's ground-truth record (npz) here")
     parser.add_argument("--rtk-types", help="forward only these RTCM3 message types, e.g. 1005,1230 (default: all)")
     parser.add_argument("--log", type=Path, help="flight log JSONL (default: logs/<show>-<time>.jsonl)")
+    parser.add_argument("--signing-key", type=Path, help="provision this key (droneshow keygen) to the keyless fleet, then sign everything")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -66,6 +70,11 @@ def run(args: argparse.Namespace) -> int:
         from sitl.faults import load_faults  # the composition root may know the simulator
 
         load_faults(args.faults)  # a bad fault file is refused here, before anything starts
+    key = None
+    if args.signing_key is not None:
+        from fleet.mavlink.signing import load_key
+
+        key = load_key(args.signing_key)  # refuses a key that group or others may read
     rtk_source = args.rtk if args.rtk is not None else (f"file:{BUNDLED_CAPTURE}" if BUNDLED_CAPTURE.is_file() else None)
     rtk_types = _message_types(args.rtk_types)
     setup_logging(ui=not args.no_ui)
@@ -75,7 +84,7 @@ def run(args: argparse.Namespace) -> int:
     log_path = args.log if args.log is not None else default_log_path(assets.name)
     report = asyncio.run(rehearse(plan, assets, args.faults, rtk_source, ui=not args.no_ui, stdin=not args.no_stdin,
                                   log_path=log_path, exclude_failing=args.exclude_failing, force=args.force, keep_truth=args.truth,
-                                  rtk_types=rtk_types))
+                                  rtk_types=rtk_types, key=key))
     print(report.summary())
     print(f"rehearse: flight log written to {log_path}")
     if args.report is not None:
@@ -87,15 +96,16 @@ def run(args: argparse.Namespace) -> int:
 async def rehearse(
     plan, assets: ShowAssets, faults: Path | None, rtk_source: str | None, ui: bool, stdin: bool, log_path: Path,
     exclude_failing: bool = False, force: bool = False, keep_truth: Path | None = None, rtk_types: set[int] | None = None,
+    key: bytes | None = None,
 ) -> ShowReport:
     """Start the simulator, fly ``assets`` on it (flight log at ``log_path``), stop it, and measure
-    the report from its record."""
+    the report from its record. With ``key`` the keyless fleet is provisioned first, and the show flies signed."""
     from planner.show import save_show
 
     with tempfile.TemporaryDirectory(prefix="droneshow-rehearse-") as tmp:
         show_dir, truth_path = Path(tmp) / "show", Path(tmp) / "truth.npz"
         save_show(show_dir, plan)
-        async with MavlinkLink(bind=("127.0.0.1", 0)) as link:
+        async with MavlinkLink(bind=("127.0.0.1", 0), accept_unsigned=key is not None) as link:
             host, port = link.local_address
             command = [sys.executable, "-m", "gcs.cli", "sitl", "--show", str(show_dir), "--record", str(truth_path),
                        "--gcs", f"{host}:{port}", "--base-port", "0"]
@@ -106,6 +116,7 @@ async def rehearse(
             )
             try:
                 await _wait_ready(sitl)
+                provisioning = await _provision(link, len(assets.files), key) if key is not None else {}
                 options = WorkflowOptions(expected_drones=len(assets.files), exclude_failing=exclude_failing, force=force)
                 result = await run_show(link, assets, options, ui, rtk_source, log_path,
                                         stdin=stdin, rtk_file_period_s=CAPTURE_PERIOD_S, rtk_types=rtk_types)
@@ -115,7 +126,23 @@ async def rehearse(
         truth = dict(np.load(truth_path))
         if keep_truth is not None:
             shutil.copyfile(truth_path, keep_truth)
-    return _report(assets, result, truth, rejected)
+    for drone, reason in provisioning.items():
+        result.fail(drone, reason)
+    report = _report(assets, result, truth, rejected)
+    report.extra["signed"] = key is not None
+    return report
+
+
+async def _provision(link: MavlinkLink, n: int, key: bytes) -> dict:
+    """Give the keyless simulated fleet ``key`` (SETUP_SIGNING, over this trusted setup link); from then on
+    ``link`` signs everything and hears only signed frames. Returns a failure line per drone not provisioned."""
+    from gcs.provision import provision_fleet
+
+    drones = await link.wait_for_drones(n, timeout_s=SITL_READY_TIMEOUT_S)
+    outcome = await provision_fleet(link, drones, key)
+    link.accept_unsigned = False
+    log.info("[provision] %d/%d drones provisioned with the signing key", len(outcome.provisioned), len(drones))
+    return outcome.failures
 
 
 def _message_types(text: str | None) -> set[int] | None:

@@ -11,6 +11,8 @@ from fleet.mavlink.codec import mavlink2
 from fleet.state import DroneId, DroneState
 
 RTK_FIXED = mavlink2.GPS_FIX_TYPE_RTK_FIXED
+REBOOTED = "rebooted since the upload"
+"""The reason that marks a rebooted drone: its show file, parameters and start time are to be checked and set again."""
 
 
 @dataclass(frozen=True)
@@ -23,6 +25,8 @@ class PreflightLimits:
     takeoff_tolerance_m: float = 1.0
     clock_tolerance_s: float = 0.05
     """How far a drone's GNSS clock (SYSTEM_TIME) may sit from the fleet median; 200 ms is a clock fault."""
+    reboot_tolerance_s: float = 1.0
+    """How far a drone's boot instant may move since the upload before it counts as a reboot (docs/contracts.md)."""
 
 
 @dataclass(frozen=True)
@@ -44,6 +48,10 @@ class PreflightRow:
     def ok(self) -> bool:
         return not self.reasons
 
+    @property
+    def rebooted(self) -> bool:
+        return any(reason.startswith(REBOOTED) for reason in self.reasons)
+
 
 @dataclass
 class PreflightReport:
@@ -57,6 +65,10 @@ class PreflightReport:
     @property
     def failing(self) -> list[PreflightRow]:
         return [row for row in self.rows if not row.ok]
+
+    @property
+    def rebooted(self) -> list[DroneId]:
+        return [row.drone for row in self.rows if row.rebooted]
 
     def lines(self, all_rows_up_to: int = 30) -> list[str]:
         """A plain-text table: one line per drone (only the failing ones for a big fleet), then the verdict."""
@@ -75,6 +87,12 @@ def fleet_clock_offset_s(states: list[DroneState]) -> float | None:
     return float(np.median(offsets)) if offsets else None
 
 
+def boot_instant_s(state: DroneState) -> float | None:
+    """Station monotonic time (s) at which the drone booted: its last SYSTEM_TIME's arrival minus its
+    ``time_boot_ms``; None before any SYSTEM_TIME."""
+    return state.time_received_s - state.boot_ms * 1e-3 if state.time_received_s else None
+
+
 def check_drone(
     state: DroneState,
     expected: SlotExpectation,
@@ -83,9 +101,16 @@ def check_drone(
     now_s: float,
     limits: PreflightLimits,
     rtk_required: bool,
+    booted_at_upload_s: float | None = None,
 ) -> list[str]:
-    """Every reason ``state`` is not ready to fly ``expected``'s slot (empty when ready)."""
+    """Every reason ``state`` is not ready to fly ``expected``'s slot (empty when ready).
+    ``booted_at_upload_s``: the drone's boot instant when its show file was verified (None: not checked)."""
     reasons = []
+    booted_s = boot_instant_s(state)
+    if booted_at_upload_s is not None and booted_s is not None:
+        moved_s = booted_s - booted_at_upload_s
+        if abs(moved_s) > limits.reboot_tolerance_s:
+            reasons.append(f"{REBOOTED} (boot instant {moved_s:+.1f} s): show file, parameters and start time to set again")
     age_s = state.link_age_s(now_s)
     if age_s > limits.link_timeout_s:
         reasons.append(f"link lost ({age_s:.1f} s)")
@@ -120,13 +145,17 @@ def run_preflight(
     now_s: float,
     limits: PreflightLimits = PreflightLimits(),
     rtk_required: bool = True,
+    booted_at_upload_s: dict[DroneId, float] | None = None,
 ) -> PreflightReport:
-    """The preflight table for the drones in ``mapping`` (drone → slot); unmapped slots are missing."""
+    """The preflight table for the drones in ``mapping`` (drone → slot); unmapped slots are missing.
+    ``booted_at_upload_s``: each drone's boot instant at the upload (station monotonic s), to detect reboots."""
     fleet_offset_s = fleet_clock_offset_s([states[d] for d in mapping])
+    booted = booted_at_upload_s or {}
     rows = []
     for drone, slot in sorted(mapping.items(), key=lambda item: item[1]):
         reasons = check_drone(
-            states[drone], expectations[slot], positions_enu_m[drone], fleet_offset_s, now_s, limits, rtk_required
+            states[drone], expectations[slot], positions_enu_m[drone], fleet_offset_s, now_s, limits, rtk_required,
+            booted.get(drone),
         )
         rows.append(PreflightRow(drone, slot, reasons))
     mapped = set(mapping.values())

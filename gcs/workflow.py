@@ -21,7 +21,7 @@ import numpy as np
 from fleet.mavlink import params as P
 from fleet.mavlink.codec import mavlink2
 from fleet.mavlink.commands import MavCmd
-from fleet.mavlink.ftp import mavftp_crc32
+from fleet.mavlink.ftp import FtpError, mavftp_crc32
 from fleet.mavlink.link import MavlinkLink
 from fleet.stage import ShowStage
 from fleet.state import DroneId
@@ -31,9 +31,18 @@ from gcs.mapping import SlotMapping, fill_by_position, map_by_crc, map_by_id, ma
 from gcs.monitor import MonitorLimits, MonitorSample, ShowMonitor, ToShowFrame
 from gcs.params import ParamClient
 from gcs.policy import ShowPolicy
-from gcs.preflight import RTK_FIXED, PreflightLimits, PreflightReport, SlotExpectation, fleet_clock_offset_s, run_preflight
+from gcs.ftp import FtpClient
+from gcs.preflight import (
+    RTK_FIXED,
+    PreflightLimits,
+    PreflightReport,
+    SlotExpectation,
+    boot_instant_s,
+    fleet_clock_offset_s,
+    run_preflight,
+)
 from gcs.retry import Backoff
-from gcs.upload import UploadPolicy, UploadResult, upload_fleet
+from gcs.upload import SHOW_FILE_PATH, UploadPolicy, UploadResult, upload_fleet
 
 log = logging.getLogger("droneshow.workflow")
 
@@ -41,6 +50,8 @@ StartAgreement = Callable[[float], Awaitable[float]]
 """Several stations, one show: takes this station's proposed GPS start time (s) and returns the start
 time that every station of the show sets on its drones."""
 
+START_RESETS = 3
+"""How many times a start time that ran out during preflight is set anew before it is a no-go."""
 OPERATOR_BACKOFF = Backoff(max_retries=12, base_timeout_s=0.3, factor=1.5, max_timeout_s=2.0)
 """Operator commands (abort, land, return) are repeated this long until acknowledged."""
 
@@ -161,6 +172,11 @@ class ShowWorkflow:
         self.params = ParamClient(link)
         self.result = WorkflowResult()
         self.phase = "idle"
+        self.start_set_s = 0.0
+        """How long the last setting of the start time took (s): a new one leaves room for as much."""
+        self.booted_at_upload_s: dict[DroneId, float] = {}
+        """Each verified drone's boot instant (station monotonic s) when its upload was verified: a later
+        change means it rebooted, losing its start time and authorisation."""
         self.monitored: list[DroneId] = []
         """The drones the monitor watches (in :attr:`last_sample`'s order), once the show is flying."""
         self.last_sample: MonitorSample | None = None
@@ -231,7 +247,14 @@ class ShowWorkflow:
             self.result.fail(drone, reason)
         self.say(f"{len(result.verified)} verified by CRC32 in {result.elapsed_s:.2f} s, {len(result.failures)} failed")
         self.result.upload = result
+        self._note_boot_instants(result.verified)
         return result
+
+    def _note_boot_instants(self, drones: list[DroneId]) -> None:
+        for drone in drones:
+            booted_s = boot_instant_s(self.link.fleet[drone])
+            if booted_s is not None:
+                self.booted_at_upload_s[drone] = booted_s
 
     async def set_show_params(self, drones: list[DroneId]) -> list[DroneId]:
         """Origin, heading, RTK policy and authorisation on every drone, each read back; returns those that took all."""
@@ -262,9 +285,11 @@ class ShowWorkflow:
             raise RuntimeError("no drone reports GNSS time (SYSTEM_TIME)")
         return self.unix_to_gps(time.monotonic() + offset_s)
 
-    async def set_start_time(self, drones: list[DroneId]) -> float:
+    async def set_start_time(self, drones: list[DroneId], lead_s: float = 0.0) -> float:
+        """Set the GPS start time (fleet time now + countdown + ``lead_s``) on ``drones``, each read back."""
         self.phase = "start"
-        start_gps_s = round(self.fleet_gps_now_s(drones) + self.assets.policy.countdown_s, 3)
+        began_s = time.monotonic()
+        start_gps_s = round(self.fleet_gps_now_s(drones) + self.assets.policy.countdown_s + lead_s, 3)
         if self.agree_start is not None:
             start_gps_s = round(await self.agree_start(start_gps_s), 3)
         outcome = await self.params.set_start_time_fleet(drones, start_gps_s)
@@ -272,26 +297,71 @@ class ShowWorkflow:
             self.result.fail(drone, reason)
         self.say(f"GPS start time {start_gps_s:.3f} s set and read back on {len(outcome.ok)}/{len(drones)} drones")
         self.result.start_gps_s = start_gps_s
+        self.start_set_s = time.monotonic() - began_s
         return start_gps_s
 
     async def preflight(self, mapping: SlotMapping) -> PreflightReport:
+        """The go/no-go table, from fresh boot times (SYSTEM_TIME on request), show CRCs and start times."""
         self.phase = "preflight"
         drones = list(mapping.slots)
-        await self.params.get_fleet(drones, P.SHOW_CRC)  # fresh CRCs into the fleet record
+        # a fresh SYSTEM_TIME first (it follows the ack), so a reboot shows in the boot instant; the
+        # parameter reads after it then also wait out a drone that is rebooting right now
+        await self.commands.command_fleet(drones, MavCmd.REQUEST_MESSAGE, (mavlink2.MAVLINK_MSG_ID_SYSTEM_TIME,))
+        for name in (P.SHOW_CRC, P.SHOW_START_S):
+            await self.params.get_fleet(drones, name)  # fresh values into the fleet record
         expectations = [
             SlotExpectation(slot, self.assets.takeoff[slot], mavftp_crc32(data)) for slot, data in enumerate(self.assets.files)
         ]
         positions = dict(zip(drones, self.positions_of(drones)))
         report = run_preflight(
             mapping.slots, self.link.fleet, expectations, positions, time.monotonic(), self.options.preflight,
-            self.assets.policy.rtk_required,
+            self.assets.policy.rtk_required, self.booted_at_upload_s,
         )
         for line in report.lines():
             self.say(line)
-        for row in report.failing:
-            self.result.fail(row.drone, "preflight: " + "; ".join(row.reasons))
         self.result.preflight = report
         return report
+
+    async def recheck_rebooted(self, drones: list[DroneId], mapping: SlotMapping, start_gps_s: float) -> list[DroneId]:
+        """After a reboot before the start: check each drone's show file (CalcFileCRC32; uploaded again if
+        it differs), set its show parameters and the show's start time again; returns the drones that took all."""
+        self.phase = "recheck"
+        self.say(f"{len(drones)} drones rebooted since the upload: checking their show files, setting their parameters again")
+        for drone in drones:  # what failed on them before the reboot (a parameter, the start time) is set again now
+            self.result.failures.pop(str(drone), None)
+        for msg_id, interval_us in telemetry_streams(self.options.telemetry_rate_hz):  # a reboot resets the rates
+            await self.commands.command_fleet(drones, MavCmd.SET_MESSAGE_INTERVAL, (msg_id, interval_us))
+        files = {drone: self.assets.files[mapping.slots[drone]] for drone in drones}
+        crcs = await asyncio.gather(*(self._file_crc(drone) for drone in drones))
+        differing = {drone: data for (drone, data), crc in zip(files.items(), crcs) if crc != mavftp_crc32(data)}
+        intact = [drone for drone in drones if drone not in differing]
+        if differing:
+            self.say(f"{len(differing)} show files differ after the reboot: uploading them again")
+            upload = await upload_fleet(self.link, differing, self.options.upload)
+            for drone, reason in upload.failures.items():
+                self.result.fail(drone, reason)
+            intact += upload.verified
+        await self.params.get_fleet(intact, P.SHOW_CRC)  # the loaded file's CRC, as the drone reports it
+        loaded = [d for d in intact if self.link.fleet[d].show_crc == mavftp_crc32(files[d])]
+        for drone in set(intact) - set(loaded):
+            self.result.fail(drone, f"show CRC {self.link.fleet[drone].show_crc:08x} after the reboot")
+        ready = await self.set_show_params(loaded)
+        outcome = await self.params.set_start_time_fleet(ready, start_gps_s)
+        for drone, reason in outcome.failures.items():
+            self.result.fail(drone, reason)
+        self._note_boot_instants(outcome.ok)
+        self.phase = "recheck"
+        self.say(f"{len(outcome.ok)}/{len(drones)} rebooted drones rechecked and set again")
+        return outcome.ok
+
+    async def _file_crc(self, drone: DroneId) -> int | None:
+        """The drone's CalcFileCRC32 of its show file, or None when it cannot say."""
+        try:
+            async with FtpClient(self.link, drone, self.options.upload.backoff) as ftp:
+                return await ftp.crc32(SHOW_FILE_PATH)
+        except FtpError as exc:
+            log.warning("[%s] drone %s: no show file CRC: %s", self.phase, drone, exc)
+            return None
 
     def cleared_to_fly(self, report: PreflightReport) -> list[DroneId]:
         """The drones that fly: all on GO; on NO-GO the passing ones if exclusion is allowed and asked for."""
@@ -501,6 +571,11 @@ class ShowWorkflow:
         ready = await self.set_show_params(upload.verified)
         start_gps_s = await self.set_start_time(ready)
         report = await self.preflight(mapping)
+        if report.rebooted:
+            await self.recheck_rebooted(report.rebooted, mapping, start_gps_s)
+            report = await self.preflight(mapping)
+        for row in report.failing:
+            self.result.fail(row.drone, "preflight: " + "; ".join(row.reasons))
         cleared = self.cleared_to_fly(report)
         self.result.go = report.go
         if not cleared:
@@ -510,16 +585,20 @@ class ShowWorkflow:
             self.result.aborted = True
             return self.result
         margin_s = start_gps_s - self.fleet_gps_now_s(cleared)
-        if margin_s < 1.0:
-            # preflight on a slow link can outlast the countdown: choose the start once more, now that
-            # the fleet is cleared (set and read back on every cleared drone, as the first time)
+        for _ in range(START_RESETS):
+            if margin_s >= 1.0 or not cleared:
+                break
+            # preflight on a slow link can outlast the countdown: choose the start once more, now that the
+            # fleet is cleared (set and read back on every cleared drone, as the first time), leaving room
+            # for a setting as slow as the last one
             self.say(f"the countdown ran out during preflight ({margin_s:.1f} s left): setting a new start time")
             failed_before = set(self.result.failures)
-            start_gps_s = await self.set_start_time(cleared)
+            start_gps_s = await self.set_start_time(cleared, lead_s=2 * self.start_set_s)
             cleared = [d for d in cleared if d in failed_before or d not in self.result.failures]
             margin_s = start_gps_s - self.fleet_gps_now_s(cleared) if cleared else 0.0
         if margin_s < 1.0:
             self.say(f"NO-GO: the countdown ran out before arming ({margin_s:.1f} s left); raise policy.countdown_s")
+            self.result.go = False
             return self.result
         armed = await self.arm(cleared, mapping)
         self.result.flying = armed

@@ -91,7 +91,8 @@ async def test_a_station_killed_mid_show_is_replaced_by_droneshow_reattach_whose
                                      "rtk_source": f"file:{CAPTURE}"}))
     async with SimFleet(N, gcs=("127.0.0.1", port), takeoff=plan.takeoff, origin=plan.origin) as sim:
         async with reaped(await droneshow("fly", str(show), "--fleet", str(fleet), "--no-ui", "--log", str(tmp_path / "fly.jsonl"))) as fly:
-            await sim.wait_until(lambda s: all(v.stage == ShowStage.SHOW and v.position[2] > 1.5 for v in s.vehicles), 120)
+            # killed in the ring's hover (6 m): the drones' straight legs end there, so z tells they arrived
+            await sim.wait_until(lambda s: all(v.stage == ShowStage.SHOW and v.position[2] > 5.9 for v in s.vehicles), 120)
             fly.kill()  # SIGKILL: no cleanup, no landing command
             await asyncio.wait_for(fly.wait(), 10)
         crcs = [v.params[P.SHOW_CRC] for v in sim.vehicles]

@@ -43,3 +43,57 @@ def test_a_bad_show_yaml_is_one_line_and_exit_2_before_anything_starts(tmp_path)
     assert run.returncode == 2
     assert len(run.stderr.strip().splitlines()) == 1 and "abort" in run.stderr
     assert "sitl" not in run.stdout  # nothing was started
+
+
+SMALL_SHOW = """\
+name: small
+drones: 6
+origin: {lat: 47.397742, lon: 8.545594, alt: 488.0, heading_deg: 0.0}
+takeoff: {spacing_m: 3.0, altitude_m: 3.0, row_interval_s: 0.2, color: [32, 32, 32]}
+formations:
+  - {name: ring, generator: ring, params: {spacing_m: 3.0, center: [0, 0, 6]}, hold_s: 1, color: [255, 40, 40]}
+policy: {abort: land, allow_exclude: false, rtk_required: false, countdown_s: 5, rtk_loss: continue}
+"""
+
+
+def key_spellings(key: bytes) -> list[bytes]:
+    """The forms a leaked key would take in a text file: raw, hex either case, base64, a Python bytes repr."""
+    import base64
+
+    return [key, key.hex().encode(), key.hex().upper().encode(), base64.b64encode(key), repr(key).encode(),
+            str(list(key)).encode()]
+
+
+def test_a_signed_rehearsal_provisions_the_keyless_fleet_lands_and_never_shows_the_key(tmp_path):
+    key_path, show, report_path, log_path = (tmp_path / name for name in ("show.key", "small.yaml", "r.json", "f.jsonl"))
+    show.write_text(SMALL_SHOW)
+    keygen = subprocess.run([sys.executable, "-m", "gcs.cli", "keygen", str(key_path)], cwd=REPO, capture_output=True, timeout=30)
+    assert keygen.returncode == 0, keygen.stderr
+    run = subprocess.run(
+        [sys.executable, "-m", "gcs.cli", "rehearse", str(show), "--no-ui", "--no-stdin", "--signing-key", str(key_path),
+         "--report", str(report_path), "--log", str(log_path)],
+        cwd=REPO, capture_output=True, timeout=150,
+    )  # fmt: skip
+    output = run.stdout + run.stderr
+    assert run.returncode == 0, output.decode(errors="replace")[-3000:]
+    assert b"[provision] 6/6 drones provisioned" in output
+    report = json.loads(report_path.read_text())
+    assert report["landed"] == report["drones"] == 6 and report["failures"] == [] and report["extra"]["signed"] is True
+    # landing proves the signing both ways: provisioned drones ignore unsigned commands, and the station,
+    # once it holds the key, drops unsigned telemetry
+    leaks = {name: blob for name, blob in (("output", output), ("report", report_path.read_bytes()), ("flight log", log_path.read_bytes()))
+             if any(spelling in blob for spelling in key_spellings(key_path.read_bytes()))}
+    assert leaks == {}, sorted(leaks)
+
+
+def test_a_signing_key_that_others_can_read_is_refused_in_one_line_before_anything_starts(tmp_path):
+    key_path = tmp_path / "open.key"
+    key_path.write_bytes(bytes(range(32)))
+    key_path.chmod(0o644)
+    run = subprocess.run(
+        [sys.executable, "-m", "gcs.cli", "rehearse", "--no-ui", "--no-stdin", "--signing-key", str(key_path)],
+        cwd=REPO, capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert run.returncode == 2
+    assert len(run.stderr.strip().splitlines()) == 1 and "open.key" in run.stderr
+    assert "sitl" not in run.stdout

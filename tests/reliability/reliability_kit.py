@@ -120,6 +120,12 @@ def die_in(sim: SimFleet, k: int, in_s: float) -> None:
     vehicle.faults = dataclasses.replace(vehicle.faults, die_at_s=sim.world.sim_time_s() + in_s)
 
 
+def reboot_in(sim: SimFleet, k: int, in_s: float) -> None:
+    """Drone ``k``'s fault plan gains ``reboot_at_s`` ``in_s`` seconds from now (fleet time), as a fault file would set it."""
+    vehicle = sim.vehicles[k]
+    vehicle.faults = dataclasses.replace(vehicle.faults, reboot_at_s=sim.world.sim_time_s() + in_s)
+
+
 def rtk_outage_in(sim: SimFleet, in_s: float, duration_s: float) -> None:
     """Every drone's fault plan gains an RTK outage of ``duration_s`` starting ``in_s`` seconds from now."""
     outage = RtkOutage(sim.world.sim_time_s() + in_s, duration_s)

@@ -12,8 +12,9 @@ from fleet.mavlink.commands import MavCmd
 from fleet.mavlink.link import MavlinkLink
 from fleet.stage import ShowStage
 from gcs.commands import CommandClient
+from gcs.preflight import boot_instant_s
 from fleet.mavlink.codec import mavlink2
-from reliability_kit import RUN_TIMEOUT_S, forwarding_rtk, station, when_all_in_stage, workflow
+from reliability_kit import RUN_TIMEOUT_S, forwarding_rtk, reboot_in, station, when_all_in_stage, workflow
 
 BIND_ATTEMPTS = 40
 
@@ -70,21 +71,47 @@ async def test_a_restarted_station_resumes_the_show_workflow_without_reupload():
         assert [v.params[P.SHOW_CRC] for v in sim.vehicles] == crcs
 
 
-@pytest.mark.xfail(strict=True, reason="sitl/vehicle.py answers MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN (246) UNSUPPORTED; and "
-                   "gcs/preflight.py does not compare boot time (DroneState.boot_ms) to block the go after a reboot")
 async def test_a_drone_rebooting_before_the_start_blocks_the_go_until_rechecked():
     n, rebooting = 4, 2
     async with station(n) as (link, sim, assets):
         flow = workflow(link, assets, n)
         mapping = await flow.discover()
         await flow.upload(mapping)
-        await flow.set_start_time(await flow.set_show_params(list(mapping.slots)))
+        start_gps_s = await flow.set_start_time(await flow.set_show_params(list(mapping.slots)))
         drone = next(d for d, slot in mapping.slots.items() if slot == rebooting)
+        vehicle = next(v for (_, port), v in zip(sim.endpoints, sim.vehicles) if port == drone.port)
         ack = await CommandClient(link).command_fleet([drone], mavlink2.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, (1,))
         assert ack.accepted == [drone], ack.failures()
         report = await flow.preflight(mapping)
         assert not report.go and [row.slot for row in report.failing] == [rebooting]
-        assert "reboot" in "; ".join(report.failing[0].reasons)
+        assert report.rebooted == [drone] and "reboot" in "; ".join(report.failing[0].reasons)
+        assert vehicle.params.start_time_gps_s() is None and vehicle.params[P.SHOW_AUTH] == 0  # it forgot them
+        assert await flow.recheck_rebooted(report.rebooted, mapping, start_gps_s) == [drone]
+        report = await flow.preflight(mapping)
+        assert report.go, report.lines()
+        assert vehicle.params.start_time_gps_s() == pytest.approx(start_gps_s, abs=1e-3) and vehicle.params[P.SHOW_AUTH] == 1
+
+
+async def test_a_drone_rebooted_by_a_fault_after_its_start_time_was_set_is_rechecked_and_flies_the_show():
+    n, k = 4, 1
+    async with station(n) as (link, sim, assets):
+        flow = workflow(link, assets, n)
+        set_start_time = flow.set_start_time
+
+        async def set_start_time_then_reboot(drones):
+            """The station's step, then drone k's ``reboot`` fault fires (before preflight, long before the start)."""
+            start_gps_s = await set_start_time(drones)
+            reboot_in(sim, k, 0.0)
+            await sim.wait_until(lambda s: s.vehicles[k].params.start_time_gps_s() is None, timeout_s=5.0)
+            return start_gps_s
+
+        flow.set_start_time = set_start_time_then_reboot
+        result = await asyncio.wait_for(flow.run(), RUN_TIMEOUT_S)
+        drone = next(d for d in result.mapping.slots if d.port == sim.endpoints[k][1])
+        assert result.preflight.go and result.failures == {}, result.failures
+        assert len(result.landed) == n and drone in result.landed
+        assert sim.vehicles[k].stage == ShowStage.LANDED and sim.vehicles[k].params[P.SHOW_T0_S] > 0  # it flew
+        assert flow.booted_at_upload_s[drone] == pytest.approx(boot_instant_s(link.fleet[drone]), abs=1.0)  # the new boot
 
 
 def flow_start_s(sim) -> float:
