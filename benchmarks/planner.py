@@ -36,7 +36,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from benchmarks.baselines.capt import plan_capt  # noqa: E402
 from benchmarks.baselines.orca import plan_orca  # noqa: E402
 from planner import formations as F  # noqa: E402
-from planner.capped_assignment import bottleneck_matching  # noqa: E402
+from planner.assignment import bottleneck_matching  # noqa: E402
 from planner.config import PlannerConfig  # noqa: E402
 from planner.errors import InputError  # noqa: E402
 from planner.profiles import rest_to_rest_time  # noqa: E402

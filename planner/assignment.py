@@ -17,6 +17,8 @@ from planner.errors import InputError
 
 # Growth factor of the threshold while looking for a feasible bottleneck from below.
 _THRESHOLD_GROWTH = 1.25
+# Once the bracket holds at most this many distances, bisect over them exactly.
+_EXACT_WINDOW = 4096
 
 
 def _legs(start: np.ndarray, end: np.ndarray, assignment: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -34,32 +36,42 @@ def min_sum_assignment(start: np.ndarray, end: np.ndarray):
     return _legs(start, end, columns)
 
 
-def _has_perfect_matching(distances: np.ndarray, threshold_m: float) -> bool:
-    graph = csr_matrix(distances <= threshold_m)
-    return bool((maximum_bipartite_matching(graph, perm_type="column") >= 0).all())
+def _matching_under(distances: np.ndarray, threshold_m: float) -> np.ndarray | None:
+    """A perfect matching (Hopcroft-Karp) that uses only legs <= threshold_m: (n,) target per drone, or None."""
+    match = maximum_bipartite_matching(csr_matrix(distances <= threshold_m), perm_type="column")
+    return None if np.any(match < 0) else match
 
 
-def bottleneck_value(distances: np.ndarray) -> float:
-    """The smallest possible longest leg (m) over all perfect assignments of the (n, n) distance matrix.
+def bottleneck_matching(distances: np.ndarray) -> tuple[np.ndarray, float]:
+    """The assignment whose longest leg is shortest, for an (n, n) distance matrix (metres).
 
-    Exact: a threshold is feasible when the graph of legs no longer than it has a perfect matching
-    (Hopcroft-Karp); the answer is one of the matrix entries, found by growing a threshold from a
-    lower bound and then bisecting over the sorted entries of the last bracket.
+    Returns ((n,) target per drone, that longest leg in metres). Exact: the answer is one of the
+    entries. From a lower bound (every drone needs some target and every target some drone),
+    the threshold grows until a perfect matching exists, the bracket is bisected by value until
+    few entries are left in it, and then bisected over those entries.
     """
-    # every drone needs some target and every target some drone: a lower bound that is often tight
-    low = max(distances.min(axis=1).max(), distances.min(axis=0).max())
-    high = low
-    while not _has_perfect_matching(distances, high):
-        low, high = high, high * _THRESHOLD_GROWTH
-    candidates = np.unique(distances[(distances >= low) & (distances <= high)])
-    lo, hi = 0, candidates.size - 1  # candidates[hi] is feasible
+    lower = float(max(distances.min(axis=1).max(), distances.min(axis=0).max()))
+    match = _matching_under(distances, lower)
+    if match is not None:
+        return match, lower
+    upper = lower * _THRESHOLD_GROWTH
+    while (match := _matching_under(distances, upper)) is None:
+        lower, upper = upper, upper * _THRESHOLD_GROWTH
+    while np.count_nonzero((distances > lower) & (distances <= upper)) > _EXACT_WINDOW:
+        middle = 0.5 * (lower + upper)
+        if (found := _matching_under(distances, middle)) is None:
+            lower = middle
+        else:
+            upper, match = middle, found
+    values = np.unique(distances[(distances > lower) & (distances <= upper)])
+    lo, hi = 0, len(values) - 1  # values[hi] is feasible
     while lo < hi:
         mid = (lo + hi) // 2
-        if _has_perfect_matching(distances, candidates[mid]):
-            hi = mid
-        else:
+        if (found := _matching_under(distances, values[mid])) is None:
             lo = mid + 1
-    return float(candidates[hi])
+        else:
+            hi, match = mid, found
+    return match, float(values[hi])
 
 
 def bottleneck_assignment(start: np.ndarray, end: np.ndarray):
@@ -71,7 +83,7 @@ def bottleneck_assignment(start: np.ndarray, end: np.ndarray):
     whose legs are all alike (a sphere -> a lattice beside it) take several times longer.
     """
     distances = cdist(start, end)
-    bottleneck_m = bottleneck_value(distances)
+    _, bottleneck_m = bottleneck_matching(distances)
     penalty = distances.shape[0] * distances.max() + 1.0
     _, columns = linear_sum_assignment(np.where(distances <= bottleneck_m, distances, distances + penalty))
     return _legs(start, end, columns)

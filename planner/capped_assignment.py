@@ -11,46 +11,14 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import maximum_bipartite_matching, min_weight_full_bipartite_matching
+from scipy.sparse.csgraph import min_weight_full_bipartite_matching
 from scipy.spatial.distance import cdist
 
+from planner.assignment import bottleneck_matching
 from planner.departure_schedule import near_leg_pairs
 
-DENSE_SOLVER_MAX_DRONES = 800  # above this the dense Hungarian solver takes seconds; use a sparse graph
+DENSE_SOLVER_MAX_DRONES = 2500  # dense Hungarian up to here (about 1-6 s at 2,000); above, a sparse graph
 NEAREST_TARGETS = 40  # candidate targets per drone for the sparse solver (plus the bottleneck matching)
-
-
-def _matching_under(distances: np.ndarray, threshold_m: float) -> np.ndarray | None:
-    """A perfect matching that uses only legs <= threshold_m, or None. (n,) target per drone."""
-    graph = csr_matrix(distances <= threshold_m)
-    match = maximum_bipartite_matching(graph, perm_type="column")
-    return None if np.any(match < 0) else match
-
-
-def bottleneck_matching(distances: np.ndarray) -> tuple[np.ndarray, float]:
-    """The assignment whose longest leg is shortest: ((n,) target per drone, that leg in metres)."""
-    lower = float(max(distances.min(axis=0).max(), distances.min(axis=1).max()))
-    match = _matching_under(distances, lower)
-    if match is not None:
-        return match, lower
-    # bisect on the value, then finish exactly over the few distinct lengths left in the window
-    upper_match = linear_sum_assignment(distances)[1] if len(distances) <= DENSE_SOLVER_MAX_DRONES else None
-    upper = float(distances.max()) if upper_match is None else float(distances[np.arange(len(distances)), upper_match].max())
-    while np.count_nonzero((distances > lower) & (distances <= upper)) > 4096:
-        middle = 0.5 * (lower + upper)
-        if _matching_under(distances, middle) is None:
-            lower = middle
-        else:
-            upper = middle
-    values = np.unique(distances[(distances > lower) & (distances <= upper)])
-    lo, hi = 0, len(values) - 1  # values[hi] is feasible
-    while lo < hi:
-        mid = (lo + hi) // 2
-        if _matching_under(distances, values[mid]) is None:
-            lo = mid + 1
-        else:
-            hi = mid
-    return _matching_under(distances, values[hi]), float(values[hi])
 
 
 def capped_assignment(start: np.ndarray, end: np.ndarray, exponent: float, capped: bool = True):
@@ -82,7 +50,8 @@ def capped_assignment(start: np.ndarray, end: np.ndarray, exponent: float, cappe
     return improve_by_swaps(start, end, assignment, exponent, cap_m if capped else np.inf), cap_m
 
 
-SWAP_ROUNDS = 30
+SWAP_PASSES = 6  # times the near-leg pairs are found again
+SWAP_ROUNDS = 30  # swap rounds over one set of near-leg pairs
 SWAP_RADIUS_M = 6.0  # legs closer than this are tried as swap partners
 
 
@@ -90,27 +59,34 @@ def improve_by_swaps(start, end, assignment, exponent: float, cap_m: float) -> n
     """Swap targets between drones with nearby legs while that lowers sum L^p and keeps every leg <= cap_m.
 
     The result is stable against the swaps that matter for collisions: those between legs that pass
-    near each other (for p = 2 such stability is what keeps CAPT's drones apart).
+    near each other (for p = 2 such stability is what keeps CAPT's drones apart). Finding the near
+    pairs is the costly part, so each set of pairs is swapped over until it gains nothing, and the
+    pairs are found again only after that.
     """
     assignment = assignment.copy()
     scale = max(cap_m if np.isfinite(cap_m) else 1.0, 1e-9)
-    for _ in range(SWAP_ROUNDS):
-        target = end[assignment]
-        i, j = near_leg_pairs(start, target, SWAP_RADIUS_M)
-        now = (np.linalg.norm(target[i] - start[i], axis=1) / scale) ** exponent + (
-            np.linalg.norm(target[j] - start[j], axis=1) / scale
-        ) ** exponent
-        li, lj = np.linalg.norm(target[j] - start[i], axis=1), np.linalg.norm(target[i] - start[j], axis=1)
-        gain = now - (li / scale) ** exponent - (lj / scale) ** exponent
-        good = (gain > 1e-12) & (np.maximum(li, lj) <= cap_m * (1 + 1e-12))
-        if not good.any():
+    for _ in range(SWAP_PASSES):
+        i, j = near_leg_pairs(start, end[assignment], SWAP_RADIUS_M)
+        swapped = False
+        for _ in range(SWAP_ROUNDS):
+            target = end[assignment]
+            now = (np.linalg.norm(target[i] - start[i], axis=1) / scale) ** exponent + (
+                np.linalg.norm(target[j] - start[j], axis=1) / scale
+            ) ** exponent
+            li, lj = np.linalg.norm(target[j] - start[i], axis=1), np.linalg.norm(target[i] - start[j], axis=1)
+            gain = now - (li / scale) ** exponent - (lj / scale) ** exponent
+            good = (gain > 1e-12) & (np.maximum(li, lj) <= cap_m * (1 + 1e-12))
+            if not good.any():
+                break
+            swapped = True
+            used = np.zeros(len(assignment), dtype=bool)
+            for k in np.flatnonzero(good)[np.argsort(-gain[good], kind="stable")]:
+                a, b = i[k], j[k]
+                if not (used[a] or used[b]):
+                    assignment[a], assignment[b] = assignment[b], assignment[a]
+                    used[a] = used[b] = True
+        if not swapped:
             break
-        used = np.zeros(len(assignment), dtype=bool)
-        for k in np.flatnonzero(good)[np.argsort(-gain[good], kind="stable")]:
-            a, b = i[k], j[k]
-            if not (used[a] or used[b]):
-                assignment[a], assignment[b] = assignment[b], assignment[a]
-                used[a] = used[b] = True
     return assignment
 
 

@@ -36,8 +36,11 @@ def run(args: argparse.Namespace) -> int:
     check_separation(start.points, config.limits.min_separation_m, args.start)
     check_separation(end.points, config.limits.min_separation_m, args.end)
     plan = plan_transition(start.points, end.points, config)
-    # the path ratio (an exact min-sum assignment, slow at thousands of drones) is left to droneshow verify
-    report = verify_plan(plan.positions, plan.dt, start.points, end.points, config.limits, path_ratio=False)
+    # the path ratio (an exact min-sum assignment, slow at thousands of drones) is left to droneshow verify;
+    # scheduled-lines hands over the verification it already passed
+    report = plan.stats.get("verify_report") or verify_plan(
+        plan.positions, plan.dt, start.points, end.points, config.limits, path_ratio=False
+    )
     for violation in report.violations:
         print(f"droneshow plan: violation: {violation}", file=sys.stderr)
     figures = report.figures

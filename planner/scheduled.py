@@ -86,12 +86,16 @@ def plan_scheduled(start: np.ndarray, end: np.ndarray, config, assignment: np.nd
     """Plan start (n,3) -> end (n,3) (metres, ENU) with scheduled-lines; verified before it is returned.
 
     ``assignment`` (n,) fixes the target row of every drone (e.g. each drone back to its own
-    takeoff spot); by default the capped assignment chooses it.
+    takeoff spot); by default the capped assignment chooses it. ``stats["verify_report"]`` is the
+    verification it passed (planner.verify.VerifyReport, without the path ratio).
     """
     plan = build_scheduled_plan(start, end, config, assignment)
-    report = verify_tracks(plan.positions, plan.dt, start, end, config.limits)
+    report = verify_plan(
+        plan.positions, plan.dt, start, end, config.limits, path_ratio=False, bottleneck_m=plan.stats["bottleneck_m"]
+    )
     if not report.ok:
         raise NoValidPlanError(f"scheduled-lines: the plan fails verification: {'; '.join(report.violations[:3])}")
+    plan.stats["verify_report"] = report
     return plan
 
 
@@ -165,6 +169,7 @@ def build_scheduled_plan(start: np.ndarray, end: np.ndarray, config, assignment:
         "exchanges": exchanges,
         "wall_time_s": time.perf_counter() - began,
         "bound_s": bound_s,
+        "bottleneck_m": None if fixed else bottleneck_m,  # the exact bottleneck leg, when the assignment was free
         "conflict_pairs": conflict_count,
         "delayed_drones": int(np.count_nonzero(delays)),
         "max_delay_s": float(delays.max() * dt) if len(delays) else 0.0,

@@ -22,7 +22,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 from scipy.spatial.distance import cdist
 
-from planner.assignment import bottleneck_value, min_sum_assignment
+from planner.assignment import bottleneck_matching, min_sum_assignment
 from planner.errors import InputError
 from planner.limits import Limits
 from planner.profiles import rest_to_rest_time
@@ -157,7 +157,14 @@ def _fmt_point(point: np.ndarray) -> str:
 
 
 def verify_plan(
-    positions: np.ndarray, dt: float, start: np.ndarray, end: np.ndarray, limits: Limits, *, path_ratio: bool = True
+    positions: np.ndarray,
+    dt: float,
+    start: np.ndarray,
+    end: np.ndarray,
+    limits: Limits,
+    *,
+    path_ratio: bool = True,
+    bottleneck_m: float | None = None,
 ) -> VerifyReport:
     """Check a plan against the limits and measure it.
 
@@ -165,6 +172,8 @@ def verify_plan(
     starts at start[i] and must end, at rest, on a distinct row of ``end``.
     path_ratio=False skips the exact min-sum assignment (the slowest figure: 6 s at 5,000 drones
     sphere -> helix, more on harder pairs), which only feeds ``path_over_min_sum``.
+    bottleneck_m: the bottleneck assignment's longest leg (metres) when the caller already has it
+    (planner.assignment.bottleneck_matching of start and end); computed here otherwise.
     """
     positions = np.asarray(positions, dtype=np.float64)
     start, end = np.asarray(start, dtype=np.float64), np.asarray(end, dtype=np.float64)
@@ -220,7 +229,8 @@ def verify_plan(
     if final_speed_mps > limits.amax_mps2 * dt * (1 + _SLACK):
         violations.append(f"at rest: the plan ends with a drone moving at {final_speed_mps:.2f} m/s")
 
-    bottleneck_m = bottleneck_value(cdist(start, end))
+    if bottleneck_m is None:
+        bottleneck_m = bottleneck_matching(cdist(start, end))[1]
     lower_bound_s = float(rest_to_rest_time(bottleneck_m, limits.vmax_mps, limits.amax_mps2, limits.jmax_mps3))
     path_length_m = float(sum(lengths.sum() for lengths in _step_length_blocks(positions)))
     min_sum_m = float(min_sum_assignment(start, end)[1].sum()) if path_ratio else float("nan")
