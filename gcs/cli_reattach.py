@@ -23,7 +23,7 @@ from gcs.workflow import WorkflowOptions
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("show", type=Path, help="the show YAML the fleet is flying")
     parser.add_argument("--fleet", type=Path, required=True, help="fleet YAML (see config/fleet.example.yaml)")
-    parser.add_argument("--drones", type=int, help="the N the show was planned for with `fly --drones N`")
+    parser.add_argument("--generate", type=int, metavar="N", help="the N the show was flown with (`fly --generate N`)")
     parser.add_argument("--rtk", help="RTK source, overriding the fleet file's rtk_source")
     parser.add_argument("--no-ui", action="store_true", help="plain log lines; operator commands from stdin")
     parser.add_argument("--log", type=Path, help="flight log JSONL (default: logs/<show>-<time>.jsonl)")
@@ -33,7 +33,7 @@ def run(args: argparse.Namespace) -> int:
     fleet = load_fleet_config(args.fleet)  # before planning, so a bad fleet file is reported first
     from planner.show import plan_show
 
-    assets = assets_from_plan(plan_show(args.show, args.drones))  # the same plan, so the same show file CRCs
+    assets = assets_from_plan(plan_show(args.show, args.generate))  # the same plan, so the same show file CRCs
     setup_logging(ui=not args.no_ui)
     options = WorkflowOptions(
         expected_drones=fleet.expected_drones or len(assets.files),

@@ -67,6 +67,10 @@ CASES = {
     "fleet file, unknown key": (lambda tmp, sim: ["upload", bad_showdir(tmp), "--fleet", fleet_file(tmp, sim, bogus=1)], ["bogus"]),
     "show directory, broken show.json": (lambda tmp, sim: ["upload", bad_showdir(tmp), "--fleet", fleet_file(tmp, sim)], ["showdir", "not a show directory"]),
     "show YAML, bad value": (lambda tmp, sim: ["fly", bad_show_yaml(tmp), "--fleet", fleet_file(tmp, sim), "--no-ui"], ["spacing_m"]),
+    "reattach, show YAML, bad value": (lambda tmp, sim: ["reattach", bad_show_yaml(tmp), "--fleet", fleet_file(tmp, sim), "--no-ui"],
+                                       ["spacing_m"]),
+    "reattach, fleet file, unknown key": (lambda tmp, sim: ["reattach", bad_show_yaml(tmp), "--fleet", fleet_file(tmp, sim, bogus=1)],
+                                          ["bogus"]),
 }
 
 
