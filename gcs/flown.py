@@ -51,9 +51,10 @@ def start_shifts_s(
 ) -> np.ndarray:
     """(n,) seconds each drone's flown path lags its plan, fitted over its first ``window_s`` of motion.
 
-    positions: (steps, n, 3) planned, show time 0 = the commanded start. truth_t_s: (T,) show
-    times of the ground-truth samples; truth_positions: (T, n, 3) in the same frame. The shift
-    minimises the mean squared distance, searched over ±``search_s`` to 0.5 ms resolution.
+    positions: (steps, n, 3) planned, show time 0 = the commanded start. truth_t_s: (T,) increasing
+    show times of the ground-truth samples (as far apart as the simulator's steps really were);
+    truth_positions: (T, n, 3) in the same frame. The shift minimises the mean squared distance,
+    searched over ±``search_s`` to 0.5 ms resolution.
     """
     n = positions.shape[1]
     moved = np.linalg.norm(positions - positions[:1], axis=2) > MOTION_THRESHOLD_M  # (steps, n)
@@ -93,30 +94,15 @@ def min_separation_m(truth_positions: np.ndarray) -> float:
     return float(min(cKDTree(frame).query(frame, k=2)[0][:, 1].min() for frame in truth_positions))
 
 
-def physics_times_s(truth: dict[str, np.ndarray], window_s: float = 5.0) -> np.ndarray:
-    """(k,) GPS time of each truth sample's physics state, from the simulator's fixed step ``dt_s``.
-
-    The simulator steps on a fixed schedule (step k at start + k·dt, late steps run back to back
-    to catch up), but the recorder labels a step with the wall time it ran. A starved step is
-    labelled late although its state belongs to its scheduled time, so the label is rebuilt from
-    the step index: the least-late step within ``window_s`` fixes the schedule (a resync after a
-    long stall starts a new one)."""
-    from scipy.ndimage import minimum_filter1d
-
-    wall_s = np.asarray(truth["gps_time_s"], dtype=np.float64)
-    dt_s = float(truth["dt_s"])
-    steps = np.arange(wall_s.size)
-    schedule_s = minimum_filter1d(wall_s - steps * dt_s, max(1, int(round(window_s / dt_s))), mode="nearest")
-    return schedule_s + steps * dt_s
-
-
 def simulator_timing(truth: dict[str, np.ndarray]) -> dict[str, float]:
-    """How real-time the simulator kept: its largest step gap and how many gaps exceeded twice the
-    median step. Stalls (a starved CPU) move the flown paths in time and inflate ``start_spread_ms``."""
+    """How closely the simulator kept its step rate (``sitl.recorder`` npz): its mean and largest
+    step, and how many steps took over twice the nominal ``dt_s``. The physics keeps real time
+    regardless (a late step covers the time it missed); a starved simulator flies coarser steps."""
     gaps_s = np.diff(np.asarray(truth["gps_time_s"], dtype=np.float64))
     if gaps_s.size == 0:
-        return {"sim_max_step_gap_ms": 0.0, "sim_late_steps": 0}
+        return {"sim_mean_step_ms": 0.0, "sim_max_step_gap_ms": 0.0, "sim_late_steps": 0}
     return {
+        "sim_mean_step_ms": round(1000 * float(gaps_s.mean()), 1),
         "sim_max_step_gap_ms": round(1000 * float(gaps_s.max()), 1),
-        "sim_late_steps": int(np.sum(gaps_s > 2 * np.median(gaps_s))),
+        "sim_late_steps": int(np.sum(gaps_s > 2 * float(truth["dt_s"]))),
     }

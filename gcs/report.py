@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gcs.flown import max_deviation_m, min_separation_m, physics_times_s, simulator_timing, start_shifts_s, truth_by_slot
+from gcs.flown import max_deviation_m, min_separation_m, simulator_timing, start_shifts_s, truth_by_slot
 
 
 @dataclass
@@ -89,7 +89,7 @@ def show_report(
     figures = {"start_spread_ms": float("nan"), "max_deviation_m": float("nan")}
     slots = np.array(sorted(flown_slots), dtype=np.int64)
     if start_gps_s is not None and slots.size:
-        t_s = physics_times_s(truth) - start_gps_s
+        t_s = np.asarray(truth["gps_time_s"], dtype=np.float64) - start_gps_s
         shifts = start_shifts_s(planned[:, slots], dt, t_s, flown_by_slot[:, slots])
         figures["start_spread_ms"] = float(1000 * (shifts.max() - shifts.min()))
         figures["max_deviation_m"] = max_deviation_m(planned[:, slots], dt, t_s, flown_by_slot[:, slots])

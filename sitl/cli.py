@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import signal
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +17,7 @@ from planner.errors import InputError
 from sitl.fleet import DEFAULT_GRID_SPACING_M, DEFAULT_ORIGIN, HOST, SimFleet, grid_takeoff
 from sitl.physics import Airframe
 from sitl.shards import parse_shard, serve_shards, shard_slice
+from sitl.stop_signals import StopSignals
 
 DEFAULT_BASE_PORT = 14600
 
@@ -84,26 +84,18 @@ def fleet_from_args(args: argparse.Namespace) -> SimFleet:
 
 
 async def serve(fleet: SimFleet, record: Path | None, duration_s: float | None) -> int:
-    loop = asyncio.get_running_loop()
-    stop = asyncio.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        loop.add_signal_handler(sig, stop.set)
-    try:
-        await fleet.start()
-    except OSError as exc:
-        await fleet.close()
-        raise InputError(f"--base-port: cannot bind the drones' ports: {exc.strerror}") from None
-    try:
-        ports = [port for _, port in fleet.endpoints]
-        print(f"sitl: {fleet.n} drones ready on {HOST} ports {min(ports)}-{max(ports)}", flush=True)
+    with StopSignals() as stop:
         try:
-            await asyncio.wait_for(stop.wait(), duration_s)
-        except TimeoutError:
-            pass
-    finally:
-        await fleet.close()
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            loop.remove_signal_handler(sig)
+            await fleet.start()
+        except OSError as exc:
+            await fleet.close()
+            raise InputError(f"--base-port: cannot bind the drones' ports: {exc.strerror}") from None
+        try:
+            ports = [port for _, port in fleet.endpoints]
+            print(f"sitl: {fleet.n} drones ready on {HOST} ports {min(ports)}-{max(ports)}", flush=True)
+            await stop.wait(duration_s)
+        finally:
+            await fleet.close()
     if record is not None:
         fleet.recorder.save(record)
         print(f"sitl: wrote {len(fleet.recorder)} truth samples to {record}", flush=True)

@@ -30,8 +30,7 @@ DEFAULT_ORIGIN = (47.397742, 8.545594, 488.0)  # lat deg, lon deg, alt m
 DEFAULT_GRID_SPACING_M = 3.0
 PHYSICS_RATE_HZ = 25.0
 TELEMETRY_TICK_S = 0.01  # telemetry goes out in batches every 10 ms
-LAG_RESYNC_S = 1.0
-LAG_HISTORY_S = 600.0  # a loop stalled this long restarts its schedule instead of catching up
+LAG_HISTORY_S = 600.0
 
 
 def grid_takeoff(n: int, spacing_m: float) -> np.ndarray:
@@ -47,6 +46,8 @@ class SimFleet:
     ``stream_rates_hz`` overrides the default telemetry rates by message id (``sitl.streams``).
     ``record=False`` keeps no ground truth (``recorder`` is None), for long runs without ``--record``.
     ``lag_samples_s`` holds how late each of the last ten minutes of physics ticks ran.
+    The physics keeps real time whatever the step rate: each step advances it to the true GPS
+    time of that step (``physics_gps_s``), so a starved process flies coarser, never slower.
     ``first_drone`` makes this fleet drones first_drone.. of a larger show (one shard of it):
     their ports, system ids and fault entries follow the show-wide drone number.
     """
@@ -93,6 +94,7 @@ class SimFleet:
         self.endpoints: list[tuple[str, int]] = []
         self.world: World | None = None
         self.recorder: TruthRecorder | None = None
+        self.physics_gps_s = 0.0  # the true GPS time the physics state belongs to
         self.lag_samples_s: deque[float] = deque(maxlen=round(LAG_HISTORY_S * rate_hz))
         self._tasks: list[asyncio.Task] = []
         self._alive = np.ones(n, dtype=bool)
@@ -115,6 +117,7 @@ class SimFleet:
         physics = FleetPhysics(ground, self.airframe, seed=self.seed)
         world = World(physics, self.origin, self.gnss, stream_rates_hz=self.stream_rates_hz, seed=self.seed)
         self.world = world
+        self.physics_gps_s = world.clock.true_gps_s()
         self.recorder = TruthRecorder(self.origin, self.dt_s) if self.record else None
         for k in range(self.n):
             number = self.first_drone + k
@@ -139,7 +142,11 @@ class SimFleet:
         self._transports.clear()
 
     async def _every(self, period_s: float, work, record_lag: bool = False) -> None:
-        """Run ``work()`` every ``period_s`` on an absolute schedule; the physics task records loop lag."""
+        """Run ``work()`` every ``period_s`` on an absolute schedule; the physics task records loop lag.
+
+        A tick that runs more than a period late skips the ticks it missed instead of running them
+        back to back: the work catches up by itself (physics by elapsed time, telemetry by deadlines).
+        """
         loop = asyncio.get_running_loop()
         deadline = loop.time()
         while True:
@@ -148,7 +155,7 @@ class SimFleet:
             lag = loop.time() - deadline
             if record_lag:
                 self.lag_samples_s.append(lag)
-            if lag > LAG_RESYNC_S:
+            if lag > period_s:
                 deadline = loop.time()
             try:
                 work()
@@ -156,19 +163,21 @@ class SimFleet:
                 log.exception("sitl fleet: %s failed", getattr(work, "__name__", work))
 
     def step(self) -> None:
-        """One physics step of ``dt_s``: firmware, physics, touchdowns, estimates, record."""
+        """One step: physics up to the true GPS time now (in steps of at most ``dt_s``, following the
+        setpoints of the last step), touchdowns, estimates, record, then firmware (new setpoints)."""
         world = self.world
-        dt = self.dt_s
         true_gps = world.clock.true_gps_s()
+        elapsed_s = max(0.0, true_gps - self.physics_gps_s)
+        self.physics_gps_s = true_gps
+        for k in np.nonzero(world.physics.advance(elapsed_s, self.dt_s))[0]:
+            self.vehicles[k].on_touchdown()
+        world.refresh_estimates(elapsed_s)
+        if self.recorder is not None:
+            stages = np.fromiter((v.stage for v in self.vehicles), dtype=np.uint8, count=self.n)
+            self.recorder.sample(true_gps, world.physics.position, stages)
         sim_time = world.sim_time_s()
         for vehicle in self.vehicles:
-            vehicle.tick(true_gps, sim_time, dt)
-        for k in np.nonzero(world.physics.step(dt))[0]:
-            self.vehicles[k].on_touchdown()
-        world.refresh_estimates(dt)
-        stages = np.fromiter((v.stage for v in self.vehicles), dtype=np.uint8, count=self.n)
-        if self.recorder is not None:
-            self.recorder.sample(true_gps + dt, world.physics.position, stages)  # the state after the step
+            vehicle.tick(true_gps, sim_time, elapsed_s)
         self._alive = np.fromiter((v.alive for v in self.vehicles), dtype=bool, count=self.n)
 
     def send_due_telemetry(self) -> None:

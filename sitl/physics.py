@@ -3,11 +3,14 @@
 Every array is (n, 3) float64 in the fleet's world frame (ENU metres around the fleet
 origin). Each drone is in one ``FlightMode``; airborne drones follow a setpoint
 (position, velocity and acceleration feed-forward) with a PD tracking controller under
-the airframe's speed and acceleration limits, plus optional wind gusts.
+the airframe's speed and acceleration limits, plus optional wind gusts. ``advance`` moves the
+fleet through any stretch of real time, so a simulator that falls behind its step rate still
+flies in real time (a late step covers the time it missed).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from enum import IntEnum
 
@@ -69,8 +72,20 @@ class FleetPhysics:
         """(n,) bool: resting on the ground."""
         return self.mode == FlightMode.GROUND
 
-    def step(self, dt_s: float) -> np.ndarray:
-        """Advance every drone by ``dt_s`` seconds; returns (n,) bool of drones that touched down now."""
+    def advance(self, duration_s: float, max_step_s: float) -> np.ndarray:
+        """Advance every drone by ``duration_s`` seconds in equal steps of at most ``max_step_s``,
+        each following the setpoints (given at the start of ``duration_s``) carried forward along
+        their velocity and acceleration; returns (n,) bool of drones that touched down."""
+        steps = max(1, math.ceil(duration_s / max_step_s - 1e-9))
+        step_s = duration_s / steps
+        touched = np.zeros(self.n, dtype=bool)
+        for k in range(steps):
+            touched |= self.step(step_s, setpoint_age_s=k * step_s)
+        return touched
+
+    def step(self, dt_s: float, setpoint_age_s: float = 0.0) -> np.ndarray:
+        """Advance every drone by ``dt_s`` seconds, ``setpoint_age_s`` after the setpoints were given;
+        returns (n,) bool of drones that touched down now."""
         af = self.airframe
         mode = self.mode
         track = mode == FlightMode.TRACK
@@ -80,8 +95,9 @@ class FleetPhysics:
 
         kp = af.natural_freq_radps**2
         kd = 2.0 * af.natural_freq_radps
-        ref_pos = np.where(land[:, None], self.position, self.setpoint_pos)
-        ref_vel = np.where(land[:, None], 0.0, self.setpoint_vel)
+        age = setpoint_age_s
+        ref_pos = np.where(land[:, None], self.position, self.setpoint_pos + age * self.setpoint_vel + 0.5 * age**2 * self.setpoint_acc)
+        ref_vel = np.where(land[:, None], 0.0, self.setpoint_vel + age * self.setpoint_acc)
         ref_vel[land, 2] = -af.land_speed_mps
         ref_acc = np.where(land[:, None], 0.0, self.setpoint_acc)
         accel = ref_acc + kp * (ref_pos - self.position) + kd * (ref_vel - self.velocity)

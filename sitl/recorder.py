@@ -11,8 +11,10 @@ class TruthRecorder:
     """Collects samples; ``save`` writes an npz with
 
     positions (k, n, 3) float32, metres, world ENU around ``origin`` (no rotation);
-    gps_time_s (k,) float64, true GPS seconds; stages (k, n) uint8 (``fleet.stage.ShowStage``);
-    origin (3,) lat deg, lon deg, alt m; dt_s.
+    gps_time_s (k,) float64, the true GPS second each state belongs to (samples are as far apart
+    as the steps really were: ``dt_s`` when the simulator keeps its rate, more when it is starved);
+    stages (k, n) uint8 (``fleet.stage.ShowStage``); origin (3,) lat deg, lon deg, alt m;
+    dt_s, the nominal step (s).
     """
 
     def __init__(self, origin: tuple[float, float, float], dt_s: float) -> None:

@@ -20,6 +20,7 @@ import numpy as np
 
 from planner.errors import InputError
 from sitl.recorder import merge_records
+from sitl.stop_signals import StopSignals
 
 READY = re.compile(rb"sitl: (\d+) drones ready on (\S+) ports (\d+)-(\d+)")
 READY_TIMEOUT_S = 60.0
@@ -43,10 +44,7 @@ def parse_shard(text: str) -> tuple[int, int]:
 async def serve_shards(child_args: list[str], shards: int, record: Path | None, duration_s: float | None) -> int:
     """Run the shards until a signal (or ``duration_s``), then merge their records into ``record``."""
     loop = asyncio.get_running_loop()
-    stop = asyncio.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        loop.add_signal_handler(sig, stop.set)
-    with tempfile.TemporaryDirectory(prefix="droneshow-shards-") as tmp:
+    with StopSignals() as stop, tempfile.TemporaryDirectory(prefix="droneshow-shards-") as tmp:
         parts = [Path(tmp) / f"truth_{i}.npz" for i in range(shards)]
         children = []
         try:
@@ -68,10 +66,7 @@ async def serve_shards(child_args: list[str], shards: int, record: Path | None, 
                 ports += [int(match.group(3)), int(match.group(4))]
                 loop.create_task(child.stdout.read())  # drain the rest so that the pipe never blocks
             print(f"sitl: {drones} drones ready on {host} ports {min(ports)}-{max(ports)} ({shards} shards)", flush=True)
-            try:
-                await asyncio.wait_for(stop.wait(), duration_s)
-            except TimeoutError:
-                pass
+            await stop.wait(duration_s)
         finally:
             for child in children:
                 if child.returncode is None:
@@ -82,8 +77,6 @@ async def serve_shards(child_args: list[str], shards: int, record: Path | None, 
                 except TimeoutError:
                     child.kill()
                     await child.wait()
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                loop.remove_signal_handler(sig)
         if record is not None:
             merged = merge_records([dict(np.load(part)) for part in parts])
             np.savez(record, **merged)

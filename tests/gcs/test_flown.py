@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from gcs.flown import max_deviation_m, min_separation_m, plan_at, start_shifts_s
+from gcs.flown import max_deviation_m, min_separation_m, plan_at, simulator_timing, start_shifts_s
 
 
 def _plan(n: int, dt: float = 0.04, duration_s: float = 12.0) -> np.ndarray:
@@ -41,12 +41,22 @@ def test_deviation_and_separation_of_a_known_offset():
     assert abs(min_separation_m(truth) - 2.3) < 1e-9
 
 
-def test_physics_times_undo_late_step_labels():
+def test_shifts_are_recovered_from_a_record_whose_steps_came_late_and_uneven():
+    """A starved simulator records fewer, uneven samples (here 40-240 ms apart); each one's time is true."""
     dt = 0.04
-    scheduled = 1000.0 + dt * np.arange(300)
-    wall = scheduled.copy()
-    wall[100:104] += np.array([0.09, 0.06, 0.03, 0.005])  # a 90 ms stall, then catch-up steps back to back
-    from gcs.flown import physics_times_s
+    positions = _plan(4, dt)
+    injected_s = np.array([0.0, 0.004, -0.002, 0.05])
+    gaps_s = np.random.default_rng(1).choice([0.04, 0.06, 0.1, 0.24], size=200)
+    truth_t = -1.0 + np.concatenate([[0.0], np.cumsum(gaps_s)])
+    truth_t = truth_t[truth_t < 12.0]
+    truth = plan_at(positions, dt, truth_t[:, None] - injected_s[None, :], np.arange(4)[None, :])
+    shifts = start_shifts_s(positions, dt, truth_t, truth)
+    assert np.all(np.abs(shifts - injected_s) < 0.001)
 
-    rebuilt = physics_times_s({"gps_time_s": wall, "dt_s": np.float64(dt)})
-    assert np.max(np.abs(rebuilt - scheduled)) < 1e-9
+
+def test_simulator_timing_counts_steps_over_twice_the_nominal_step():
+    times = np.cumsum([0.0] + [0.04] * 10 + [0.09, 0.05, 0.2] + [0.04] * 5)
+    timing = simulator_timing({"gps_time_s": 1000.0 + times, "dt_s": np.float64(0.04)})
+    assert timing["sim_late_steps"] == 2  # the 90 ms and the 200 ms steps; 50 ms is merely late
+    assert timing["sim_max_step_gap_ms"] == 200.0
+    assert timing["sim_mean_step_ms"] == round(1000 * times[-1] / (len(times) - 1), 1)

@@ -15,7 +15,7 @@ from fleet import gpstime
 from fleet.mavlink.link import MavlinkLink
 from fleet.stage import ShowStage
 from gcs.operation import show_frame_of
-from gcs.flown import physics_times_s, start_shifts_s
+from gcs.flown import start_shifts_s
 from gcs.rtk import RtkForwarder, file_source
 from gcs.upload import upload_file
 from gcs.workflow import ShowWorkflow, WorkflowOptions
@@ -119,7 +119,7 @@ async def test_a_drone_with_its_clock_200_ms_off_shows_in_the_measured_start_spr
         truth = sim.recorder.arrays()
         slot_of_port = {d.port: slot for d, slot in result.mapping.slots.items()}
         slots = [slot_of_port[port] for _, port in sim.endpoints]  # truth column k is simulated drone k
-        t_s = physics_times_s(truth) - result.start_gps_s
+        t_s = truth["gps_time_s"] - result.start_gps_s
         shifts = start_shifts_s(assets.positions[:, slots], assets.dt, t_s, truth["positions"].astype(float))
         others = np.delete(shifts, 4)
         # the in-process simulator shares one loaded core with the station, so its steps jitter;
