@@ -49,12 +49,11 @@ class ShowProgram:
         """(position, velocity, acceleration) (3,) in the world frame at show time ``t_s``."""
         t = min(max(t_s, 0.0), self.duration_s)
         rot = self.to_world.rotation
-        position = self.to_world.apply(np.asarray(self.trajectory.position_at(t), dtype=np.float64))
+        position, velocity, acceleration = self.trajectory.setpoint_at(t)  # one evaluation, not three
+        position = self.to_world.apply(position)
         if t_s >= self.duration_s:
             return position, np.zeros(3), np.zeros(3)
-        velocity = rot @ np.asarray(self.trajectory.velocity_at(t), dtype=np.float64)
-        acceleration = rot @ np.asarray(self.trajectory.acceleration_at(t), dtype=np.float64)
-        return position, velocity, acceleration
+        return position, rot @ velocity, rot @ acceleration
 
     def stage_at(self, t_s: float) -> ShowStage:
         if t_s < self.takeoff_done_s:
