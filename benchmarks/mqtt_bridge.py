@@ -99,7 +99,8 @@ async def measure_stations(port: int, k: int, rounds: int = 5) -> tuple[float, f
     stations = StationsConfig(names, agree_timeout_s=30.0)
     broker = BrokerConfig("127.0.0.1", port, "station", USERS["station"])
     agreements = [BrokerStartAgreement(broker, KEY, f"stations{k}", k * STATION_DRONES, name, stations,
-                                       SlotRange(i * STATION_DRONES, STATION_DRONES), "digest") for i, name in enumerate(names)]
+                                       SlotRange(i * STATION_DRONES, STATION_DRONES), "digest", countdown_s=5.0)
+                  for i, name in enumerate(names)]
     round_ms = []
     for r in range(rounds):
         t0 = time.perf_counter()

@@ -65,7 +65,7 @@ def run(args: argparse.Namespace) -> int:
     agreement = None
     if args.station is not None:
         agreement = BrokerStartAgreement(fleet.mqtt, fleet.signing_key, assets.name, n_slots, args.station,
-                                         fleet.stations, share, show_digest(plan))
+                                         fleet.stations, share, show_digest(plan), assets.policy.countdown_s)
     setup_logging(ui=not args.no_ui)
     options = WorkflowOptions(
         expected_drones=fleet.expected_drones or len(assets.files),

@@ -6,7 +6,8 @@ Each station publishes its start proposal, signed with the show key, retained un
 "start_gps_s", "hmac"}``. A station waits (bounded) for a proposal of the same round from every
 station the fleet file lists, refuses a show digest or slot share that does not fit its own, and
 then all take the latest proposal. A new round begins when a preflight outlasts the countdown; every
-station must join it. Aborts travel on the show's signed command topic (``gcs/mqtt.py``).
+station must join it before the last agreed start (a station that does not is flying that one). Aborts
+travel on the show's signed command topic (``gcs/mqtt.py``).
 """
 
 from __future__ import annotations
@@ -188,13 +189,17 @@ class BrokerStartAgreement:
         stations: StationsConfig,
         share: SlotRange,
         digest: str,
+        countdown_s: float,
         connect: Backoff = CONNECT,
     ) -> None:
         self.broker, self.key, self.show, self.n_slots = broker, key, show, n_slots
         self.station, self.stations, self.share, self.digest = station, stations, share, digest
+        self.countdown_s = countdown_s
         self.connect = connect
         self.root = topic_root(show)
         self.round = 0
+        self.agreed_gps_s: float | None = None
+        """The start time of the last round agreed on."""
         self.aborted = False
         self.counters: Counter[str] = Counter()
 
@@ -223,6 +228,15 @@ class BrokerStartAgreement:
                 await asyncio.sleep(waits_s[attempt])  # the backoff between connection attempts
                 attempt += 1
 
+    def _wait_s(self, mine: Proposal) -> float:
+        """How long this round waits for the others: ``agree_timeout_s``; in a later round no longer than
+        until the last agreed start (``mine`` was proposed at "now" + ``countdown_s``), when a station that
+        did not join is flying that start."""
+        if self.agreed_gps_s is None:
+            return self.stations.agree_timeout_s
+        now_gps_s = mine.start_gps_s - self.countdown_s
+        return min(self.stations.agree_timeout_s, max(self.agreed_gps_s - now_gps_s, 1.0))
+
     def _client(self, purpose: str) -> aiomqtt.Client:
         b = self.broker
         return aiomqtt.Client(b.host, b.port, username=b.username, password=b.password, keepalive=b.keepalive_s,
@@ -236,8 +250,9 @@ class BrokerStartAgreement:
             log.info("[start] stations: %s proposes GPS start %.3f s for slots %s (round %d, show %s)",
                      self.station, mine.start_gps_s, mine.slots, mine.round, self.digest)
             heard = {self.station: mine}
+            wait_s = self._wait_s(mine)
             try:
-                async with asyncio.timeout(self.stations.agree_timeout_s):
+                async with asyncio.timeout(wait_s):
                     async for message in client.messages:
                         proposal = self._accept(bytes(message.payload or b""), mine)
                         if proposal is not None:
@@ -247,9 +262,9 @@ class BrokerStartAgreement:
             except TimeoutError:
                 silent = sorted(set(self.stations.names) - set(heard))
                 raise StationAgreementError(
-                    f"stations: no round-{mine.round} start proposal from {', '.join(silent)} within "
-                    f"{self.stations.agree_timeout_s:.0f} s") from None
-        agreed = max(p.start_gps_s for p in heard.values())
+                    f"stations: no round-{mine.round} start proposal from {', '.join(silent)} within {wait_s:.1f} s"
+                ) from None
+        agreed = self.agreed_gps_s = max(p.start_gps_s for p in heard.values())
         log.info("[start] stations: %d stations agree on GPS start %.3f s (round %d)", len(heard), agreed, mine.round)
         return agreed
 

@@ -42,6 +42,7 @@ from ux_helpers import RTCM_CAPTURE, Mosquitto
 
 REPO = Path(__file__).parents[2]
 KEY = bytes(range(32))
+COUNTDOWN_S = 5.0
 USERS = {"station-a": "pw-a", "station-b": "pw-b", "operator": "pw-op"}
 SHOW = """\
 name: duo
@@ -284,7 +285,7 @@ def test_a_proposal_is_signed_and_a_tampered_or_garbled_one_is_refused():
 def agreement(broker: Mosquitto, station: str, share: str, digest: str = "d1", timeout_s: float = 10.0, names=("A", "B")):
     user = f"station-{station.lower()}"
     return BrokerStartAgreement(BrokerConfig("127.0.0.1", broker.port, user, USERS[user]), KEY, "duo", 6, station,
-                                StationsConfig(tuple(names), timeout_s), SlotRange.parse(share, 6), digest)
+                                StationsConfig(tuple(names), timeout_s), SlotRange.parse(share, 6), digest, COUNTDOWN_S)
 
 
 @needs_mosquitto
@@ -298,7 +299,13 @@ async def test_stations_take_the_latest_proposal_round_after_round(broker):
         b_late = asyncio.create_task(b(second["B"]))
         assert await a(second["A"]) == max(second.values())
         assert await b_late == max(second.values())
-    assert a.round == b.round == 2
+        # round 3 for A alone: B flies round 2's start, so A gives up when that start comes, not after 10 s
+        started = asyncio.get_running_loop().time()
+        third = max(second.values()) - 1.5 + COUNTDOWN_S  # proposed 1.5 s before round 2's start
+        with pytest.raises(StationAgreementError, match="no round-3 start proposal from B within 1.5 s"):
+            await a(third)
+        assert asyncio.get_running_loop().time() - started < 4.0
+    assert a.round == 3 and b.round == 2
 
 
 @needs_mosquitto
@@ -312,7 +319,7 @@ async def test_another_show_or_an_overlapping_share_is_refused_and_a_silent_stat
         assert all(isinstance(r, StationAgreementError) and "overlap" in str(r) for r in results)
         # B withdraws its (retained, overlapping) proposal; A then waits for B in vain, bounded
         await agreement(broker, "B", "3-6").withdraw()
-        with pytest.raises(StationAgreementError, match=r"no round-1 start proposal from B within 2 s"):
+        with pytest.raises(StationAgreementError, match=r"no round-1 start proposal from B within 2.0 s"):
             await agreement(broker, "A", "1-3", timeout_s=2.0)(1_400_000_100.0)
 
 
@@ -383,7 +390,7 @@ def test_the_dashboard_header_says_which_station_and_share_it_shows():
 
 
 def agreement_of(station: str, share: SlotRange) -> BrokerStartAgreement:
-    return BrokerStartAgreement(BrokerConfig(), KEY, "duo", 500, station, StationsConfig(("A", "B")), share, "d")
+    return BrokerStartAgreement(BrokerConfig(), KEY, "duo", 500, station, StationsConfig(("A", "B")), share, "d", 5.0)
 
 
 def test_operator_slots_are_show_slots_turned_into_the_shares_own():
