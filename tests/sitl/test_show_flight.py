@@ -44,12 +44,17 @@ async def stage_of(peer, drone, stage, timeout_s):
 
 
 def truth_vs_plan(fleet, k, positions, start_gps_s):
-    """Max distance (m) between the recorded truth and the plan, at recorded times inside the show."""
+    """Max distance (m) between the recorded truth and the plan, at recorded times inside the show.
+
+    The record must cover the show with no gap over 0.5 s (a starved simulator records less often).
+    """
     record = fleet.recorder.arrays()
     t = record["gps_time_s"] - start_gps_s
-    inside = (t >= 0) & (t <= (len(positions) - 1) * DT)
+    duration_s = (len(positions) - 1) * DT
+    inside = (t >= 0) & (t <= duration_s)
+    assert np.diff(np.concatenate([[0.0], t[inside], [duration_s]])).max() < 0.5
     planned = np.stack([np.interp(t[inside], np.arange(len(positions)) * DT, positions[:, i]) for i in range(3)], axis=1)
-    return float(np.linalg.norm(record["positions"][inside, k] - planned, axis=1).max()), int(inside.sum())
+    return float(np.linalg.norm(record["positions"][inside, k] - planned, axis=1).max())
 
 
 async def test_drone_flies_its_show_from_the_gps_start_time_through_every_stage(peer):
@@ -65,9 +70,7 @@ async def test_drone_flies_its_show_from_the_gps_start_time_through_every_stage(
         await stage_of(peer, drone, ShowStage.LANDING, 6.0)
         landed = await stage_of(peer, drone, ShowStage.LANDED, 6.0)
         assert not landed.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
-        error_m, samples = truth_vs_plan(fleet, 0, positions, start)
-        assert samples > 150
-        assert error_m < TRACKING_TOLERANCE_M
+        assert truth_vs_plan(fleet, 0, positions, start) < TRACKING_TOLERANCE_M
 
 
 async def test_arming_refusals_wrong_spot_rtk_required_and_corrupt_file(peer):
