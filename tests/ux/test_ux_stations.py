@@ -293,6 +293,11 @@ async def test_stations_take_the_latest_proposal_round_after_round(broker):
     a, b = agreement(broker, "A", "1-3"), agreement(broker, "B", "4-6")
     first = {"A": 1_400_000_010.0, "B": 1_400_000_012.5}
     async with asyncio.timeout(30):
+        async with aiomqtt.Client("127.0.0.1", broker.port, username="operator", password=USERS["operator"]) as noise:
+            # garbage, and a well-signed proposal from a station the fleet files do not list, both retained
+            await noise.publish("droneshow/duo/stations/X/start", b"\x00garbage", qos=1, retain=True)
+            stranger = Proposal("Z", 1, "d1", SlotRange.parse("1-6", 6), 1_400_000_099.0).encode(KEY, "duo")
+            await noise.publish("droneshow/duo/stations/Z/start", stranger, qos=1, retain=True)
         agreed = await asyncio.gather(a(first["A"]), b(first["B"]))
         assert agreed == [max(first.values())] * 2
         second = {"A": 1_400_000_031.25, "B": 1_400_000_030.0}  # a preflight outlasted the countdown: round 2
@@ -306,6 +311,7 @@ async def test_stations_take_the_latest_proposal_round_after_round(broker):
             await a(third)
         assert asyncio.get_running_loop().time() - started < 4.0
     assert a.round == 3 and b.round == 2
+    assert a.counters["proposals_refused"] >= 1 and a.counters["proposals_unknown_station"] >= 1  # survived, counted
 
 
 @needs_mosquitto
