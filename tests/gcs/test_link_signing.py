@@ -10,7 +10,7 @@ from collections.abc import Callable
 from fleet.mavlink.codec import MavCodec, mavlink2
 from fleet.mavlink.commands import MavCmd
 from fleet.mavlink.link import MavlinkLink
-from fleet.mavlink.signing import TICKS_PER_S, enable_signing, timestamp_now
+from fleet.mavlink.signing import TICKS_PER_S, TimestampStore, enable_signing, is_signed, timestamp_now
 from fleet.state import DroneId
 from gcs.commands import CommandClient
 from sitl.fleet import SimFleet
@@ -78,3 +78,38 @@ async def test_the_same_system_id_on_two_endpoints_keeps_separate_signing_timest
             behind_sock.sendto(frame, link.local_address)
             await wait_until(lambda: link.rejected["bad_signature"] >= 1)
         assert link.rejected["bad_signature"] == 1
+
+
+async def test_the_setup_link_hears_keyless_drones_but_still_drops_wrong_signatures_and_tells_signed_from_unsigned():
+    async with MavlinkLink(bind=("127.0.0.1", 0), signing=KEY, accept_unsigned=True) as link:
+        keyless_sock, keyless_id = udp_peer()
+        keyed_sock, keyed_id = udp_peer()
+        forged_sock, forged_id = udp_peer()
+        keyed, forger = MavCodec(1, 1), MavCodec(1, 1)
+        enable_signing(keyed.mav, KEY)
+        enable_signing(forger.mav, secrets.token_bytes(32))
+        with keyless_sock, keyed_sock, forged_sock, link.subscribe({"HEARTBEAT"}) as beats:
+            keyless_sock.sendto(heartbeat(MavCodec(1, 1)), link.local_address)
+            keyed_sock.sendto(heartbeat(keyed), link.local_address)
+            forged_sock.sendto(heartbeat(forger), link.local_address)
+            heard = dict([await beats.get(5.0), await beats.get(5.0)])
+            await wait_until(lambda: link.rejected["bad_signature"] == 1)
+            assert set(heard) == {keyless_id, keyed_id} and forged_id not in link.fleet
+            assert not is_signed(heard[keyless_id]) and is_signed(heard[keyed_id])
+            link.accept_unsigned = False  # provisioning done: from now on only signed frames count
+            keyless_sock.sendto(heartbeat(MavCodec(1, 1)), link.local_address)
+            await wait_until(lambda: link.rejected["bad_signature"] == 2)
+
+
+async def test_a_link_that_starts_signing_never_sends_a_timestamp_behind_one_it_sent_or_reserved(tmp_path):
+    store = TimestampStore(tmp_path / "ts")
+    store._write(timestamp_now() + 100 * TICKS_PER_S)  # a previous run reserved timestamps 100 s ahead of the clock
+    reserved = store.reserved
+    async with MavlinkLink(bind=("127.0.0.1", 0), timestamps=TimestampStore(tmp_path / "ts")) as link:
+        link.set_signing(KEY)
+        first = link.codec.mav.signing.timestamp
+        assert first >= reserved
+        fresh = link.fresh_signing_timestamp()
+        assert fresh >= first and link.codec.mav.signing.timestamp > fresh
+        link.set_signing(bytes(32 * [7]))  # a new key: still forward
+        assert link.codec.mav.signing.timestamp > fresh
