@@ -399,6 +399,33 @@ def agreement_of(station: str, share: SlotRange) -> BrokerStartAgreement:
     return BrokerStartAgreement(BrokerConfig(), KEY, "duo", 500, station, StationsConfig(("A", "B")), share, "d", 5.0)
 
 
+@needs_mosquitto
+async def test_an_abort_sent_before_the_bridge_is_connected_goes_out_once_it_is(broker):
+    from fleet.state import FleetState
+    from gcs.dashboard import OperatorActions, StationView
+    from gcs.mqtt import MqttBridge
+
+    fired = asyncio.Event()
+    receiver = MqttBridge(StationView(FleetState(), name="duo"), OperatorActions(fired.set, lambda: None, lambda: None),
+                          BrokerConfig("127.0.0.1", broker.port, "station-b", USERS["station-b"]), KEY, station="B")
+    sender = MqttBridge(StationView(FleetState(), name="duo"), OperatorActions(lambda: None, lambda: None, lambda: None),
+                        BrokerConfig("127.0.0.1", broker.port, "station-a", USERS["station-a"]), KEY, station="A")
+    sender.send_command("abort")  # not connected yet: kept, and signed when it goes out
+    assert not await sender.flush(0.2)
+    stop = asyncio.Event()
+    tasks = [asyncio.create_task(receiver.run(stop))]
+    try:
+        async with asyncio.timeout(15):
+            await receiver.connected.wait()
+            tasks.append(asyncio.create_task(sender.run(stop)))
+            assert await sender.flush(10.0)
+            await fired.wait()
+    finally:
+        stop.set()
+        await asyncio.wait_for(asyncio.gather(*tasks), 10)
+    assert receiver.counters["commands_accepted"] == 1 and sender.counters["commands_sent"] == 1
+
+
 def test_operator_slots_are_show_slots_turned_into_the_shares_own():
     share = SlotRange.parse("4-6", 6)  # show slots 3..5
     assert local_command("land 4", share) == "land 1"
