@@ -50,6 +50,8 @@ StartAgreement = Callable[[float], Awaitable[float]]
 """Several stations, one show: takes this station's proposed GPS start time (s) and returns the start
 time that every station of the show sets on its drones."""
 
+REARM_MARGIN_S = 1.0
+"""A drone that rebooted during the countdown is armed again only if at least this long remains before the start."""
 START_RESETS = 3
 """How many times a start time that ran out during preflight is set anew before it is a no-go."""
 OPERATOR_BACKOFF = Backoff(max_retries=12, base_timeout_s=0.3, factor=1.5, max_timeout_s=2.0)
@@ -390,6 +392,7 @@ class ShowWorkflow:
     async def monitor(self, drones: list[DroneId], mapping: SlotMapping, start_gps_s: float) -> None:
         """Watch the show until every flying drone is down and disarmed; serve operator commands meanwhile.
 
+        A drone that reboots during the countdown is rechecked and armed again while there is time.
         At ``landing_timeout_s`` after the planned end the drones still up are sent NAV_LAND, and the
         monitor keeps watching (at most ``down_timeout_s`` more) until every drone still heard is down."""
         self.phase = "show"
@@ -400,7 +403,8 @@ class ShowWorkflow:
         period_s = 1.0 / self.options.monitor_rate_hz
         deadline_gps_s = start_gps_s + self.assets.duration_s + self.options.landing_timeout_s
         landing_sent = False
-        operator_tasks: set[asyncio.Task] = set()
+        rearming: set[DroneId] = set()
+        tasks: set[asyncio.Task] = set()
         last_line_s = -1e9
         cpu_start_s, wall_start_s = time.process_time(), time.monotonic()
         sample: MonitorSample | None = None
@@ -422,17 +426,49 @@ class ShowWorkflow:
                 await self.commands.command_fleet(up, MavCmd.NAV_LAND)
                 landing_sent, deadline_gps_s = True, now_gps_s + self.options.down_timeout_s
                 continue
-            while not self.operator.empty():
-                task = asyncio.create_task(self.operator_command(self.operator.get_nowait(), drones, mapping))
-                operator_tasks.add(task)
-                task.add_done_callback(operator_tasks.discard)
+            work = [self.operator_command(self.operator.get_nowait(), drones, mapping) for _ in range(self.operator.qsize())]
+            if now_gps_s < start_gps_s - REARM_MARGIN_S and not self.result.aborted:
+                rebooted = self._rebooted(drones) - rearming
+                rearming |= rebooted
+                work += [self._rearm(drone, mapping, start_gps_s) for drone in rebooted]
+            for job in work:
+                task = asyncio.create_task(job)
+                tasks.add(task)
+                task.add_done_callback(tasks.discard)
             await asyncio.sleep(period_s)
-        for task in list(operator_tasks):
+        for task in list(tasks):
             await asyncio.wait_for(task, timeout=30.0)
         wall_s = time.monotonic() - wall_start_s
         self.result.monitor_cpu_fraction = (time.process_time() - cpu_start_s) / wall_s if wall_s > 0 else 0.0
         self.phase = "end"
         self._report_outcome(drones, sample, monitor)
+
+    def _rebooted(self, drones: list[DroneId]) -> set[DroneId]:
+        """The disarmed ``drones`` whose boot instant moved since their upload (they lost start time and arming)."""
+        tolerance_s = self.options.preflight.reboot_tolerance_s
+        out = set()
+        for drone in drones:
+            state, at_upload_s = self.link.fleet[drone], self.booted_at_upload_s.get(drone)
+            booted_s = boot_instant_s(state)
+            if not state.armed and None not in (booted_s, at_upload_s) and abs(booted_s - at_upload_s) > tolerance_s:
+                out.add(drone)
+        return out
+
+    async def _rearm(self, drone: DroneId, mapping: SlotMapping, start_gps_s: float) -> None:
+        """A drone that rebooted during the countdown: recheck it, set it again and arm it, if there is time."""
+        phase = self.phase
+        self.say(f"drone {drone} slot {mapping.slots[drone]} rebooted during the countdown: rechecking it")
+        ready = await self.recheck_rebooted([drone], mapping, start_gps_s)
+        self.phase = phase
+        if not ready:
+            return
+        if start_gps_s - self.fleet_gps_now_s([drone]) < REARM_MARGIN_S:
+            self.result.fail(drone, "rebooted during the countdown: no time left to arm it again")
+            return
+        outcome = await self.commands.command_fleet(ready, MavCmd.COMPONENT_ARM_DISARM, (1,))
+        for failed, reason in outcome.failures().items():
+            self.result.fail(failed, reason)
+        self.say(f"drone {drone}: {'armed again' if outcome.accepted else 'not armed again'}")
 
     def _report_outcome(self, drones: list[DroneId], sample: MonitorSample, monitor: ShowMonitor) -> None:
         """Landed drones, a failure line with the last known position of every other one, alerts and RTK figures."""

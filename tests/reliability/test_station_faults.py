@@ -114,6 +114,21 @@ async def test_a_drone_rebooted_by_a_fault_after_its_start_time_was_set_is_reche
         assert flow.booted_at_upload_s[drone] == pytest.approx(boot_instant_s(link.fleet[drone]), abs=1.0)  # the new boot
 
 
+async def test_a_drone_rebooting_during_the_countdown_is_rechecked_armed_again_and_flies():
+    n, k = 4, 1
+    async with station(n, policy={"countdown_s": 10}) as (link, sim, assets):
+        flow = workflow(link, assets, n)
+        show = asyncio.create_task(flow.run())
+        await sim.wait_until(lambda s: s.vehicles[k].armed, timeout_s=RUN_TIMEOUT_S)
+        reboot_in(sim, k, 0.0)
+        await sim.wait_until(lambda s: not s.vehicles[k].armed, timeout_s=5.0)  # the reboot disarmed it
+        result = await asyncio.wait_for(show, RUN_TIMEOUT_S)
+        assert result.failures == {} and len(result.landed) == n, result.failures
+        assert sim.vehicles[k].params[P.SHOW_T0_S] > 0 and sim.vehicles[k].stage == ShowStage.LANDED  # it flew
+        drone = next(d for d in result.mapping.slots if d.port == sim.endpoints[k][1])
+        assert flow.booted_at_upload_s[drone] == pytest.approx(boot_instant_s(link.fleet[drone]), abs=1.0)
+
+
 def flow_start_s(sim) -> float:
     """The GPS start time the simulated drones hold (the first station set it)."""
     (start_s,) = {v.params.start_time_gps_s() for v in sim.vehicles}
