@@ -24,7 +24,7 @@ from fleet.mavlink import params as P
 from fleet.mavlink.signing import write_key
 from fleet.stage import ShowStage
 from gcs.flightlog import read_flight_log
-from gcs.mqtt import BrokerConfig
+from gcs.mqtt import BrokerConfig, sign_command
 from gcs.operation import local_command
 from gcs.stations import (
     BrokerStartAgreement,
@@ -340,7 +340,7 @@ async def test_a_leftover_proposal_of_an_earlier_run_is_not_taken_for_a_station(
 
 
 @needs_mosquitto
-async def test_a_command_one_station_sends_is_acted_on_by_the_other_and_not_twice_by_itself(broker):
+async def test_a_station_abort_reaches_the_other_not_twice_itself_and_an_operator_abort_reaches_both(broker):
     from gcs.dashboard import OperatorActions, StationView
     from gcs.mqtt import MqttBridge
     from fleet.state import FleetState
@@ -372,12 +372,16 @@ async def test_a_command_one_station_sends_is_acted_on_by_the_other_and_not_twic
                 phases[message.topic.value] = json.loads(message.payload)["phase"]
                 if len(phases) == 2:
                     break
+            assert calls == {"A": [], "B": ["abort"]}
+            await client.publish("droneshow/duo/cmd", sign_command(KEY, "duo", "abort"), qos=1)  # an MQTT operator's
+            while len(calls["A"]) + len(calls["B"]) < 3:
+                await asyncio.sleep(0.02)  # polling the calls, bounded by the timeout
     finally:
         stop.set()
         await asyncio.wait_for(asyncio.gather(*tasks), 10)
     assert phases == {"droneshow/duo/stations/A/phase": "show at A", "droneshow/duo/stations/B/phase": "show at B"}
-    assert calls == {"A": [], "B": ["abort"]}
-    assert bridges["B"].counters["commands_accepted"] == 1 and bridges["A"].counters["commands_sent"] == 1
+    assert calls == {"A": ["abort"], "B": ["abort", "abort"]}  # the operator's abort reached both stations
+    assert bridges["B"].counters["commands_accepted"] == 2 and bridges["A"].counters["commands_sent"] == 1
 
 
 def test_the_dashboard_header_says_which_station_and_share_it_shows():
