@@ -221,8 +221,7 @@ class ShowWorkflow:
         """Ask for positions at the monitoring rate; wait (bounded) for every drone's position and GNSS
         time, and for RTK fixed if ``need_rtk`` (the show requires it, or drones are mapped by takeoff
         position, which needs RTK accuracy on a 3 m grid)."""
-        for msg_id, interval_us in telemetry_streams(self.options.telemetry_rate_hz):
-            await self.commands.command_fleet(drones, MavCmd.SET_MESSAGE_INTERVAL, (msg_id, interval_us))
+        await self._request_streams(drones)
         deadline = time.monotonic() + self.options.telemetry_timeout_s
         while time.monotonic() < deadline:
             states = [self.link.fleet[d] for d in drones]
@@ -232,6 +231,10 @@ class ShowWorkflow:
                 return
             await asyncio.sleep(0.1)  # polling the fleet record, bounded by the deadline
         self.say(f"telemetry incomplete after {self.options.telemetry_timeout_s:.0f} s (mapping and preflight will say who)")
+
+    async def _request_streams(self, drones: list[DroneId]) -> None:
+        for msg_id, interval_us in telemetry_streams(self.options.telemetry_rate_hz):
+            await self.commands.command_fleet(drones, MavCmd.SET_MESSAGE_INTERVAL, (msg_id, interval_us))
 
     def positions_of(self, drones: list[DroneId]) -> np.ndarray:
         """(n, 3) show-frame positions of ``drones`` from their last GLOBAL_POSITION_INT (NaN if none)."""
@@ -331,8 +334,7 @@ class ShowWorkflow:
         self.say(f"{len(drones)} drones rebooted since the upload: checking their show files, setting their parameters again")
         for drone in drones:  # what failed on them before the reboot (a parameter, the start time) is set again now
             self.result.failures.pop(str(drone), None)
-        for msg_id, interval_us in telemetry_streams(self.options.telemetry_rate_hz):  # a reboot resets the rates
-            await self.commands.command_fleet(drones, MavCmd.SET_MESSAGE_INTERVAL, (msg_id, interval_us))
+        await self._request_streams(drones)  # a reboot resets the rates
         files = {drone: self.assets.files[mapping.slots[drone]] for drone in drones}
         crcs = await asyncio.gather(*(self._file_crc(drone) for drone in drones))
         differing = {drone: data for (drone, data), crc in zip(files.items(), crcs) if crc != mavftp_crc32(data)}

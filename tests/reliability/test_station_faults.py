@@ -11,8 +11,10 @@ from fleet.mavlink import params as P
 from fleet.mavlink.commands import MavCmd
 from fleet.mavlink.link import MavlinkLink
 from fleet.stage import ShowStage
+from fleet.mavlink.ftp import mavftp_crc32
 from gcs.commands import CommandClient
 from gcs.preflight import boot_instant_s
+from gcs.upload import upload_file
 from fleet.mavlink.codec import mavlink2
 from reliability_kit import RUN_TIMEOUT_S, forwarding_rtk, reboot_in, station, when_all_in_stage, workflow
 
@@ -86,7 +88,9 @@ async def test_a_drone_rebooting_before_the_start_blocks_the_go_until_rechecked(
         assert not report.go and [row.slot for row in report.failing] == [rebooting]
         assert report.rebooted == [drone] and "reboot" in "; ".join(report.failing[0].reasons)
         assert vehicle.params.start_time_gps_s() is None and vehicle.params[P.SHOW_AUTH] == 0  # it forgot them
+        await upload_file(link, drone, assets.files[0])  # and its show file is now another slot's
         assert await flow.recheck_rebooted(report.rebooted, mapping, start_gps_s) == [drone]
+        assert vehicle.params[P.SHOW_CRC] == mavftp_crc32(assets.files[rebooting])  # the recheck uploaded it again
         report = await flow.preflight(mapping)
         assert report.go, report.lines()
         assert vehicle.params.start_time_gps_s() == pytest.approx(start_gps_s, abs=1e-3) and vehicle.params[P.SHOW_AUTH] == 1
