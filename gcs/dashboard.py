@@ -3,7 +3,8 @@
 What the dashboard (and the MQTT bridge, and the flight recorder) look at is a :class:`StationView`:
 the fleet record, callables for the show phase and the GPS start time, and a stream of
 :class:`Event` s (alerts, workflow lines, operator commands) fed by :class:`EventTap` from the
-``droneshow`` loggers. What they may do is an :class:`OperatorActions`: abort, land all, return all.
+``droneshow`` loggers. What they may do is an :class:`OperatorActions`: abort, land all, return all,
+hold all, land one slot.
 
 Keys: ``a`` abort, ``l`` land all, ``r`` return all, ``h`` hold all, ``s`` land one drone (type its
 show slot, then Enter); each is confirmed with ``y`` (any other key, or 5 s without one, cancels).
@@ -136,6 +137,7 @@ class OperatorActions:
         )
 
     def available(self, name: str) -> bool:
+        """Whether the action called ``name`` (as for :meth:`invoke`) is offered."""
         return {"hold": self.hold_all, "land slot": self.land_slot}.get(name, True) is not None
 
     def invoke(self, name: str, slot: int | None = None) -> None:
