@@ -596,10 +596,13 @@ class ShowWorkflow:
         else:
             slot_crcs = [mavftp_crc32(data) for data in self.assets.files]
             mapping = map_by_crc(drones, {d: self.link.fleet[d].show_crc for d in drones}, slot_crcs)
+        known = len(mapping.slots)
         if mapping.leftover and mapping.missing:
             planned = plan_at(self.assets.positions, self.assets.dt, np.full(n_slots, show_time_s), np.arange(n_slots))
             positions = dict(zip(mapping.leftover, self.positions_of(mapping.leftover)))
             mapping = fill_by_position(mapping, positions, planned, self.options.max_mapping_distance_m)
+        by = "configured id" if self.options.configured is not None else "the show file it holds"
+        self.say(f"{known} drones mapped by {by}, {len(mapping.slots) - known} by position at show time {show_time_s:.1f} s")
         return mapping
 
     async def run(self) -> WorkflowResult:

@@ -1,21 +1,22 @@
-"""The station killed mid-show and restarted; a drone rebooting before the start."""
+"""The station killed mid-show and restarted (reattach); a drone rebooting before the start or during the countdown."""
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
+import dataclasses
 
 import pytest
 
 from fleet.mavlink import params as P
+from fleet.mavlink.codec import mavlink2
 from fleet.mavlink.commands import MavCmd
+from fleet.mavlink.ftp import mavftp_crc32
 from fleet.mavlink.link import MavlinkLink
 from fleet.stage import ShowStage
-from fleet.mavlink.ftp import mavftp_crc32
 from gcs.commands import CommandClient
 from gcs.preflight import boot_instant_s
 from gcs.upload import upload_file
-from fleet.mavlink.codec import mavlink2
 from reliability_kit import RUN_TIMEOUT_S, forwarding_rtk, reboot_in, station, when_all_in_stage, workflow
 
 BIND_ATTEMPTS = 40
@@ -71,6 +72,17 @@ async def test_a_restarted_station_resumes_the_show_workflow_without_reupload():
         assert result.start_gps_s == pytest.approx(flow_start_s(sim), abs=1e-3)  # read back from the drones
         assert len(result.landed) == n and result.failures == {}
         assert [v.params[P.SHOW_CRC] for v in sim.vehicles] == crcs
+
+
+async def test_a_drone_whose_show_file_the_new_station_does_not_know_is_mapped_by_its_position_at_the_show_time():
+    n, unknown = 6, 4
+    async with killed_mid_show(n) as (link, sim, assets, mapping):
+        files = list(assets.files)
+        files[unknown] = files[unknown][:-1] + bytes([files[unknown][-1] ^ 0xFF])  # another CRC than the drone holds
+        flow = workflow(link, dataclasses.replace(assets, files=files), n)
+        result = await asyncio.wait_for(flow.reattach(), RUN_TIMEOUT_S)
+        assert result.mapping.slots == mapping.slots  # five by their show files, one by where it flies
+        assert len(result.landed) == n
 
 
 async def test_a_drone_rebooting_before_the_start_blocks_the_go_until_rechecked():
