@@ -146,7 +146,7 @@ class ShowFirmware:
             self.land()
             return MavResult.ACCEPTED
         if self.stage == ShowStage.WAITING:
-            self.stage = ShowStage.IDLE
+            self._cancel_wait()
             return MavResult.ACCEPTED
         return MavResult.DENIED
 
@@ -164,8 +164,14 @@ class ShowFirmware:
             self._hold_at(self.position.copy())
             self.stage = ShowStage.HOLD
         elif self.stage == ShowStage.WAITING:
-            self.stage = ShowStage.IDLE
+            self._cancel_wait()
         return MavResult.ACCEPTED
+
+    def _cancel_wait(self) -> None:
+        """An abort before the start: disarm and withdraw the start authorisation, so that the drone
+        stays on the ground until the station authorises a start again."""
+        self.params.put(P.SHOW_AUTH, 0)
+        self.disarm()
 
     def load_show(self, data: bytes) -> None:
         """(Re)load the show file: fly it from now on, or refuse it and report SHOW_CRC 0.

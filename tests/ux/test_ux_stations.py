@@ -201,8 +201,6 @@ async def test_a_station_that_cannot_agree_aborts_every_station_when_the_show_al
     assert landed[-1] and landed_at < plan.duration_s - 10.0  # B's drones were brought down by A's abort
 
 
-@pytest.mark.xfail(strict=True, reason="sitl/firmware.py request_land/request_hold: cancelling a wait for the start "
-                   "sets IDLE but keeps the drone armed, so the next tick waits again and the show still starts")
 async def test_an_abort_during_the_countdown_keeps_the_fleet_on_the_ground():
     from fleet import gpstime
     from gcs.operation import show_frame_of
