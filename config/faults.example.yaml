@@ -23,7 +23,7 @@ drones:
     die_at_s: 120.0                # stops answering and falls
   13:
     motor_failure_at_s: 150.0      # keeps talking, falls, reports ERROR
+    link: {loss_down: 0.2}
   15:
     reboot_at_s: 6.0               # reboots (silent for reboot_s), back disarmed with SHOW_AUTH/START cleared
     reboot_s: 2.0
-    link: {loss_down: 0.2}
