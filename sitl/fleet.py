@@ -144,23 +144,21 @@ class SimFleet:
     async def _every(self, period_s: float, work, record_lag: bool = False) -> None:
         """Run ``work()`` every ``period_s`` on an absolute schedule; the physics task records loop lag.
 
-        A tick that runs more than a period late skips the ticks it missed instead of running them
-        back to back: the work catches up by itself (physics by elapsed time, telemetry by deadlines).
+        Ticks missed while behind are skipped, not run back to back, and a late tick is followed by
+        a pause of a quarter period, so that a step slower than its period still leaves the loop to
+        the other tasks. The work catches up by itself (physics by elapsed time, telemetry by deadlines).
         """
         loop = asyncio.get_running_loop()
-        deadline = loop.time()
+        deadline = loop.time() + period_s
         while True:
-            deadline += period_s
             await asyncio.sleep(max(0.0, deadline - loop.time()))
-            lag = loop.time() - deadline
             if record_lag:
-                self.lag_samples_s.append(lag)
-            if lag > period_s:
-                deadline = loop.time()
+                self.lag_samples_s.append(loop.time() - deadline)
             try:
                 work()
             except Exception:  # noqa: BLE001 - one bad step must not stop every drone
                 log.exception("sitl fleet: %s failed", getattr(work, "__name__", work))
+            deadline = max(deadline + period_s, loop.time() + period_s / 4)
 
     def step(self) -> None:
         """One step: physics up to the true GPS time now (in steps of at most ``dt_s``, following the

@@ -13,7 +13,8 @@ import numpy as np
 
 from fleet import gpstime
 from fleet.mavlink import params as P
-from fleet.mavlink.commands import MavResult, arm_disarm
+from fleet.mavlink.codec import mavlink2
+from fleet.mavlink.commands import MavResult, arm_disarm, set_message_interval
 from gcs.flown import max_deviation_m, simulator_timing, start_shifts_s
 from sitl.fleet import SimFleet
 from sitl.show_loader import SHOW_PATH
@@ -73,3 +74,21 @@ async def test_a_starved_simulator_flies_on_time_and_its_record_shows_no_start_s
     assert np.all(np.abs(shifts_ms) <= 10.0), shifts_ms
     assert shifts_ms.max() - shifts_ms.min() <= 10.0
     assert max_deviation_m(plan, DT, t_s, flown) < 0.15
+
+
+async def test_a_starved_simulator_reports_its_gnss_clock_as_the_message_leaves(peer):
+    """SYSTEM_TIME's GNSS time and boot time are both read at sending, so their difference stays put
+    however late the physics steps run (the station's preflight compares GNSS clocks to 50 ms)."""
+    async with StarvedFleet(1, gcs=peer.address) as fleet:
+        drone = fleet.endpoints[0]
+        ack = await command(peer, drone, set_message_interval(1, 1, mavlink2.MAVLINK_MSG_ID_SYSTEM_TIME, 50_000))
+        assert ack.result == MavResult.ACCEPTED
+        fleet.step_cost_s = 0.25
+        mark = peer.mark()
+        await peer.expect("SYSTEM_TIME", since=mark, timeout_s=3.0)  # the first one may predate the starvation
+        mark = peer.mark()
+        async with asyncio.timeout(10.0):
+            while peer.count("SYSTEM_TIME", since=mark) < 12:
+                await peer.expect("SYSTEM_TIME", since=peer.mark())
+    boot_instants_s = [m.time_unix_usec / 1e6 - m.time_boot_ms / 1e3 for m, _ in peer.received[mark:] if m.get_type() == "SYSTEM_TIME"]
+    assert max(boot_instants_s) - min(boot_instants_s) < 0.005
