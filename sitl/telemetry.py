@@ -101,7 +101,8 @@ def local_position_ned(v) -> MAVLinkMessage:
 
 
 def system_time(v) -> MAVLinkMessage:
-    unix_s = v.world.clock.gps_to_unix(v.gps_time_s)
+    # the receiver's clock read as the message leaves, not at the last physics step (a starved simulator steps late)
+    unix_s = v.world.clock.gps_to_unix(v.gnss.gps_time(v.world.clock.true_gps_s()))
     return mavlink2.MAVLink_system_time_message(round(unix_s * 1e6), v.time_boot_ms & 0xFFFFFFFF)
 
 
