@@ -42,15 +42,19 @@ def _matching_under(distances: np.ndarray, threshold_m: float) -> np.ndarray | N
     return None if np.any(match < 0) else match
 
 
+def bottleneck_lower_bound(distances: np.ndarray) -> float:
+    """A lower bound (m) of the bottleneck: every drone needs some target and every target some drone."""
+    return float(max(distances.min(axis=1).max(), distances.min(axis=0).max()))
+
+
 def bottleneck_matching(distances: np.ndarray) -> tuple[np.ndarray, float]:
     """The assignment whose longest leg is shortest, for an (n, n) distance matrix (metres).
 
     Returns ((n,) target per drone, that longest leg in metres). Exact: the answer is one of the
-    entries. From a lower bound (every drone needs some target and every target some drone),
-    the threshold grows until a perfect matching exists, the bracket is bisected by value until
-    few entries are left in it, and then bisected over those entries.
+    entries. From bottleneck_lower_bound, the threshold grows until a perfect matching exists,
+    the bracket is bisected by value until few entries are left in it, and then over those entries.
     """
-    lower = float(max(distances.min(axis=1).max(), distances.min(axis=0).max()))
+    lower = bottleneck_lower_bound(distances)
     match = _matching_under(distances, lower)
     if match is not None:
         return match, lower
