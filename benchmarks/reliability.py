@@ -4,7 +4,10 @@
 
 Each scenario is one ``droneshow rehearse --no-ui --no-stdin --drones N [--faults FILE] [--signing-key KEY]
 --report R`` subprocess (simulator and station on their own processes); the table is measured from the
-reports, with upload time as a ratio to the fault-free run of the same invocation. "no RTK s" is the
+reports, with upload time as a ratio to the fault-free run of the same invocation.
+The scenario ``station-killed`` instead flies the demo with ``droneshow fly`` against a ``droneshow sitl``
+fleet, SIGKILLs the station once every drone is in SHOW, starts ``droneshow reattach`` and sends it
+``abort``: it prints how long the new station took to monitor again, what it saw, and how the abort ended. "no RTK s" is the
 fleet's total time without RTK fixed (drone-seconds) and the worst drone's; "lost at" is the last known
 position (show frame, m) of each drone that did not come down.
 """
@@ -12,7 +15,10 @@ position (show frame, m) of each drone that did not come down.
 from __future__ import annotations
 
 import argparse
+import asyncio
 import json
+import re
+import socket
 import subprocess
 import sys
 import tempfile
@@ -31,6 +37,8 @@ SCENARIOS = {  # name: (fault file, signed, what is injected)
     "rtk-outage-10s": ("rtk-outage-10s.yaml", False, "no RTK corrections for 10 s at fleet time 60 s"),
 }
 TIMEOUT_S = 900
+CAPTURE = REPO / "config" / "rtcm" / "pygpsdata-MIXED-RTCM3.log"
+MONITOR_LINE = re.compile(r"\[show\] t=\s*(?P<t>-?[\d.]+) s\s+(?P<stages>.*?)\s+max dev (?P<dev>[\d.]+) m")
 
 
 def rehearse(drones: int, faults: str | None, key: Path | None, report: Path) -> tuple[int, float, str]:
@@ -71,11 +79,78 @@ def row(name: str, code: int, wall_s: float, report: dict | None, clean_upload_s
     ]
 
 
+async def station_killed(drones: int, tmp: Path) -> dict[str, str]:
+    """The demo flown by ``droneshow fly``, the station SIGKILLed with every drone in SHOW, then
+    ``droneshow reattach`` and its ``abort``; returns the figures (times in s from the reattach's launch)."""
+    show = REPO / "config" / "shows" / "demo.yaml"
+    showdir = tmp / "demo"
+    subprocess.run([sys.executable, "-m", "gcs.cli", "plan-show", str(show), "-o", str(showdir), "--drones", str(drones)],
+                   cwd=REPO, check=True, capture_output=True, timeout=TIMEOUT_S)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    fleet = tmp / "fleet.yaml"
+    fleet.write_text(json.dumps({"bind": f"127.0.0.1:{port}", "expected_drones": drones, "discover_timeout_s": 60,
+                                 "rtk_source": f"file:{CAPTURE}"}))  # JSON is YAML
+    generate = ["--generate", str(drones)]
+
+    async def start(*args: str, stdin=asyncio.subprocess.DEVNULL) -> asyncio.subprocess.Process:
+        return await asyncio.create_subprocess_exec(sys.executable, "-m", "gcs.cli", *args, cwd=REPO, stdin=stdin,
+                                                    stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.STDOUT)
+
+    async def until(process: asyncio.subprocess.Process, found) -> str:
+        async with asyncio.timeout(TIMEOUT_S):
+            while line := (await process.stdout.readline()).decode(errors="replace"):
+                if found(line):
+                    return line
+        raise RuntimeError("the process ended before the awaited line")
+
+    sitl = await start("sitl", "--show", str(showdir), "--gcs", f"127.0.0.1:{port}", "--base-port", "0")
+    fly = reattach = None
+    try:
+        await until(sitl, lambda line: "ready" in line)
+        asyncio.create_task(sitl.communicate())  # keep draining
+        fly = await start("fly", str(show), "--fleet", str(fleet), "--no-ui", "--log", str(tmp / "fly.jsonl"), *generate)
+        await until(fly, lambda line: (m := MONITOR_LINE.search(line)) is not None and m["stages"] == f"SHOW={drones}")
+        fly.kill()
+        await fly.wait()
+        launched = time.monotonic()
+        reattach = await start("reattach", str(show), "--fleet", str(fleet), "--no-ui", "--log", str(tmp / "re.jsonl"), *generate,
+                               stdin=asyncio.subprocess.PIPE)
+        first = MONITOR_LINE.search(await until(reattach, MONITOR_LINE.search))
+        monitoring_s = time.monotonic() - launched
+        reattach.stdin.write(b"abort\n")
+        await reattach.stdin.drain()
+        aborted = time.monotonic()
+        out, _ = await asyncio.wait_for(reattach.communicate(), TIMEOUT_S)
+        landed = re.search(r"reattach: (\d+/\d+) landed", out.decode(errors="replace"))
+        return {
+            "monitoring again after (s)": f"{monitoring_s:.1f}",
+            "first sample": f"show time {first['t']} s, {first['stages']}, max dev {first['dev']} m",
+            "abort to all down (s)": f"{time.monotonic() - aborted:.1f}",
+            "landed": landed.group(1) if landed else "?",
+            "exit": str(reattach.returncode),
+        }
+    finally:
+        for process in (fly, reattach):
+            if process is not None and process.returncode is None:
+                process.kill()
+                await process.wait()
+        sitl.send_signal(2)
+        await asyncio.wait_for(sitl.wait(), 60)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--drones", type=int, default=100)
-    parser.add_argument("--scenarios", nargs="+", choices=list(SCENARIOS), default=list(SCENARIOS))
+    parser.add_argument("--scenarios", nargs="+", choices=[*SCENARIOS, "station-killed"], default=[*SCENARIOS, "station-killed"])
     args = parser.parse_args()
+    killed = None
+    if "station-killed" in args.scenarios:
+        with tempfile.TemporaryDirectory(prefix="droneshow-reattach-") as tmp:
+            killed = asyncio.run(station_killed(args.drones, Path(tmp)))
+        print(f"# station-killed: {killed}", file=sys.stderr, flush=True)
+        args.scenarios.remove("station-killed")
     rows, commands, clean_upload_s = [], [], None
     with tempfile.TemporaryDirectory(prefix="droneshow-reliability-") as tmp:
         key = Path(tmp) / "show.key"
@@ -98,6 +173,10 @@ def main() -> None:
     print()
     for name, injected, command in commands:
         print(f"{name}: {injected}\n    {command}")
+    if killed is not None:
+        print(f"\nstation-killed ({args.drones} drones): droneshow fly killed (SIGKILL) with all in SHOW, then droneshow reattach + abort")
+        for key, value in killed.items():
+            print(f"    {key}: {value}")
 
 
 if __name__ == "__main__":
