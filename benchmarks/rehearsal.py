@@ -99,6 +99,7 @@ def rehearsal(n: int) -> dict:
             raise RuntimeError(f"rehearse failed (exit {run.returncode}): {run.stderr[-2000:]}")
         report = json.loads(report_path.read_text())
         report["wall_s"] = time.monotonic() - started
+        report["load_average"] = os.getloadavg()
         report["exit_code"] = run.returncode
         return report
 
@@ -130,9 +131,10 @@ def main() -> None:
             ("  upload_s (all files, CRC-verified)", f"{report['upload_s']:.2f}", "<= 5"),
             ("  station CPU while monitoring the flight", f"{100 * report['extra']['monitor_cpu_fraction']:.1f} % of a core", "< 30 %"),
             ("  rtk_fixed_fraction", f"{report['rtk_fixed_fraction']:.3f}", ""),
-            ("  simulator late steps / largest step gap", f"{report['extra']['sim_late_steps']} / {report['extra']['sim_max_step_gap_ms']:.0f} ms", "(real time: 0 / 40 ms)"),
+            ("  simulator mean step / steps over 80 ms / largest", f"{report['extra']['sim_mean_step_ms']:.0f} ms / {report['extra']['sim_late_steps']} / {report['extra']['sim_max_step_gap_ms']:.0f} ms", "(25 Hz: 40 ms / 0 / 40 ms)"),
             ("  failures", f"{len(report['failures'])}", "0"),
             ("  wall time of the whole rehearsal", f"{report['wall_s']:.0f} s", ""),
+            ("  machine load average (1, 5, 15 min) at the end", " ".join(f"{v:.1f}" for v in report["load_average"]), "(2 cores)"),
         ]
     width = max(len(r[0]) for r in rows)
     print(f"\n{'figure':{width}s}  {'measured':>22s}  target")

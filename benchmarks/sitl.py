@@ -128,6 +128,8 @@ def main() -> int:
     lag = fleet["lag_ms"]
     print(f"{'loop lag ms':22} p50 {np.percentile(lag, 50):6.2f}  p99 {np.percentile(lag, 99):6.2f}  max {lag.max():6.2f}"
           f"  (target p99 < 20)")  # fmt: skip
+    steps_hz = len(lag) / args.shards / args.seconds
+    print(f"{'physics steps/s':22} {steps_hz:.1f} per process (25 = real time; a slower fleet skips steps, its physics still keeps real time)")
     print(f"{'CPU (cores)':22} fleet {fleet['cpu']:.2f} in {args.shards} process(es)  receiver {receiver_cpu:.2f}")
     print(f"{'datagrams':22} received {datagrams} in window, bad {bad}, sent by fleet in total {fleet['sent']}")
     verdict = "PASS" if worst <= 0.05 and np.percentile(lag, 99) < 20 else "FAIL"
