@@ -16,7 +16,8 @@ from fleet.mavlink.link import MavlinkLink
 from gcs.assets import assets_from_plan
 from gcs.console import setup_logging
 from gcs.fleet_config import load_fleet_config
-from gcs.operation import default_log_path, run_show
+from gcs.operation import default_log_path, forwarding_rtk, run_show
+from gcs.policy import ShowPolicy
 from gcs.workflow import WorkflowOptions
 
 
@@ -33,18 +34,24 @@ def run(args: argparse.Namespace) -> int:
     fleet = load_fleet_config(args.fleet)  # before planning, so a bad fleet file is reported first
     from planner.show import plan_show
 
-    assets = assets_from_plan(plan_show(args.show, args.generate))  # the same plan, so the same show file CRCs
+    plan = plan_show(args.show, args.generate)  # the same plan as the killed station's, so the same show files
+    ShowPolicy.from_dict(plan.policy, f"show {plan.name!r}")  # all operator input checked before anything is sent
     setup_logging(ui=not args.no_ui)
-    options = WorkflowOptions(
-        expected_drones=fleet.expected_drones or len(assets.files),
-        discover_timeout_s=fleet.discover_timeout_s,
-        configured=fleet.drones,
-    )
-    log_path = args.log if args.log is not None else default_log_path(assets.name)
+    rtk_source = args.rtk or fleet.rtk_source
+    log_path = args.log if args.log is not None else default_log_path(plan.name)
 
     async def reattach():
         async with MavlinkLink(fleet.bind, fleet.broadcast, fleet.signing_key) as link:
-            return await run_show(link, assets, options, not args.no_ui, args.rtk or fleet.rtk_source, log_path,
+            # the killed station's corrections stopped: resume them at once, before the drones' RTK fix times
+            # out, while the show files are encoded (seconds at hundreds of drones) for their CRCs
+            async with forwarding_rtk(link, rtk_source):
+                assets = await asyncio.to_thread(assets_from_plan, plan)
+            options = WorkflowOptions(
+                expected_drones=fleet.expected_drones or len(assets.files),
+                discover_timeout_s=fleet.discover_timeout_s,
+                configured=fleet.drones,
+            )
+            return await run_show(link, assets, options, not args.no_ui, rtk_source, log_path,
                                   mqtt=fleet.mqtt, mqtt_key=fleet.signing_key, resume=True)
 
     result = asyncio.run(reattach())
