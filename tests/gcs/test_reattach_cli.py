@@ -30,7 +30,8 @@ formations:
   - {{name: ring, generator: ring, params: {{spacing_m: 3.0, center: [0, 0, 6]}}, hold_s: 25, color: [255, 40, 40]}}
 policy: {{abort: land, allow_exclude: false, rtk_required: false, countdown_s: 5, rtk_loss: continue}}
 """
-MONITOR_LINE = re.compile(r"\[show\] t=\s*(?P<t>-?[\d.]+) s\s+(?P<stages>.*?)\s+max dev (?P<dev>[\d.]+) m")
+MONITOR_LINE = re.compile(r"\[show\] t=\s*(?P<t>-?[\d.]+) s\s+(?P<stages>.*?)\s+max dev (?P<dev>[\d.]+) m.*RTK (?P<rtk>\d+)/")
+FIXED_LINE = re.compile(MONITOR_LINE.pattern.replace(r"(?P<rtk>\d+)", f"(?P<rtk>{N})"))
 
 
 def free_udp_port() -> int:
@@ -106,6 +107,8 @@ async def test_a_station_killed_mid_show_is_replaced_by_droneshow_reattach_whose
         async with reaped(reattach):
             async with asyncio.timeout(60):
                 first = await line_matching(reattach, MONITOR_LINE, seen)
+                # the killed station's RTK corrections stopped with it; the new one's bring RTK fixed back
+                fixed = await line_matching(reattach, FIXED_LINE, seen)
             show_time_now_s = gpstime.unix_to_gps(time.time()) - start_gps_s
             assert all(v.stage == ShowStage.SHOW for v in sim.vehicles), "the show must still be flying when reattached"
             reattach.stdin.write(b"abort\n")
@@ -115,10 +118,10 @@ async def test_a_station_killed_mid_show_is_replaced_by_droneshow_reattach_whose
             seen.append(out.decode(errors="replace"))
         text = "".join(seen)
         assert reattach.returncode == 0, text[-4000:]
-        # the same state as the killed station saw: every drone in SHOW, on its plan at the right show time
-        assert first["stages"] == f"SHOW={N}", first.group(0)
-        assert float(first["dev"]) < 1.0, first.group(0)
-        assert abs(float(first["t"]) - show_time_now_s) < 1.0, (first.group(0), show_time_now_s)
+        # the same state as the killed station saw: every drone in SHOW, on its plan (RTK-accurate) at the right show time
+        assert first["stages"] == fixed["stages"] == f"SHOW={N}", (first.group(0), fixed.group(0))
+        assert float(fixed["dev"]) < 1.0, fixed.group(0)
+        assert abs(float(fixed["t"]) - show_time_now_s) < 1.0, (fixed.group(0), show_time_now_s)
         assert "ABORT by operator: all land" in text
         assert f"reattach: {N}/{N} landed" in text
         assert all(v.stage == ShowStage.LANDED and not v.armed for v in sim.vehicles)
