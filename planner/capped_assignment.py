@@ -38,16 +38,20 @@ def _dense_capped(distances: np.ndarray, cap_m: float, exponent: float, capped: 
     return linear_sum_assignment(cost)[1]
 
 
-def capped_assignment(start: np.ndarray, end: np.ndarray, exponent: float, capped: bool = True):
+def capped_assignment(start: np.ndarray, end: np.ndarray, exponent: float, capped: bool = True, exact: bool = True):
     """Assign drones (rows of start) to targets (rows of end) minimising sum (L / L*)^p with every L <= L*.
 
     Returns ((n,) target per drone, bottleneck length L* in metres). ``capped=False`` drops the
-    cap (plain min-sum of L^p), for the ablation.
+    cap (plain min-sum of L^p), for the ablation. Up to DENSE_SOLVER_MAX_DRONES drones (and with
+    ``exact``) the optimum is exact; otherwise a sparse graph of near targets is solved and then
+    made stable against swaps between near legs (a different assignment, for scheduled-lines
+    to fall back on).
     """
     distances = cdist(start, end)
     n = len(start)
     rows = np.arange(n)
-    if n <= DENSE_SOLVER_MAX_DRONES and capped:
+    dense = exact and n <= DENSE_SOLVER_MAX_DRONES
+    if dense and capped:
         # the lower bound of the bottleneck is usually its value: then the capped optimum itself
         # proves it (every leg within the bound), and no separate matching is needed
         lower_m = bottleneck_lower_bound(distances)
@@ -55,13 +59,14 @@ def capped_assignment(start: np.ndarray, end: np.ndarray, exponent: float, cappe
         if np.all(distances[rows, assignment] <= lower_m * (1 + 1e-12)):
             return assignment, lower_m
     bottleneck, cap_m = bottleneck_matching(distances)
-    if n <= DENSE_SOLVER_MAX_DRONES:
+    if dense:
         return _dense_capped(distances, cap_m, exponent, capped), cap_m
     allowed = distances <= cap_m * (1 + 1e-12) if capped else np.ones_like(distances, dtype=bool)
     cost = (distances / max(cap_m, 1e-9)) ** exponent
-    nearest = np.argpartition(np.where(allowed, distances, np.inf), min(NEAREST_TARGETS, n - 1), axis=1)
-    rows = np.concatenate([np.repeat(rows, NEAREST_TARGETS), rows])
-    cols = np.concatenate([nearest[:, :NEAREST_TARGETS].ravel(), bottleneck])
+    k = min(NEAREST_TARGETS, n)
+    nearest = np.argpartition(np.where(allowed, distances, np.inf), k - 1, axis=1)[:, :k]
+    rows = np.concatenate([np.repeat(rows, k), rows])
+    cols = np.concatenate([nearest.ravel(), bottleneck])
     keep = allowed[rows, cols]
     rows, cols = rows[keep], cols[keep]
     pairs = np.unique(rows * n + cols)

@@ -248,6 +248,12 @@ def _fill_undelayed_rows(legs: Legs, target_s: float, cache: dict) -> None:
             cache.setdefault(_row_key(legs, d, float(duration[d])), row[:length])
 
 
+def _leg_positions(legs: Legs, drones: np.ndarray, along: np.ndarray) -> np.ndarray:
+    """(k, 3) positions of drones[k] along[k] metres along their legs (exactly on the target at the end)."""
+    moving = legs.start[drones] + legs.direction[drones] * along[:, None]
+    return np.where((along >= legs.length_m[drones])[:, None], legs.end[drones], moving)
+
+
 @dataclass
 class Schedule:
     """Per drone: departure delay (steps) and metres along its leg at every absolute step (n, steps)."""
@@ -263,9 +269,7 @@ class Schedule:
 
     def positions_flat(self, legs: Legs, drones: np.ndarray, steps: np.ndarray) -> np.ndarray:
         """(k, 3) positions of drones[k] at absolute steps[k]."""
-        along = self.profile[drones, np.clip(steps, 0, self.profile.shape[1] - 1)]
-        moving = legs.start[drones] + legs.direction[drones] * along[:, None]
-        return np.where((along >= legs.length_m[drones])[:, None], legs.end[drones], moving)
+        return _leg_positions(legs, drones, self.profile[drones, np.clip(steps, 0, self.profile.shape[1] - 1)])
 
     def positions(self, legs: Legs, drones: np.ndarray, steps: np.ndarray) -> np.ndarray:
         """(len(steps), len(drones), 3) positions at absolute steps."""
@@ -296,6 +300,33 @@ def _first_clash(schedule: Schedule, legs: Legs, drone: int, others, lo, hi, sep
     same_pair = owner[:-1] == owner[1:]
     bad = owner[:-1][same_pair & (approach < separation_m)]
     return int(others[pairs[bad.min()]]) if len(bad) else -1
+
+
+SKIP_BATCH = 16  # departures tried at once against the drone that blocked the last try
+
+
+def _first_clear_departure(schedule: Schedule, legs: Legs, drone: int, other: int, own_interval: np.ndarray,
+                           their_window: np.ndarray, other_end: int, row: np.ndarray, departures: np.ndarray,
+                           separation_m: float) -> int:
+    """Index into ``departures`` (steps) of the first at which ``drone``, flying ``row``, keeps clear of ``other``; -1 if none.
+
+    The same check as _first_clash for one pair, for many departures at once (the row is the same
+    for all of them, so only its shift changes).
+    """
+    mine = _steps_window(row, own_interval[None])[0]
+    my_end = int(np.count_nonzero(row < row[-1]))
+    lo = np.maximum(np.maximum(mine[0] + departures, their_window[0]), 0)
+    hi = np.minimum(np.minimum(mine[1] + departures, their_window[1]), np.maximum(my_end + departures, other_end) + 1)
+    lengths = np.where(lo <= hi, hi - lo + 2, 0)
+    owner = np.repeat(np.arange(len(departures)), lengths)
+    first = np.cumsum(lengths) - lengths
+    steps = lo[owner] + np.arange(owner.size) - first[owner]
+    mine_at = _leg_positions(legs, np.full(owner.size, drone), row[np.clip(steps - departures[owner], 0, len(row) - 1)])
+    approach = _closest_approach(mine_at - schedule.positions_flat(legs, np.full(owner.size, other), steps))
+    clashing = np.zeros(len(departures), dtype=bool)
+    clashing[owner[:-1][(owner[:-1] == owner[1:]) & (approach < separation_m)]] = True
+    clear = np.flatnonzero(~clashing)
+    return int(clear[0]) if len(clear) else -1
 
 
 def schedule_departures(
@@ -353,11 +384,25 @@ def schedule_departures(
             profile[d, m : m + len(row)] = row
             profile[d, m + len(row) :] = row[-1]
             delay[d] = m
-            clash = _first_clash(schedule, legs, d, others, lo, hi, separation_m)
+            # the drone that blocked the last try usually blocks this one too: check it alone first
+            last = others == blocker
+            clash = _first_clash(schedule, legs, d, others[last], lo[last], hi[last], separation_m) if blocker >= 0 else -1
+            if clash < 0:
+                clash = _first_clash(schedule, legs, d, others, lo, hi, separation_m)
             if clash < 0:
                 break
             blocker = clash
             m += delay_step
+            if target_s <= 0:  # the row does not change with the delay: skip the departures the blocker rules out
+                j = int(np.flatnonzero(others == blocker)[0])
+                while m <= max_delay:
+                    departures = np.arange(m, min(m + SKIP_BATCH * delay_step, max_delay + 1), delay_step)
+                    k = _first_clear_departure(schedule, legs, d, blocker, own_interval[done_rows[j]], their[j],
+                                               int(end_step[blocker]), row, departures, separation_m)
+                    if k >= 0:
+                        m = int(departures[k])
+                        break
+                    m = int(departures[-1]) + delay_step
         end_step[d] = my_end
         schedule.blocker[d] = blocker
         window[rows] = _steps_window(row, own_interval[rows]) + m

@@ -113,8 +113,21 @@ def planning_limits(config) -> Limits:
 
 
 def build_scheduled_plan(start: np.ndarray, end: np.ndarray, config, assignment: np.ndarray | None = None) -> Plan:
-    """The scheduled-lines plan before verification (the ablation benchmark measures its variants)."""
+    """The scheduled-lines plan before verification (the ablation benchmark measures its variants).
+
+    With a free assignment, the exact capped optimum is scheduled first; if no schedule is found
+    for it, the swap-stable sparse assignment (a different one) is tried before giving up.
+    """
     began = time.perf_counter()
+    if assignment is not None:
+        return _build(start, end, config, assignment, began)
+    try:
+        return _build(start, end, config, None, began, exact=True)
+    except NoValidPlanError:
+        return _build(start, end, config, None, began, exact=False)
+
+
+def _build(start, end, config, assignment, began: float, exact: bool = True) -> Plan:
     params = scheduled_params(config.scheduled)
     limits: Limits = config.limits
     dt = float(config.dt_s)
@@ -122,7 +135,7 @@ def build_scheduled_plan(start: np.ndarray, end: np.ndarray, config, assignment:
     end = np.asarray(end, dtype=np.float64)
     fixed = assignment is not None
     if not fixed:
-        assignment, bottleneck_m = capped_assignment(start, end, params.exponent, capped=params.capped)
+        assignment, bottleneck_m = capped_assignment(start, end, params.exponent, capped=params.capped, exact=exact)
     else:
         assignment = np.asarray(assignment, dtype=np.int64)
         bottleneck_m = float(np.linalg.norm(end[assignment] - start, axis=1).max(initial=0.0))
