@@ -9,6 +9,7 @@ import pytest
 
 from fleet.mavlink.codec import RejectReason
 from fleet.stage import ShowStage
+from gcs.upload import SHOW_FILE_PATH
 from reliability_kit import RUN_TIMEOUT_S, flown_figures, station, workflow
 
 
@@ -45,26 +46,27 @@ async def test_a_quarter_percent_of_bytes_corrupted_is_rejected_by_crc_and_count
     assert drone_rejects > 0  # the drones' counters
 
 
-async def test_one_percent_of_bytes_corrupted_is_counted_survived_and_every_unprepared_drone_named():
+async def test_one_percent_of_bytes_corrupted_is_counted_survived_and_uploads_and_parameters_still_get_through():
+    # CI's share: the preparation steps; the slow variant below flies the whole show to the end
     n = 4
     async with station(n, faults="corrupt-1pct.yaml") as (link, sim, assets):
-        result = await asyncio.wait_for(workflow(link, assets, n).run(), RUN_TIMEOUT_S)
+        flow = workflow(link, assets, n)
+        mapping = await asyncio.wait_for(flow.discover(), RUN_TIMEOUT_S)
+        upload = await asyncio.wait_for(flow.upload(mapping), RUN_TIMEOUT_S)
+        prepared = await asyncio.wait_for(flow.set_show_params(upload.verified), RUN_TIMEOUT_S)
+        assert len(mapping.slots) == n and sorted(upload.verified) == sorted(mapping.slots) == sorted(prepared)
+        by_port = {port: k for k, (_, port) in enumerate(sim.endpoints)}
+        for drone, slot in mapping.slots.items():  # what the drones hold, byte for byte
+            assert bytes(sim.vehicles[by_port[drone.port]].ftp.files[SHOW_FILE_PATH]) == assets.files[slot]
         assert link.rejected.get(RejectReason.BAD_CRC.value, 0) > 0
         assert sum(v.codec.rejects[RejectReason.BAD_CRC] for v in sim.vehicles) > 0
         assert all(v.alive for v in sim.vehicles)
-        # both ends still talk: a fresh heartbeat from every drone after the workflow ended
+        # both ends still talk: a fresh heartbeat from every drone afterwards
         heard_after = time.monotonic()
         async with asyncio.timeout(10.0):
             while not all(link.fleet[d].last_seen_s > heard_after for d in link.drones):
                 with link.subscribe({"HEARTBEAT"}) as beats:
                     await beats.get(10.0)
-        # a clear go/no-go: on a no-go every drone that failed a check is named with its reason,
-        # and any drone that did not land is named with its reason too
-        if not result.go:
-            assert result.preflight.failing and result.flying == []
-            assert all(str(row.drone) in result.failures for row in result.preflight.failing)
-        not_landed = [drone for drone in result.mapping.slots if drone not in result.landed]
-        assert all(str(drone) in result.failures for drone in not_landed), (not_landed, result.failures)
 
 
 @pytest.mark.slow
