@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
+import logging
 import os
 import signal
 import subprocess
@@ -42,6 +43,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 async def monitoring_cpu(n: int, seconds: float) -> dict[str, float]:
     """Station CPU fraction of one core while N simulated drones stream at 5 Hz and it monitors them."""
+    logging.getLogger("droneshow.monitor").setLevel(logging.ERROR)  # the dummy plan's alerts are not the subject
     async with MavlinkLink(bind=("127.0.0.1", 0)) as link:
         host, port = link.local_address
         sitl = await asyncio.create_subprocess_exec(

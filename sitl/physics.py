@@ -17,6 +17,8 @@ from enum import IntEnum
 import numpy as np
 
 GRAVITY_MPS2 = 9.81
+SETPOINT_JERK_LIMIT_MPS3 = 10.0
+"""Bound of the jerk estimated between setpoints (twice the planner's 5 m/s^3), so that a jump (a hold) stays a jump."""
 
 
 class FlightMode(IntEnum):
@@ -43,8 +45,9 @@ class Airframe:
 class FleetPhysics:
     """True state of n drones: ``position``, ``velocity`` (n, 3), ``mode`` (n,).
 
-    Before each ``step`` the owner writes the setpoints of TRACK drones into
-    ``setpoint_pos`` / ``setpoint_vel`` / ``setpoint_acc`` (n, 3).
+    Before each ``step`` (or ``advance``) the owner writes the setpoints of TRACK drones into
+    ``setpoint_pos`` / ``setpoint_vel`` / ``setpoint_acc`` (n, 3); ``advance`` estimates
+    ``setpoint_jerk`` from the change of ``setpoint_acc`` since the previous advance.
     """
 
     def __init__(self, ground: np.ndarray, airframe: Airframe = Airframe(), seed: int = 0) -> None:
@@ -61,6 +64,9 @@ class FleetPhysics:
         self.setpoint_pos = ground.copy()
         self.setpoint_vel = np.zeros((n, 3))
         self.setpoint_acc = np.zeros((n, 3))
+        self.setpoint_jerk = np.zeros((n, 3))
+        self._previous_setpoint_acc = self.setpoint_acc.copy()
+        self._previous_duration_s = 0.0
         self._gust = np.zeros((n, 3))
         self._rng = np.random.default_rng(seed)
 
@@ -74,8 +80,17 @@ class FleetPhysics:
 
     def advance(self, duration_s: float, max_step_s: float) -> np.ndarray:
         """Advance every drone by ``duration_s`` seconds in equal steps of at most ``max_step_s``,
-        each following the setpoints (given at the start of ``duration_s``) carried forward along
-        their velocity and acceleration; returns (n,) bool of drones that touched down."""
+        each following the setpoints (given at the start of ``duration_s``, as often as the owner
+        manages) carried forward along their velocity, acceleration and estimated jerk;
+        returns (n,) bool of drones that touched down.
+
+        The jerk is what keeps a late step on time: with the acceleration held over a 110 ms
+        step a drone leads its path by about 3 ms, with the jerk by about 1 ms, as at 40 ms."""
+        if self._previous_duration_s > 0.0:
+            jerk = (self.setpoint_acc - self._previous_setpoint_acc) / self._previous_duration_s
+            self.setpoint_jerk = _clip_norm(jerk, SETPOINT_JERK_LIMIT_MPS3)
+        self._previous_setpoint_acc = self.setpoint_acc.copy()
+        self._previous_duration_s = duration_s
         steps = max(1, math.ceil(duration_s / max_step_s - 1e-9))
         step_s = duration_s / steps
         touched = np.zeros(self.n, dtype=bool)
@@ -96,10 +111,13 @@ class FleetPhysics:
         kp = af.natural_freq_radps**2
         kd = 2.0 * af.natural_freq_radps
         age = setpoint_age_s
-        ref_pos = np.where(land[:, None], self.position, self.setpoint_pos + age * self.setpoint_vel + 0.5 * age**2 * self.setpoint_acc)
-        ref_vel = np.where(land[:, None], 0.0, self.setpoint_vel + age * self.setpoint_acc)
+        sp_pos = self.setpoint_pos + age * self.setpoint_vel + age**2 / 2 * self.setpoint_acc + age**3 / 6 * self.setpoint_jerk
+        sp_vel = self.setpoint_vel + age * self.setpoint_acc + age**2 / 2 * self.setpoint_jerk
+        sp_acc = self.setpoint_acc + age * self.setpoint_jerk
+        ref_pos = np.where(land[:, None], self.position, sp_pos)
+        ref_vel = np.where(land[:, None], 0.0, sp_vel)
         ref_vel[land, 2] = -af.land_speed_mps
-        ref_acc = np.where(land[:, None], 0.0, self.setpoint_acc)
+        ref_acc = np.where(land[:, None], 0.0, sp_acc)
         accel = ref_acc + kp * (ref_pos - self.position) + kd * (ref_vel - self.velocity)
         accel = _clip_norm(accel, af.max_accel_mps2)
         accel[~powered] = 0.0

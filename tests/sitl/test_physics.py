@@ -87,3 +87,41 @@ def test_wind_gusts_push_a_hovering_drone_off_its_setpoint_by_a_bounded_amount()
     windy_error = np.linalg.norm(windy.position - windy.setpoint_pos, axis=1)
     assert calm_error.max() < 1e-9
     assert 0.01 < windy_error.mean() < 1.0  # gust std 1 m/s^2 over kp = 9 /s^2 -> ~0.1 m
+
+
+def _min_jerk_climb(t: float, height_m: float = 4.0, duration_s: float = 4.0):
+    """(position, velocity, acceleration) z of a rest-to-rest climb; peak jerk 3.75 m/s^3 (within the planner's 5)."""
+    tau = min(max(t / duration_s, 0.0), 1.0)
+    z = height_m * (10 * tau**3 - 15 * tau**4 + 6 * tau**5)
+    vz = height_m * (30 * tau**2 - 60 * tau**3 + 30 * tau**4) / duration_s
+    az = height_m * (60 * tau - 180 * tau**2 + 120 * tau**3) / duration_s**2
+    return z, vz, az
+
+
+def _largest_tracking_error_m(setpoint_interval_s: float) -> float:
+    physics = FleetPhysics(np.zeros((1, 3)))
+    physics.mode[:] = FlightMode.TRACK
+    t, errors = 0.0, []
+    while t < 5.0:
+        z, vz, az = _min_jerk_climb(t)
+        physics.setpoint_pos[0, 2], physics.setpoint_vel[0, 2], physics.setpoint_acc[0, 2] = z, vz, az
+        physics.advance(setpoint_interval_s, DT)
+        t += setpoint_interval_s
+        errors.append(abs(physics.position[0, 2] - _min_jerk_climb(t)[0]))
+    return max(errors)
+
+
+def test_setpoints_given_late_are_carried_forward_so_a_starved_fleet_tracks_as_well():
+    on_time_m = _largest_tracking_error_m(DT)
+    late_m = _largest_tracking_error_m(0.115)  # a simulator starved to about 9 steps a second
+    assert on_time_m < 0.005
+    assert late_m < 0.006  # holding the acceleration over the step (no jerk) gave 12 mm
+
+
+def test_advance_covers_exactly_the_elapsed_time_in_steps_no_longer_than_asked():
+    physics = FleetPhysics(np.zeros((1, 3)))
+    physics.position[0, 2] = 100.0
+    physics.mode[0] = FlightMode.FALL
+    physics.advance(0.37, DT)  # ten steps of 37 ms
+    assert abs(physics.velocity[0, 2] + GRAVITY_MPS2 * 0.37) < 1e-9
+    assert abs(physics.position[0, 2] - (100.0 - 0.5 * GRAVITY_MPS2 * 0.37**2)) < 1e-9
