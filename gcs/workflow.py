@@ -50,6 +50,8 @@ StartAgreement = Callable[[float], Awaitable[float]]
 """Several stations, one show: takes this station's proposed GPS start time (s) and returns the start
 time that every station of the show sets on its drones."""
 
+REATTACH_LISTEN_S = 5.0
+"""How long a reattaching station listens for the fleet's heartbeats (1 Hz) before it takes over."""
 REARM_MARGIN_S = 1.0
 """A drone that rebooted during the countdown is armed again only if at least this long remains before the start."""
 START_RESETS = 3
@@ -546,7 +548,11 @@ class ShowWorkflow:
         learn the drones from telemetry, read back their show CRCs and start time, map them to slots
         (configured ids, else show CRCs, else positions against the plan now), and monitor to the end."""
         self.phase = "reattach"
-        drones = await self.link.wait_for_drones(self.options.expected_drones, self.options.discover_timeout_s)
+        # the show flies on unmonitored meanwhile: listen a few heartbeats long, not for drones that died
+        listen_s = min(self.options.discover_timeout_s, REATTACH_LISTEN_S)
+        heard = await self.link.wait_for_drones(self.options.expected_drones, listen_s)
+        now_s = time.monotonic()
+        drones = [d for d in heard if self.link.fleet[d].link_age_s(now_s) <= self.options.preflight.link_timeout_s]
         self.say(f"{len(drones)} drones heard, {self.options.expected_drones} expected")
         await self._await_telemetry(drones, need_rtk=False)
         for name in (P.SHOW_CRC, P.SHOW_START_S, P.SHOW_START_MS):
@@ -561,6 +567,8 @@ class ShowWorkflow:
         mapping = self.reattach_mapping(drones, self.fleet_gps_now_s(drones) - start_gps_s)
         for line in mapping.lines():
             self.say(line)
+        for slot in mapping.missing:
+            self.result.fail(f"slot {slot}", "no drone of it heard when reattaching")
         self.result.mapping = mapping
         flying = [d for d in mapping.slots if self.link.fleet[d].armed or self.link.fleet[d].stage != ShowStage.IDLE]
         self.say(f"reattached at show time {self.fleet_gps_now_s(drones) - start_gps_s:.1f} s "

@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import dataclasses
+import time
 
 import pytest
 
@@ -17,7 +18,7 @@ from fleet.stage import ShowStage
 from gcs.commands import CommandClient
 from gcs.preflight import boot_instant_s
 from gcs.upload import upload_file
-from reliability_kit import RUN_TIMEOUT_S, forwarding_rtk, reboot_in, station, when_all_in_stage, workflow
+from reliability_kit import RUN_TIMEOUT_S, die_in, forwarding_rtk, reboot_in, station, when_all_in_stage, workflow
 
 BIND_ATTEMPTS = 40
 
@@ -83,6 +84,19 @@ async def test_a_drone_whose_show_file_the_new_station_does_not_know_is_mapped_b
         result = await asyncio.wait_for(flow.reattach(), RUN_TIMEOUT_S)
         assert result.mapping.slots == mapping.slots  # five by their show files, one by where it flies
         assert len(result.landed) == n
+
+
+async def test_a_drone_that_died_while_no_station_watched_is_named_by_its_slot_and_the_rest_land():
+    n, k = 6, 2
+    async with killed_mid_show(n) as (link, sim, assets, mapping):
+        die_in(sim, k, 0.0)
+        dead = next(d for d in mapping.slots if d.port == sim.endpoints[k][1])
+        await sim.wait_until(lambda s: not s.vehicles[k].alive, 5.0)
+        await asyncio.wait_for(_until(lambda: dead not in link.fleet or link.fleet[dead].link_age_s(time.monotonic()) > 2.5), 10.0)
+        result = await asyncio.wait_for(workflow(link, assets, n).reattach(), RUN_TIMEOUT_S)
+        assert dead not in result.mapping.slots and len(result.mapping.slots) == n - 1
+        assert list(result.failures) == [f"slot {mapping.slots[dead]}"]
+        assert len(result.landed) == n - 1
 
 
 async def test_a_drone_rebooting_before_the_start_blocks_the_go_until_rechecked():
