@@ -302,7 +302,7 @@ def _first_clash(schedule: Schedule, legs: Legs, drone: int, others, lo, hi, sep
     return int(others[pairs[bad.min()]]) if len(bad) else -1
 
 
-SKIP_BATCH = 16  # departures tried at once against the drone that blocked the last try
+SKIP_BATCH = 16  # at most this many departures are tried at once against the drone that blocked the last try
 
 
 def _first_clear_departure(schedule: Schedule, legs: Legs, drone: int, other: int, own_interval: np.ndarray,
@@ -395,8 +395,10 @@ def schedule_departures(
             m += delay_step
             if target_s <= 0:  # the row does not change with the delay: skip the departures the blocker rules out
                 j = int(np.flatnonzero(others == blocker)[0])
+                batch = 1
                 while m <= max_delay:
-                    departures = np.arange(m, min(m + SKIP_BATCH * delay_step, max_delay + 1), delay_step)
+                    batch = min(2 * batch, SKIP_BATCH)  # most waits are short: try few departures first
+                    departures = np.arange(m, min(m + batch * delay_step, max_delay + 1), delay_step)
                     k = _first_clear_departure(schedule, legs, d, blocker, own_interval[done_rows[j]], their[j],
                                                int(end_step[blocker]), row, departures, separation_m)
                     if k >= 0:
