@@ -16,7 +16,7 @@ from fleet.mavlink.ftp import mavftp_crc32
 from fleet.mavlink.link import MavlinkLink
 from fleet.stage import ShowStage
 from gcs.commands import CommandClient
-from gcs.preflight import boot_instant_s
+from gcs.preflight import RTK_FIXED, boot_instant_s
 from gcs.upload import upload_file
 from reliability_kit import RUN_TIMEOUT_S, die_in, forwarding_rtk, reboot_in, station, when_all_in_stage, workflow
 
@@ -75,26 +75,21 @@ async def test_a_restarted_station_resumes_the_show_workflow_without_reupload():
         assert [v.params[P.SHOW_CRC] for v in sim.vehicles] == crcs
 
 
-async def test_a_drone_whose_show_file_the_new_station_does_not_know_is_mapped_by_its_position_at_the_show_time():
-    n, unknown = 6, 4
-    async with killed_mid_show(n) as (link, sim, assets, mapping):
-        files = list(assets.files)
-        files[unknown] = files[unknown][:-1] + bytes([files[unknown][-1] ^ 0xFF])  # another CRC than the drone holds
-        flow = workflow(link, dataclasses.replace(assets, files=files), n)
-        result = await asyncio.wait_for(flow.reattach(), RUN_TIMEOUT_S)
-        assert result.mapping.slots == mapping.slots  # five by their show files, one by where it flies
-        assert len(result.landed) == n
-
-
-async def test_a_drone_that_died_while_no_station_watched_is_named_by_its_slot_and_the_rest_land():
-    n, k = 6, 2
+async def test_reattach_maps_a_drone_with_an_unknown_file_by_position_and_names_the_slot_of_one_that_died_meanwhile():
+    n, unknown, k = 6, 4, 2
     async with killed_mid_show(n) as (link, sim, assets, mapping):
         die_in(sim, k, 0.0)
         dead = next(d for d in mapping.slots if d.port == sim.endpoints[k][1])
         await sim.wait_until(lambda s: not s.vehicles[k].alive, 5.0)
         await asyncio.wait_for(_until(lambda: dead not in link.fleet or link.fleet[dead].link_age_s(time.monotonic()) > 2.5), 10.0)
-        result = await asyncio.wait_for(workflow(link, assets, n).reattach(), RUN_TIMEOUT_S)
-        assert dead not in result.mapping.slots and len(result.mapping.slots) == n - 1
+        files = list(assets.files)
+        files[unknown] = files[unknown][:-1] + bytes([files[unknown][-1] ^ 0xFF])  # another CRC than its drone holds
+        async with forwarding_rtk(link):  # mapping by position needs RTK accuracy again (a 3D fix is metres off)
+            alive = [d for d in mapping.slots if d != dead]
+            await asyncio.wait_for(_until(lambda: all(link.fleet.get(d) and link.fleet[d].fix_type == RTK_FIXED for d in alive)), 15.0)
+            result = await asyncio.wait_for(workflow(link, dataclasses.replace(assets, files=files), n).reattach(), RUN_TIMEOUT_S)
+        # four by the show files they hold, the one with the unknown file by where it flies at the show time
+        assert result.mapping.slots == {d: slot for d, slot in mapping.slots.items() if d != dead}
         assert list(result.failures) == [f"slot {mapping.slots[dead]}"]
         assert len(result.landed) == n - 1
 
