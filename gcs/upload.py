@@ -27,6 +27,10 @@ class UploadPolicy:
     drone's ``deadline_s`` has not passed and fewer than ``max_resumes`` resumes were spent. At 20 %
     loss each way a request fails its 7 attempts with p = 0.36**7 < 0.1 %, so resumes are rare and
     the deadline, not the count, is what bounds an upload to a drone that went away.
+
+    The timeouts grow gently (x1.25): losses on Wi-Fi are not congestion, and at 20 % loss each way
+    with 50 +- 30 ms latency, uploading to 100 simulated drones took 5.8 s on average against 8.9 s
+    with x1.5 (7 interleaved runs each, one ``droneshow sitl`` on config/faults/lossy-wifi.yaml).
     """
 
     concurrency: int = 64
@@ -34,7 +38,7 @@ class UploadPolicy:
     deadline_s: float = 90.0
     max_resumes: int = 40
     max_reuploads: int = 2
-    backoff: Backoff = Backoff(max_retries=6, base_timeout_s=0.25, factor=1.5, max_timeout_s=2.0)
+    backoff: Backoff = Backoff(max_retries=6, base_timeout_s=0.25, factor=1.25, max_timeout_s=2.0)
 
 
 @dataclass
