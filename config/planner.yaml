@@ -30,6 +30,7 @@ scheduled:
   max_delay_factor: 1.0      # longest delay tried, as a multiple of the duration bound
   exchange_slack: 0.05       # a repair exchange may lengthen a leg to (1 + this) x the bottleneck
   repair_rounds: 2           # reschedules with the late drones first (0: none)
+  repair_above: 0.05         # ... only while the duration exceeds the bound by more than this fraction
   capped: true               # ingredients, switchable for the ablation
   delays: true
   ordering_rules: true

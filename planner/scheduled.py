@@ -11,7 +11,7 @@
    the drones, where they are and which limit fails.
 
 Options (``config.scheduled``, all optional; see docs/planner.md): exponent, limit_margin,
-separation_margin_m, delay_step_s, max_delay_factor, capped, delays, ordering_rules.
+separation_margin_m, delay_step_s, max_delay_factor, capped, delays, ordering_rules, repair_rounds, repair_above.
 """
 
 from __future__ import annotations
@@ -50,6 +50,7 @@ class ScheduledParams:
     jerk_limited: bool = True  # plan S-curves (ablation: False plans trapezoids, ignoring jmax)
     exchange_slack: float = 0.05  # a target exchange may lengthen a leg to (1 + this) x the bottleneck
     repair_rounds: int = 2  # reschedules with the late drones first (0: none)
+    repair_above: float = 0.05  # repair only while the duration exceeds the bound by more than this fraction
     in_step: bool = False  # stretch legs to arrive together (measured slower: off by default)
 
 
@@ -165,7 +166,7 @@ def _build(start, end, config, assignment, began: float, exact: bool = True) -> 
             late = np.flatnonzero(lateness > 1)
             late = late[np.argsort(-lateness[late], kind="stable")]
             blockers = schedule.blocker[late]
-            if not len(late):
+            if not len(late) or (best[0].arrival.max() + 1) * dt <= (1 + params.repair_above) * bound_s:
                 break
         swaps = 0 if fixed else exchange_targets(start, end, assignment, late, blockers, bottleneck_m * (1 + params.exchange_slack), clearance)
         exchanges += swaps
