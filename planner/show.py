@@ -245,9 +245,10 @@ def _plan(name, n, config, origin, spacing, altitude, row_interval, ground_color
     segments.append(("takeoff", climb, np.broadcast_to(ground_colors, climb.shape).copy()))
 
     starts = [air] + [spec.points for spec in specs[:-1]]
-    tasks = [(s, spec.points, config, None) for s, spec in zip(starts, specs)]
+    # the return to the takeoff grid (free assignment, then the reshuffle) is independent too
+    tasks = [(s, spec.points, config, None) for s, spec in zip(starts, specs)] + [(specs[-1].points, air, config, None)]
     with ProcessPoolExecutor(max_workers=min(len(tasks), os.cpu_count() or 1)) as pool:
-        plans = list(pool.map(_plan_task, tasks))
+        *plans, home = pool.map(_plan_task, tasks)
     slot = np.arange(n)  # drone k sits on row slot[k] of the current formation
     color = ground_colors.copy()
     for spec, plan in zip(specs, plans):
@@ -259,7 +260,6 @@ def _plan(name, n, config, origin, spacing, altitude, row_interval, ground_color
         hold = int(round(spec.hold_s / dt))
         if hold:
             segments.append((f"hold:{spec.name}", np.repeat(moves[-1:], hold + 1, axis=0), np.repeat(color[None], hold + 1, axis=0)))
-    home = plan_scheduled(specs[-1].points, air, config)
     moves = home.positions[:, slot]
     segments.append(("return", moves, _fade(color, ground_colors, len(moves))))
     at_spot = home.assignment[slot]  # drone k hovers above spot at_spot[k]; it must land on spot k
@@ -336,13 +336,12 @@ def save_show(directory, show: ShowPlan) -> None:
     }
     (directory / "show.json").write_text(json.dumps(meta, indent=2) + "\n")
     (directory / "report.json").write_text(json.dumps(show.report, indent=2) + "\n")
-    time_ms = np.rint(np.arange(show.positions.shape[0]) * show.dt * 1000).astype(np.int64)
+    steps = show.positions.shape[0]
+    time_ms = np.rint(np.arange(steps) * show.dt * 1000)
+    row_format = "%d,%.3f,%.3f,%.3f,%d,%d,%d\n" * steps  # one formatting call per drone, not one per row
     for k in range(show.positions.shape[1]):
-        rows = [
-            f"{t},{x:.3f},{y:.3f},{z:.3f},{r},{g},{b}"
-            for t, (x, y, z), (r, g, b) in zip(time_ms.tolist(), show.positions[:, k].tolist(), show.colors[:, k].tolist())
-        ]
-        (directory / "drones" / f"drone_{k:04d}.csv").write_text("time_ms,x,y,z,r,g,b\n" + "\n".join(rows) + "\n")
+        table = np.column_stack([time_ms, show.positions[:, k], show.colors[:, k]])
+        (directory / "drones" / f"drone_{k:04d}.csv").write_text("time_ms,x,y,z,r,g,b\n" + row_format % tuple(table.ravel().tolist()))
 
 
 def load_show(directory) -> ShowPlan:
