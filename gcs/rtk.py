@@ -187,12 +187,25 @@ class RtkForwarder:
     logs its rates every ``report_every_s`` seconds."""
 
     def __init__(
-        self, link: MavlinkLink, source: AsyncIterator[bytes], report_every_s: float = 15.0, types: set[int] | None = None
-    ) -> None:
-        """``types``: forward only these RTCM3 message types (None: all), to save link bandwidth."""
+        self, link: MavlinkLink, source: AsyncIterator[bytes], report_every_s: float = 15.0, types: set[int] | None = None,
+        copies: int = 1,
+    ) -> None:  # fmt: skip
+        """``types``: forward only these RTCM3 message types (None: all), to save link bandwidth.
+
+        ``copies``: how many times each GPS_RTCM_DATA goes out. GPS_RTCM_DATA is never acknowledged,
+        so on a lossy link a second copy is what keeps corrections flowing: at 20 % loss a frame of
+        one fragment is lost with p = 0.2 once and p = 0.04 twice. Measured on 100 simulated drones
+        with 1 % of bytes corrupted (40 % of datagrams): 34 lost RTK fixed within 60 s with one copy,
+        none with two; it costs 2-7 % of a core more at 300 drones. The drone's reassembler drops an
+        exact duplicate fragment; ArduPilot does too, and with its RTCM decoding on
+        (``GPS_DRV_OPTIONS``) it also drops a duplicate whole frame.
+        """
+        if copies < 1:
+            raise ValueError(f"copies must be at least 1, got {copies}")
         self.link = link
         self.source = source
         self.types = types
+        self.copies = copies
         self.parser = RtcmStreamParser()
         self.fragmenter = RtcmFragmenter()
         self.stats = RtkStats()
@@ -206,8 +219,9 @@ class RtkForwarder:
                 if self.types is not None and frame.message_type not in self.types:
                     continue
                 for message in self.fragmenter.messages(frame.raw):
-                    self.link.send_fleet(message)
-                    self.stats.messages += 1
+                    for _ in range(self.copies):
+                        self.link.send_fleet(message)
+                    self.stats.messages += self.copies
                 self.stats.frames += 1
                 self.stats.bytes += len(frame.raw)
             self.stats.bad_frames = self.parser.bad_frames

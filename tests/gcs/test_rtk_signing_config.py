@@ -152,3 +152,39 @@ async def test_forwarding_can_be_limited_to_chosen_message_types():
     with open(DATA / "pygpsdata-MIXED-RTCM3.log", "rb") as stream:
         wanted = [parsed for _, parsed in RTCMReader(stream, quitonerror=0) if parsed.identity in ("1005", "1230")]
     assert forwarder.stats.frames == len(wanted) == 2
+
+
+async def forwarded_through_a_link_losing_every_other_datagram(copies: int) -> tuple[list[bytes], list[bytes]]:
+    """(frames in the capture, frames a peer reassembles when every second datagram to it is lost)."""
+    capture = DATA / "pygpsdata-MIXED-RTCM3.log"
+    with open(capture, "rb") as stream:
+        good = [bytes(raw) for raw, _ in RTCMReader(stream, quitonerror=0)]
+    async with MavlinkLink(bind=("127.0.0.1", 0)) as link:
+        peer = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        peer.bind(("127.0.0.1", 0))
+        peer.setblocking(False)
+        codec = MavCodec(1, 1)
+        peer.sendto(codec.encode(mavlink2.MAVLink_heartbeat_message(2, 0, 0, 0, 3, 3)), link.local_address)
+        await link.wait_for_drones(1, timeout_s=2.0)
+        forwarder = RtkForwarder(link, file_source(capture, loop=False), copies=copies)
+        async with asyncio.timeout(5):
+            await forwarder.run()
+        reassembler, received, loop = RtcmReassembler(), [], asyncio.get_running_loop()
+        with contextlib.suppress(TimeoutError):
+            async with asyncio.timeout(1.0):  # everything sent is already queued on the socket
+                for index in range(forwarder.stats.messages):
+                    datagram = await loop.sock_recv(peer, 4096)
+                    if index % 2 == 0:  # the link loses every second datagram
+                        for message in codec.parse_datagram(datagram):
+                            frame = reassembler.push_message(message)
+                            if frame:
+                                received.append(frame)
+        peer.close()
+    return good, received
+
+
+async def test_two_copies_of_each_correction_get_every_frame_through_a_link_losing_every_other_datagram():
+    good, received = await forwarded_through_a_link_losing_every_other_datagram(copies=2)
+    assert received == good
+    good, received = await forwarded_through_a_link_losing_every_other_datagram(copies=1)
+    assert len(received) < len(good)  # one copy: corrections are lost
