@@ -17,7 +17,7 @@ from scipy.spatial.distance import cdist
 from planner.assignment import bottleneck_lower_bound, bottleneck_matching
 from planner.departure_schedule import near_leg_pairs
 
-DENSE_SOLVER_MAX_DRONES = 2500  # dense Hungarian up to here (about 1-6 s at 2,000); above, a sparse graph
+DENSE_SOLVER_MAX_DRONES = 6000  # dense Hungarian up to here (1-5 s at 2,000, 9-34 s at 5,000); above, a sparse graph
 NEAREST_TARGETS = 40  # candidate targets per drone for the sparse solver (plus the bottleneck matching)
 
 
