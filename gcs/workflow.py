@@ -277,13 +277,10 @@ class ShowWorkflow:
             P.SHOW_RTK_LOSS: int(policy.rtk_loss == "hold"),
             P.SHOW_AUTH: 1,
         }
-        good = list(drones)
-        for name, value in values.items():
-            outcome = await self.params.set_fleet(good, name, value)
-            for drone, reason in outcome.failures.items():
-                self.result.fail(drone, reason)
-            good = [d for d in good if d in set(outcome.ok)]
-        return good
+        outcome = await self.params.set_many_fleet(drones, values)
+        for drone, reason in outcome.failures.items():
+            self.result.fail(drone, reason)
+        return [d for d in drones if d in set(outcome.ok)]
 
     def fleet_gps_now_s(self, drones: list[DroneId]) -> float:
         """Fleet GNSS time now: the drones' median SYSTEM_TIME carried forward by the station's monotonic clock."""

@@ -65,11 +65,6 @@ async def forwarding_rtk(link: MavlinkLink):
             await rtk
 
 
-LOSSY_LINK_RETRIES = 10
-"""Attempts after the first for commands and parameters on a lossy link. The station's default (5) loses
-0.36**6 = 0.2 % of parameter exchanges at 20 % loss each way: about one drone in five rehearsals of ten."""
-
-
 def workflow(link, assets, n, operator=None, retries: int | None = None, **options) -> ShowWorkflow:
     """The station's workflow for ``n`` drones; ``retries`` overrides its command and parameter retry budget."""
     flow = ShowWorkflow(
