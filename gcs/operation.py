@@ -44,14 +44,16 @@ def show_frame_of(assets: ShowAssets):
 
 @contextlib.asynccontextmanager
 async def forwarding_rtk(
-    link: MavlinkLink, source: str | None, file_period_s: float = 1.0, types: set[int] | None = None
+    link: MavlinkLink, source: str | None, file_period_s: float = 1.0, types: set[int] | None = None, copies: int = 2
 ):
     """RTK corrections from ``source`` (None: none) forwarded fleet-wide while the block runs;
-    a capture file is replayed once per ``file_period_s``; ``types`` limits the RTCM3 message types."""
+    a capture file is replayed once per ``file_period_s``; ``types`` limits the RTCM3 message types.
+    Each GPS_RTCM_DATA goes out ``copies`` times: it is never acknowledged, and on a lossy Wi-Fi link
+    a frame of three fragments is lost half the time at 20 % loss with one copy (see RtkForwarder)."""
     if not source:
         yield None
         return
-    rtk = RtkForwarder(link, open_source(source, file_period_s=file_period_s), types=types)
+    rtk = RtkForwarder(link, open_source(source, file_period_s=file_period_s), types=types, copies=copies)
     task = asyncio.create_task(rtk.run(), name="rtk")
     try:
         yield rtk

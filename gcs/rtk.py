@@ -173,12 +173,22 @@ class RtkStats:
     messages: int = 0
     oversize_frames: int = 0
     started_s: float = 0.0
+    last_sent_s: float | None = None
+    longest_gap_s: float = 0.0
+    """The longest time (s, station monotonic) between two frames sent: a stalled source or event loop."""
+
+    def sent(self, now_s: float) -> None:
+        """Note a frame sent at ``now_s``."""
+        if self.last_sent_s is not None:
+            self.longest_gap_s = max(self.longest_gap_s, now_s - self.last_sent_s)
+        self.last_sent_s = now_s
 
     def line(self, now_s: float) -> str:
         elapsed = max(now_s - self.started_s, 1e-9)
         return (
             f"RTK: {self.frames} frames ({self.frames / elapsed:.1f}/s), {self.bytes / elapsed:.0f} B/s, "
-            f"{self.messages} GPS_RTCM_DATA sent, {self.bad_frames} bad CRC, {self.oversize_frames} oversize"
+            f"{self.messages} GPS_RTCM_DATA sent, longest gap {self.longest_gap_s:.1f} s, {self.bad_frames} bad CRC, "
+            f"{self.oversize_frames} oversize"
         )
 
 
@@ -224,6 +234,7 @@ class RtkForwarder:
                     self.stats.messages += self.copies
                 self.stats.frames += 1
                 self.stats.bytes += len(frame.raw)
+                self.stats.sent(time.monotonic())
             self.stats.bad_frames = self.parser.bad_frames
             self.stats.oversize_frames = self.fragmenter.oversize_frames
             now_s = time.monotonic()

@@ -22,7 +22,13 @@ class GnssConfig:
 
     float_after_s: float = 0.5  # of continuous corrections before RTK float
     fixed_after_s: float = 2.0  # of continuous corrections before RTK fixed
-    silence_s: float = 3.0  # without corrections before falling back to a 3D fix
+    silence_s: float = 5.0
+    """Correction age (s) at which the fix falls back to 3D: the receiver's DGNSS timeout.
+
+    A u-blox F9P keeps its RTK solution until CFG-NAVSPG-CONSTR_DGNSSTO (1-255 s, default 60 s)
+    with slowly degrading accuracy (a few cm per minute). 5 s models a show drone configured to
+    give up early, and still rides out the loss of a replay period or two on a lossy link: 3 s
+    with a 2.5 s replay lost RTK fixed on ~2 of 100 drones per minute at 20 % loss, 5 s on none."""
     noise_h_m: tuple[float, float, float] = (1.5, 0.3, 0.01)  # 3D, float, fixed
     noise_v_m: tuple[float, float, float] = (2.5, 0.5, 0.02)
     satellites: tuple[int, int, int] = (12, 16, 18)
@@ -39,6 +45,10 @@ class GnssReceiver:
         self.clock_offset_s = clock_offset_s
         self._streak_start_s: float | None = None
         self._last_rtcm_s: float | None = None
+        self.longest_gap_s = 0.0
+        """The longest time (s) between two valid RTCM frames so far."""
+        self.outages = 0
+        """Gaps between valid frames longer than ``config.silence_s`` (each one lost the RTK fix)."""
 
     def gps_time(self, true_gps_s: float) -> float:
         """The receiver's GPS time (s), including its clock offset."""
@@ -46,8 +56,12 @@ class GnssReceiver:
 
     def feed_rtcm(self, true_gps_s: float) -> None:
         """Note one valid (CRC-checked) RTCM3 frame arriving at ``true_gps_s``."""
-        if self._last_rtcm_s is None or true_gps_s - self._last_rtcm_s > self.config.silence_s:
+        gap_s = true_gps_s - self._last_rtcm_s if self._last_rtcm_s is not None else None
+        if gap_s is None or gap_s > self.config.silence_s:
             self._streak_start_s = true_gps_s
+        if gap_s is not None:
+            self.longest_gap_s = max(self.longest_gap_s, gap_s)
+            self.outages += gap_s > self.config.silence_s
         self._last_rtcm_s = true_gps_s
 
     def fix_type(self, true_gps_s: float) -> FixType:

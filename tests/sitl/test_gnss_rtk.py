@@ -3,6 +3,7 @@
 import asyncio
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from fleet.mavlink.codec import mavlink2
@@ -10,7 +11,7 @@ from fleet.mavlink.commands import set_message_interval
 from fleet.mavlink.rtcm import RtcmFragmenter, RtcmStreamParser
 from sitl.faults import FaultPlan
 from sitl.fleet import SimFleet
-from sitl.gnss import FixType, GnssConfig
+from sitl.gnss import FixType, GnssConfig, GnssReceiver
 
 CAPTURE = Path(__file__).resolve().parents[1] / "data" / "rtcm" / "pygpsdata-RTCM3.log"
 FAST = GnssConfig(float_after_s=0.3, fixed_after_s=1.2, silence_s=0.6)
@@ -83,3 +84,19 @@ async def test_an_rtk_outage_fault_ignores_corrections_on_that_drone_only(peer):
             assert fleet.vehicles[1].fix_type == FixType.FIX_3D
         finally:
             feeder.cancel()
+
+
+def test_the_default_receiver_rides_out_a_lost_replay_period_but_not_a_10_s_outage():
+    receiver = GnssReceiver()  # the defaults the rehearsal flies with
+    for t_s in np.arange(0.0, 10.0, 2.5):  # a capture replayed every 2.5 s
+        receiver.feed_rtcm(t_s)
+    assert receiver.fix_type(10.0) == FixType.RTK_FIXED
+    # one replay lost: 5 s between corrections is still within the DGNSS timeout
+    receiver.feed_rtcm(12.5)
+    assert receiver.fix_type(12.5 + receiver.config.silence_s - 0.1) == FixType.RTK_FIXED
+    assert (receiver.outages, receiver.longest_gap_s) == (0, 5.0)
+    # a 10 s outage loses the fix, and the gap is counted when corrections return
+    assert receiver.fix_type(12.5 + 10.0) == FixType.FIX_3D
+    receiver.feed_rtcm(22.5)
+    assert receiver.outages == 1 and receiver.longest_gap_s == 10.0
+    assert receiver.fix_type(22.6) == FixType.FIX_3D  # the fix is earned again from scratch
