@@ -130,24 +130,31 @@ class ShowMonitor:
                 key = (self.drones[i], kind)
                 if key not in self._active:
                     self._active.add(key)
-                    self._alert(f"drone {self.drones[i]} slot {self.slots[i]}: {kind} at show time {sample.t_s:.1f} s")
+                    self.alert(f"drone {self.drones[i]} slot {self.slots[i]}: {kind} at show time {sample.t_s:.1f} s")
             cleared = {key for key in self._active if key[1] == kind} - {(self.drones[i], kind) for i in np.flatnonzero(mask)}
             self._active -= cleared
         key = (None, "separation")
         if sample.min_separation_m < self.limits.separation_alert_m:
             if key not in self._active:
                 self._active.add(key)
-                self._alert(f"fleet: min separation {sample.min_separation_m:.2f} m at show time {sample.t_s:.1f} s")
+                self.alert(f"fleet: min separation {sample.min_separation_m:.2f} m at show time {sample.t_s:.1f} s")
         else:
             self._active.discard(key)
 
-    def _alert(self, text: str) -> None:
+    def alert(self, text: str) -> None:
+        """Record and log one alert line."""
         self.alerts.append(text)
         log.warning("ALERT %s", text)
 
     @property
     def rtk_fixed_fraction(self) -> float:
         return self.rtk_fixed_samples / self.rtk_samples if self.rtk_samples else 0.0
+
+
+def holding_on_rtk_loss(sample: MonitorSample) -> np.ndarray:
+    """(n,) bool: drones that hold, or are about to, on their own under ``rtk_loss: hold``: in HOLD,
+    or flying the show without RTK fixed (the drone holds at its next step; the fix often arrives first)."""
+    return (sample.stage == ShowStage.HOLD) | ((sample.stage == ShowStage.SHOW) & ~sample.rtk_fixed)
 
 
 def _min_separation_m(positions: np.ndarray) -> float:

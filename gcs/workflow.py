@@ -28,7 +28,7 @@ from fleet.state import DroneId
 from gcs.commands import CommandClient
 from gcs.flown import plan_at
 from gcs.mapping import SlotMapping, fill_by_position, map_by_crc, map_by_id, map_by_position
-from gcs.monitor import MonitorLimits, MonitorSample, ShowMonitor, ToShowFrame
+from gcs.monitor import MonitorLimits, MonitorSample, ShowMonitor, ToShowFrame, holding_on_rtk_loss
 from gcs.params import ParamClient
 from gcs.policy import ShowPolicy
 from gcs.ftp import FtpClient
@@ -181,6 +181,8 @@ class ShowWorkflow:
         self.booted_at_upload_s: dict[DroneId, float] = {}
         """Each verified drone's boot instant (station monotonic s) when its upload was verified: a later
         change means it rebooted, losing its start time and authorisation."""
+        self.show_held = False
+        """Whether the whole show was commanded to HOLD (by the operator, or on a drone's RTK loss)."""
         self.monitored: list[DroneId] = []
         """The drones the monitor watches (in :attr:`last_sample`'s order), once the show is flying."""
         self.last_sample: MonitorSample | None = None
@@ -428,6 +430,9 @@ class ShowWorkflow:
                 landing_sent, deadline_gps_s = True, now_gps_s + self.options.down_timeout_s
                 continue
             work = [self.operator_command(self.operator.get_nowait(), drones, mapping) for _ in range(self.operator.qsize())]
+            if self._show_hold_due(sample):
+                self.show_held = True
+                work.append(self._hold_show(drones, sample, monitor))
             if now_gps_s < start_gps_s - REARM_MARGIN_S and not self.result.aborted:
                 rebooted = self._rebooted(drones) - rearming
                 rearming |= rebooted
@@ -443,6 +448,26 @@ class ShowWorkflow:
         self.result.monitor_cpu_fraction = (time.process_time() - cpu_start_s) / wall_s if wall_s > 0 else 0.0
         self.phase = "end"
         self._report_outcome(drones, sample, monitor)
+
+    def _show_hold_due(self, sample: MonitorSample) -> bool:
+        """Under ``rtk_loss: hold``, whether a drone holds on its own (not by command) in the flying show:
+        then the whole show must hold, or the others fly on into the one standing still."""
+        if self.assets.policy.rtk_loss != "hold" or self.show_held or self.result.aborted or sample.t_s < 0:
+            return False
+        return bool(holding_on_rtk_loss(sample).any())
+
+    async def _hold_show(self, drones: list[DroneId], sample: MonitorSample, monitor: ShowMonitor) -> None:
+        """Command HOLD to every flying drone at once (acknowledged, bounded retries); the operator then lands."""
+        held = [f"{drones[i]} slot {monitor.slots[i]}" for i in np.flatnonzero(holding_on_rtk_loss(sample))]
+        monitor.alert(
+            f"fleet: {', '.join(held)} held on RTK loss at show time {sample.t_s:.1f} s: holding the whole show "
+            "(rtk_loss: hold); land it with 'land'"
+        )
+        flying = [d for d, armed, done in zip(drones, sample.armed, sample.done) if armed and not done]
+        outcome = await CommandClient(self.link, OPERATOR_BACKOFF).command_fleet(flying, MavCmd.DO_SET_MODE, (0, ShowStage.HOLD))
+        self.say(f"show hold: {len(outcome.accepted)}/{len(flying)} acknowledged")
+        for drone, reason in outcome.failures().items():
+            self.result.fail(drone, f"show hold not acknowledged: {reason}")
 
     def _rebooted(self, drones: list[DroneId]) -> set[DroneId]:
         """The disarmed ``drones`` whose boot instant moved since their upload (they lost start time and arming)."""
@@ -522,6 +547,7 @@ class ShowWorkflow:
                 self.say(f"land: no drone flies slot {words[1]!r}")
                 return
         command, params = commands[verb]
+        self.show_held |= verb == "hold"  # the operator held the show: no automatic hold on top
         outcome = await CommandClient(self.link, OPERATOR_BACKOFF).command_fleet(targets, command, params)
         self.say(f"{verb}: {len(outcome.accepted)}/{len(targets)} acknowledged")
         for drone, reason in outcome.failures().items():
