@@ -6,7 +6,6 @@ from __future__ import annotations
 import asyncio
 import json
 import logging
-import shutil
 import socket
 import subprocess
 import sys
@@ -29,6 +28,7 @@ from sitl.fleet import SimFleet
 
 sys.path.insert(0, str(Path(__file__).parent))
 sys.path.insert(0, str(Path(__file__).parents[1] / "ux"))
+from ux_helpers import needs_mosquitto  # noqa: E402
 from showkit import small_assets  # noqa: E402
 
 REPO = Path(__file__).parents[2]
@@ -108,10 +108,6 @@ def test_the_fleet_file_mqtt_section_is_validated_and_needs_the_signing_key(tmp_
         load_fleet_config(fleet_file(tmp_path, "mqtt: {host: h, port: 0, username: s, password: p}\n"))
     with pytest.raises(FleetConfigError, match=r"fleet.yaml: mqtt: needs signing_key_file"):
         load_fleet_config(fleet_file(tmp_path, "mqtt: {host: h, username: s, password: p}\n", key=False))
-
-
-needs_mosquitto = pytest.mark.skipif(shutil.which("mosquitto") is None or shutil.which("mosquitto_passwd") is None,
-                                     reason="the mosquitto broker is not installed (apt-get install mosquitto)")
 
 
 @needs_mosquitto

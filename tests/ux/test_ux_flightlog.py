@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 
@@ -101,13 +102,24 @@ while True:
 """
 
 
+def written_bytes(path: Path) -> int:
+    """Bytes in the log's files now; a file that the writer rotates away while we look counts as empty."""
+    total = 0
+    for f in log_files(path):
+        try:
+            total += f.stat().st_size
+        except FileNotFoundError:
+            pass
+    return total
+
+
 def test_a_killed_writer_leaves_only_whole_lines(tmp_path):
     path = tmp_path / "crash.jsonl"
     proc = subprocess.Popen([sys.executable, "-c", WRITER, str(path)], stdout=subprocess.PIPE, text=True)
     try:
         assert proc.stdout.readline().strip() == "ready"
         deadline = time.monotonic() + 20
-        while sum(f.stat().st_size for f in log_files(path)) < 200_000 and time.monotonic() < deadline:
+        while written_bytes(path) < 200_000 and time.monotonic() < deadline:
             time.sleep(0.05)  # polling the file size, bounded by the deadline
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(timeout=10)

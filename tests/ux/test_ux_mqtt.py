@@ -6,7 +6,6 @@ import asyncio
 import contextlib
 import json
 import math
-import shutil
 import sys
 import time
 from pathlib import Path
@@ -36,23 +35,13 @@ from gcs.mqtt import (
 from gcs.retry import Backoff
 from sitl.fleet import SimFleet
 
-from ux_helpers import RTCM_CAPTURE, Mosquitto
+from ux_helpers import RTCM_CAPTURE, Mosquitto, needs_mosquitto
 
 sys.path.insert(0, str(Path(__file__).parents[1] / "gcs"))
 from showkit import small_assets  # noqa: E402  (the workflow tests' tiny hover show)
 
 KEY = bytes(range(32))
 USERS = {"station": "station-pw", "operator": "operator-pw"}
-needs_mosquitto = pytest.mark.skipif(shutil.which("mosquitto") is None or shutil.which("mosquitto_passwd") is None,
-                                     reason="the mosquitto broker is not installed (apt-get install mosquitto)")
-
-
-@pytest.fixture
-def broker(tmp_path):
-    mosquitto = Mosquitto(tmp_path, USERS)
-    mosquitto.start()
-    yield mosquitto
-    mosquitto.stop()
 
 
 class Recorder:

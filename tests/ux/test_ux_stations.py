@@ -9,7 +9,6 @@ import dataclasses
 import json
 import logging
 import os
-import shutil
 import signal
 import socket
 import sys
@@ -38,7 +37,7 @@ from gcs.stations import (
 )
 from sitl.fleet import SimFleet
 
-from ux_helpers import RTCM_CAPTURE, Mosquitto
+from ux_helpers import RTCM_CAPTURE, Mosquitto, needs_mosquitto
 
 REPO = Path(__file__).parents[2]
 KEY = bytes(range(32))
@@ -53,16 +52,6 @@ formations:
   - {name: ring, generator: ring, params: {spacing_m: 3.0, center: [0, 0, 6]}, hold_s: 20, color: [255, 40, 40]}
 policy: {abort: land, allow_exclude: false, rtk_required: false, countdown_s: 5, rtk_loss: continue}
 """
-needs_mosquitto = pytest.mark.skipif(shutil.which("mosquitto") is None or shutil.which("mosquitto_passwd") is None,
-                                     reason="the mosquitto broker is not installed (apt-get install mosquitto)")
-
-
-@pytest.fixture
-def broker(tmp_path):
-    mosquitto = Mosquitto(tmp_path, USERS)
-    mosquitto.start()
-    yield mosquitto
-    mosquitto.stop()
 
 
 def free_udp_port() -> int:

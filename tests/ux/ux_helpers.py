@@ -5,15 +5,19 @@ from __future__ import annotations
 import asyncio
 import getpass
 import io
+import shutil
 import socket
 import subprocess
 import time
 from collections.abc import Callable
 from pathlib import Path
 
+import pytest
 from rich.console import Console
 
 RTCM_CAPTURE = Path(__file__).resolve().parents[1] / "data" / "rtcm" / "pygpsdata-RTCM3.log"
+needs_mosquitto = pytest.mark.skipif(shutil.which("mosquitto") is None or shutil.which("mosquitto_passwd") is None,
+                                     reason="the mosquitto broker is not installed (apt-get install mosquitto)")
 
 
 def recording_console(width: int = 140) -> Console:
