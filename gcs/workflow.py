@@ -19,8 +19,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fleet.mavlink import params as P
-from fleet.mavlink.codec import mavlink2
-from fleet.mavlink.commands import MavCmd
+from fleet.mavlink.codec import AUTOPILOT_COMPONENT_ID, mavlink2
+from fleet.mavlink.commands import MavCmd, command_long
 from fleet.mavlink.ftp import FtpError, mavftp_crc32
 from fleet.mavlink.link import MavlinkLink
 from fleet.stage import ShowStage
@@ -56,6 +56,9 @@ REARM_MARGIN_S = 1.0
 """A drone that rebooted during the countdown is armed again only if at least this long remains before the start."""
 START_RESETS = 3
 """How many times a start time that ran out during preflight is set anew before it is a no-go."""
+SHOW_HOLD_EXTRA_COPIES = 2
+"""Unacknowledged HOLDs sent to every drone before the acknowledged one when the show holds on RTK loss:
+at 20 % uplink loss, 0.8 % instead of 20 % of the drones then wait for a retry (0.3 s) to stop."""
 OPERATOR_BACKOFF = Backoff(max_retries=12, base_timeout_s=0.3, factor=1.5, max_timeout_s=2.0)
 """Operator commands (abort, land, return) are repeated this long until acknowledged."""
 
@@ -459,11 +462,15 @@ class ShowWorkflow:
     async def _hold_show(self, drones: list[DroneId], sample: MonitorSample, monitor: ShowMonitor) -> None:
         """Command HOLD to every flying drone at once (acknowledged, bounded retries); the operator then lands."""
         held = [f"{drones[i]} slot {monitor.slots[i]}" for i in np.flatnonzero(holding_on_rtk_loss(sample))]
+        named = ", ".join(held[:3]) + (f" and {len(held) - 3} more" if len(held) > 3 else "")
         monitor.alert(
-            f"fleet: {', '.join(held)} held on RTK loss at show time {sample.t_s:.1f} s: holding the whole show "
+            f"fleet: {named} held on RTK loss at show time {sample.t_s:.1f} s: holding the whole show "
             "(rtk_loss: hold); land it with 'land'"
         )
         flying = [d for d, armed, done in zip(drones, sample.armed, sample.done) if armed and not done]
+        for _ in range(SHOW_HOLD_EXTRA_COPIES):  # drones stopping one retry apart converge: get it to all at once
+            for drone in flying:
+                self.link.send(drone, command_long(drone.sysid, AUTOPILOT_COMPONENT_ID, MavCmd.DO_SET_MODE, 0, ShowStage.HOLD))
         outcome = await CommandClient(self.link, OPERATOR_BACKOFF).command_fleet(flying, MavCmd.DO_SET_MODE, (0, ShowStage.HOLD))
         self.say(f"show hold: {len(outcome.accepted)}/{len(flying)} acknowledged")
         for drone, reason in outcome.failures().items():
