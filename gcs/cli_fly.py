@@ -14,9 +14,11 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import dataclasses
 from pathlib import Path
 
 from fleet.mavlink.link import MavlinkLink
+from fleet.mavlink.signing import load_key
 from fleet.state import DroneId
 from gcs.assets import assets_from_plan
 from gcs.console import setup_logging
@@ -39,6 +41,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--drones", metavar="A-B", help="fly only the show's slots A..B (1-based), e.g. 1-250")
     parser.add_argument("--station", help="this station's name in the fleet file's stations.names (several stations)")
     parser.add_argument("--generate", type=int, metavar="N", help="re-generate the show's generated formations for N drones")
+    parser.add_argument("--signing-key", type=Path,
+                        help="MAVLink 2 signing key file (droneshow keygen), overriding the fleet file's signing_key_file")
     parser.add_argument("--rtk", help="RTK source, overriding the fleet file's rtk_source")
     parser.add_argument("--exclude-failing", action="store_true", help="fly without drones failing preflight, if the show allows")
     parser.add_argument("--no-ui", action="store_true", help="plain log lines")
@@ -47,6 +51,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     fleet = load_fleet_config(args.fleet)  # before planning, so a bad fleet file is reported first
+    if args.signing_key is not None:
+        fleet = dataclasses.replace(fleet, signing_key=load_key(args.signing_key))
     if args.station is not None and fleet.stations is None:
         raise StationConfigError(f"--station: {args.fleet} has no stations: section naming the show's stations")
     if args.station is not None and args.station not in fleet.stations.names:

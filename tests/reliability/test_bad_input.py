@@ -109,6 +109,18 @@ async def test_a_fleet_file_whose_key_others_can_read_is_refused(tmp_path):
         assert sim.vehicles[0].codec.received == 0
 
 
+async def test_a_signing_key_given_to_fly_that_others_can_read_is_refused_before_planning(tmp_path):
+    key = tmp_path / "operator.key"
+    key.write_bytes(os.urandom(32))
+    os.chmod(key, 0o644)
+    async with SimFleet(1, gcs=("127.0.0.1", 9), record=False) as sim:
+        code, out, err = await droneshow("fly", bad_show_yaml(tmp_path), "--fleet", fleet_file(tmp_path, sim),
+                                         "--signing-key", str(key), "--no-ui")
+        assert_refused(code, err, "group/others")
+        assert "spacing_m" not in err  # the key is checked before the (bad) show is planned
+        assert sim.vehicles[0].codec.received == 0
+
+
 async def test_a_drone_holding_a_show_file_of_another_show_blocks_the_go():
     n, stranger = 4, 1
     async with station(n) as (link, sim, assets):
