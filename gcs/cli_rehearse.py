@@ -37,7 +37,7 @@ log = logging.getLogger("droneshow.rehearse")
 BUNDLED_CAPTURE = config_path("rtcm", "pygpsdata-MIXED-RTCM3.log")
 """A real receiver's RTCM3 epoch (7 frames, 1 kB), replayed in a loop so the simulated drones reach RTK fixed."""
 CAPTURE_PERIOD_S = 2.5
-"""Replay period of a capture file: within the simulator's 3 s correction timeout, and sparing its CPU
+"""Replay period of a capture file: within the simulated receiver's 5 s correction timeout, and sparing its CPU
 (each GPS_RTCM_DATA costs a simulated drone a pure-Python CRC-24Q check)."""
 SITL_READY_TIMEOUT_S = 120.0
 SITL_STOP_TIMEOUT_S = 60.0
