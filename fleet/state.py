@@ -37,6 +37,8 @@ class DroneState:
     lat_deg: float = float("nan")
     lon_deg: float = float("nan")
     alt_m: float = float("nan")
+    position_received_s: float = 0.0
+    """Station monotonic time at which the last GLOBAL_POSITION_INT (``lat_deg``…) arrived."""
     fix_type: int = 0
     satellites: int = 0
     h_acc_m: float = float("inf")

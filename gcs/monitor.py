@@ -36,6 +36,8 @@ class MonitorLimits:
     separation_alert_m: float = 2.0
     link_timeout_s: float = 2.0
     battery_alert_pct: float = 20.0
+    max_position_age_s: float = 1.0
+    """Positions older than this are aligned with the plan as if this old (a silent drone is a link alert)."""
 
 
 @dataclass
@@ -97,13 +99,22 @@ class ShowMonitor:
         lon = np.fromiter((s.lon_deg for s in states), float, len(states))
         alt = np.fromiter((s.alt_m for s in states), float, len(states))
         actual = self.to_show_frame(lat, lon, alt)
-        planned = plan_at(self.positions, self.dt, np.full(len(states), t_s), self.slots)
+        stage = np.fromiter((s.stage for s in states), np.int64, len(states))
+        # Each position is as old as its last GLOBAL_POSITION_INT (hundreds of ms for a large fleet):
+        # it is compared with the plan at the time it was measured, and moved along the plan to now
+        # for the separation while the drone flies the show, so that stale telemetry raises no alert.
+        age_s = np.clip(now_s - np.fromiter((s.position_received_s for s in states), float, len(states)),
+                        0.0, self.limits.max_position_age_s)
+        planned_then = plan_at(self.positions, self.dt, t_s - age_s, self.slots)
+        planned_now = plan_at(self.positions, self.dt, np.full(len(states), t_s), self.slots)
+        following = (stage == ShowStage.SHOW)[:, None]
+        estimated_now = actual + np.where(following, planned_now - planned_then, 0.0)
         sample = MonitorSample(
             t_s=t_s,
-            stage=np.fromiter((s.stage for s in states), np.int64, len(states)),
+            stage=stage,
             armed=np.fromiter((s.armed for s in states), bool, len(states)),
-            deviation_m=np.linalg.norm(actual - planned, axis=1),
-            min_separation_m=_min_separation_m(actual),
+            deviation_m=np.linalg.norm(actual - planned_then, axis=1),
+            min_separation_m=_min_separation_m(estimated_now),
             rtk_fixed=np.fromiter((s.fix_type == RTK_FIXED for s in states), bool, len(states)),
             battery_pct=np.fromiter((s.battery_pct for s in states), float, len(states)),
             link_age_s=np.fromiter((now_s - s.last_seen_s for s in states), float, len(states)),

@@ -83,6 +83,8 @@ class TelemetryDecoder:
             if message.time_unix_usec:
                 state.clock_offsets_s.append(message.time_unix_usec * 1e-6 - now_s)
             return
+        if mtype == "GLOBAL_POSITION_INT":
+            state.position_received_s = now_s
         updater = _UPDATERS.get(mtype)
         if updater is not None:
             updater(state, message)
