@@ -1,14 +1,31 @@
-"""A tiny synthetic show for workflow tests: staggered takeoff, hover, landing, on a 3 m grid."""
+"""A tiny synthetic show for workflow tests (staggered takeoff, hover, landing, on a 3 m grid), and a
+station flying it: a link, a simulated fleet on its takeoff spots, RTK forwarding and the workflow."""
 
 from __future__ import annotations
 
+import asyncio
+import contextlib
+import dataclasses
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
 
+from fleet import gpstime
+from fleet.mavlink.link import MavlinkLink
 from gcs.assets import assets_from_plan
-from gcs.workflow import ShowAssets
-from sitl.fleet import DEFAULT_ORIGIN, grid_takeoff
+from gcs.commands import CommandClient
+from gcs.operation import show_frame_of
+from gcs.params import ParamClient
+from gcs.retry import Backoff
+from gcs.rtk import RtkForwarder, file_source
+from gcs.workflow import ShowAssets, ShowWorkflow, WorkflowOptions
+from sitl.faults import faults_from_dict, load_faults
+from sitl.fleet import DEFAULT_ORIGIN, SimFleet, grid_takeoff
+
+REPO = Path(__file__).parents[2]
+FAULTS_DIR = REPO / "config" / "faults"
+CAPTURE = REPO / "tests" / "data" / "rtcm" / "pygpsdata-RTCM3.log"
 
 DT = 0.04
 CLIMB_S = 3.0
@@ -49,3 +66,58 @@ def small_plan(n: int, policy: dict | None = None, stagger_s: float = 0.1):
 def small_assets(n: int, policy: dict | None = None) -> tuple[object, ShowAssets]:
     plan = small_plan(n, policy)
     return plan, assets_from_plan(plan)
+
+
+@contextlib.asynccontextmanager
+async def station(
+    n: int,
+    policy: dict | None = None,
+    faults: dict | str | None = None,
+    key: bytes | None = None,
+    rtk: bool = True,
+    takeoff_shift: dict | None = None,
+):
+    """A link (signed with ``key`` when given), ``n`` simulated drones on the show's takeoff spots
+    (holding ``key``, suffering ``faults``: a dict or a config/faults file name; slot → (dx, dy) m in
+    ``takeoff_shift`` moves a drone off its spot), and RTK forwarding (unless ``rtk`` is False: then
+    start :func:`forwarding_rtk` yourself)."""
+    _, assets = small_assets(n, policy)
+    takeoff = assets.takeoff.copy()
+    for slot, shift in (takeoff_shift or {}).items():
+        takeoff[slot, :2] += shift
+    if isinstance(faults, str):
+        fault_plan = load_faults(FAULTS_DIR / faults)
+    else:
+        fault_plan = faults_from_dict(faults) if faults else None
+    async with MavlinkLink(bind=("127.0.0.1", 0), signing=key) as link:
+        async with SimFleet(
+            n, gcs=link.local_address, takeoff=takeoff, origin=assets.origin, faults=fault_plan, signing_key=key
+        ) as sim:
+            if not rtk:
+                yield link, sim, assets
+                return
+            async with forwarding_rtk(link):
+                yield link, sim, assets
+
+
+@contextlib.asynccontextmanager
+async def forwarding_rtk(link: MavlinkLink):
+    """The bundled RTCM3 capture forwarded to the fleet over ``link`` while the block runs."""
+    rtk = asyncio.create_task(RtkForwarder(link, file_source(CAPTURE, period_s=0.5)).run())
+    try:
+        yield
+    finally:
+        rtk.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await rtk
+
+
+def workflow(link, assets, n, operator=None, retries: int | None = None, **options) -> ShowWorkflow:
+    """The station's workflow for ``n`` drones; ``retries`` overrides its command and parameter retry budget."""
+    flow = ShowWorkflow(
+        link, assets, WorkflowOptions(expected_drones=n, **options), show_frame_of(assets), gpstime.unix_to_gps, operator
+    )
+    if retries is not None:
+        backoff = dataclasses.replace(Backoff(), max_retries=retries)
+        flow.commands, flow.params = CommandClient(link, backoff), ParamClient(link, backoff)
+    return flow

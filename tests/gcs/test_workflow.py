@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import re
 import sys
 from pathlib import Path
@@ -11,46 +10,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fleet import gpstime
-from fleet.mavlink.link import MavlinkLink
 from fleet.stage import ShowStage
-from gcs.operation import show_frame_of
 from gcs.flown import start_shifts_s
-from gcs.rtk import RtkForwarder, file_source
 from gcs.upload import upload_file
-from gcs.workflow import ShowWorkflow, WorkflowOptions
-from sitl.faults import faults_from_dict
-from sitl.fleet import SimFleet
+from gcs.workflow import WorkflowOptions
 
 sys.path.insert(0, str(Path(__file__).parent))
-from showkit import small_assets  # noqa: E402
-
-CAPTURE = Path(__file__).parents[1] / "data" / "rtcm" / "pygpsdata-RTCM3.log"
-
-
-@contextlib.asynccontextmanager
-async def station(n: int, policy: dict | None = None, faults: dict | None = None, takeoff_shift: dict | None = None):
-    """A link, a simulated fleet of ``n`` drones placed on the show's takeoff spots, and RTK forwarding."""
-    plan, assets = small_assets(n, policy)
-    takeoff = assets.takeoff.copy()
-    for slot, shift in (takeoff_shift or {}).items():
-        takeoff[slot, :2] += shift
-    async with MavlinkLink(bind=("127.0.0.1", 0)) as link:
-        fault_plan = faults_from_dict(faults) if faults else None
-        async with SimFleet(n, gcs=link.local_address, takeoff=takeoff, origin=assets.origin, faults=fault_plan) as sim:
-            rtk = asyncio.create_task(RtkForwarder(link, file_source(CAPTURE, period_s=0.5)).run())
-            try:
-                yield link, sim, assets
-            finally:
-                rtk.cancel()
-                with contextlib.suppress(asyncio.CancelledError):
-                    await rtk
-
-
-def workflow(link, assets, n, operator=None, **options) -> ShowWorkflow:
-    return ShowWorkflow(
-        link, assets, WorkflowOptions(expected_drones=n, **options), show_frame_of(assets), gpstime.unix_to_gps, operator
-    )
+from showkit import station, workflow  # noqa: E402
 
 
 async def test_the_whole_workflow_flies_and_lands_every_drone():

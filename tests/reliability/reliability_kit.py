@@ -2,78 +2,22 @@
 
 from __future__ import annotations
 
-import asyncio
-import contextlib
 import dataclasses
 import sys
 from pathlib import Path
 
 import numpy as np
 
-from fleet import gpstime
-from fleet.mavlink.link import MavlinkLink
 from fleet.stage import ShowStage
-from gcs.commands import CommandClient
-from gcs.operation import show_frame_of
-from gcs.params import ParamClient
-from gcs.retry import Backoff
 from gcs.flown import max_deviation_m, start_shifts_s
-from gcs.rtk import RtkForwarder, file_source
-from gcs.workflow import ShowWorkflow, WorkflowOptions, WorkflowResult
-from sitl.faults import RtkOutage, faults_from_dict, load_faults
+from gcs.workflow import WorkflowResult
+from sitl.faults import RtkOutage
 from sitl.fleet import SimFleet
 
 sys.path.insert(0, str(Path(__file__).parents[1] / "gcs"))
-from showkit import small_assets  # noqa: E402
+from showkit import REPO, forwarding_rtk, station, workflow  # noqa: E402,F401  (the reliability tests' station)
 
-REPO = Path(__file__).parents[2]
-FAULTS_DIR = REPO / "config" / "faults"
-CAPTURE = REPO / "tests" / "data" / "rtcm" / "pygpsdata-RTCM3.log"
 RUN_TIMEOUT_S = 120.0
-
-
-@contextlib.asynccontextmanager
-async def station(n: int, policy: dict | None = None, faults: dict | str | None = None, key: bytes | None = None, rtk: bool = True):
-    """A link (signed with ``key`` when given), ``n`` simulated drones on the show's takeoff spots
-    (holding ``key``, suffering ``faults``: a dict or a config/faults file name), and RTK forwarding
-    (unless ``rtk`` is False: then start :func:`forwarding_rtk` yourself)."""
-    plan, assets = small_assets(n, policy)
-    if isinstance(faults, str):
-        fault_plan = load_faults(FAULTS_DIR / faults)
-    else:
-        fault_plan = faults_from_dict(faults) if faults else None
-    async with MavlinkLink(bind=("127.0.0.1", 0), signing=key) as link:
-        async with SimFleet(
-            n, gcs=link.local_address, takeoff=assets.takeoff, origin=assets.origin, faults=fault_plan, signing_key=key
-        ) as sim:
-            if not rtk:
-                yield link, sim, assets
-                return
-            async with forwarding_rtk(link):
-                yield link, sim, assets
-
-
-@contextlib.asynccontextmanager
-async def forwarding_rtk(link: MavlinkLink):
-    """The bundled RTCM3 capture forwarded to the fleet over ``link`` while the block runs."""
-    rtk = asyncio.create_task(RtkForwarder(link, file_source(CAPTURE, period_s=0.5)).run())
-    try:
-        yield
-    finally:
-        rtk.cancel()
-        with contextlib.suppress(asyncio.CancelledError):
-            await rtk
-
-
-def workflow(link, assets, n, operator=None, retries: int | None = None, **options) -> ShowWorkflow:
-    """The station's workflow for ``n`` drones; ``retries`` overrides its command and parameter retry budget."""
-    flow = ShowWorkflow(
-        link, assets, WorkflowOptions(expected_drones=n, **options), show_frame_of(assets), gpstime.unix_to_gps, operator
-    )
-    if retries is not None:
-        backoff = dataclasses.replace(Backoff(), max_retries=retries)
-        flow.commands, flow.params = CommandClient(link, backoff), ParamClient(link, backoff)
-    return flow
 
 
 def sim_columns(result: WorkflowResult, sim: SimFleet) -> list[int]:

@@ -204,18 +204,12 @@ async def test_dashboard_keys_land_one_drone_then_hold_and_land_the_rest_of_a_fl
     import sys
     from pathlib import Path
 
-    from fleet import gpstime
-    from gcs.operation import show_frame_of
-    from gcs.workflow import ShowWorkflow, WorkflowOptions
-
     sys.path.insert(0, str(Path(__file__).parents[1] / "gcs"))
-    from showkit import small_assets
+    from showkit import station, workflow
 
     n = 3
-    _, assets = small_assets(n)
-    async with MavlinkLink() as link, SimFleet(n, gcs=link.local_address, takeoff=assets.takeoff, origin=assets.origin) as sim:
-        rtk = asyncio.create_task(RtkForwarder(link, file_source(RTCM_CAPTURE, period_s=0.5)).run())
-        flow = ShowWorkflow(link, assets, WorkflowOptions(expected_drones=n), show_frame_of(assets), gpstime.unix_to_gps)
+    async with station(n) as (link, sim, assets):
+        flow = workflow(link, assets, n)
         view = StationView(link.fleet, phase=lambda: flow.phase, start_gps_s=lambda: flow.result.start_gps_s)
         dashboard = Dashboard(view, OperatorActions.to_queue(flow.operator))
         console, stop = recording_console(), asyncio.Event()
@@ -242,6 +236,5 @@ async def test_dashboard_keys_land_one_drone_then_hold_and_land_the_rest_of_a_fl
         finally:
             stop.set()
             await asyncio.wait_for(live, 5.0)
-            rtk.cancel()
     assert min(held_z) > 1.0  # held in the air until the operator landed them
     assert sorted(result.landed) == sorted(result.flying) and len(result.flying) == n

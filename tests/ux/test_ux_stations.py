@@ -191,30 +191,19 @@ async def test_a_station_that_cannot_agree_aborts_every_station_when_the_show_al
 
 
 async def test_an_abort_during_the_countdown_keeps_the_fleet_on_the_ground():
-    from fleet import gpstime
-    from gcs.operation import show_frame_of
-    from gcs.rtk import RtkForwarder, file_source
-    from gcs.workflow import ShowWorkflow, WorkflowOptions
-    from fleet.mavlink.link import MavlinkLink
-
     sys.path.insert(0, str(Path(__file__).parents[1] / "gcs"))
-    from showkit import small_assets
+    from showkit import station, workflow
 
     n = 2
-    _, assets = small_assets(n)
-    async with MavlinkLink() as link, SimFleet(n, gcs=link.local_address, takeoff=assets.takeoff, origin=assets.origin) as sim:
-        rtk = asyncio.create_task(RtkForwarder(link, file_source(RTCM_CAPTURE, period_s=0.5)).run())
-        flow = ShowWorkflow(link, assets, WorkflowOptions(expected_drones=n), show_frame_of(assets), gpstime.unix_to_gps)
+    async with station(n) as (link, sim, assets):
+        flow = workflow(link, assets, n)
         show = asyncio.create_task(flow.run())
-        try:
-            await sim.wait_until(lambda s: all(v.stage == ShowStage.WAITING for v in s.vehicles), timeout_s=40)
-            flow.operator.put_nowait("abort")  # e.g. another station's abort, during the countdown
-            async with asyncio.timeout(40):
-                result = await show
-            # the workflow is done; watch the drones until well past the start time it had set
-            await sim.wait_until(lambda s: s.vehicles[0].gps_time_s > result.start_gps_s + 4.0, timeout_s=30)
-        finally:
-            rtk.cancel()
+        await sim.wait_until(lambda s: all(v.stage == ShowStage.WAITING for v in s.vehicles), timeout_s=40)
+        flow.operator.put_nowait("abort")  # e.g. another station's abort, during the countdown
+        async with asyncio.timeout(40):
+            result = await show
+        # the workflow is done; watch the drones until well past the start time it had set
+        await sim.wait_until(lambda s: s.vehicles[0].gps_time_s > result.start_gps_s + 4.0, timeout_s=30)
         highest_m = sim.recorder.arrays()["positions"][:, :, 2].max()
     assert result.aborted
     assert highest_m < 0.5
