@@ -37,6 +37,8 @@ async def test_an_upload_resumes_after_a_blackout_longer_than_its_retries_and_a_
             by_port = {port: k for k, (_, port) in enumerate(sim.endpoints)}
             recovering, silent = sorted(drones, key=lambda d: by_port[d.port])
             files = {drone: os.urandom(30_000) for drone in drones}
+            for vehicle in sim.vehicles:  # 40 ms round trips: the upload takes over a second, so the
+                vehicle.shaper.faults = LinkFaults(latency_s=0.02)  # blackout below surely falls inside it
             started = time.monotonic()
             upload = asyncio.create_task(upload_fleet(link, files, policy))
             # the blackout starts once both drones hold part of their file
