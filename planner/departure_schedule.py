@@ -337,6 +337,7 @@ def schedule_departures(
     target_s: float,
     delay_step: int,
     max_delay: int,
+    earliest: np.ndarray | None = None,
 ) -> Schedule:
     """Delays (steps) and stretched profiles so that every conflict pair keeps separation_m.
 
@@ -344,6 +345,8 @@ def schedule_departures(
     flies its leg stretched to arrive at ``target_s`` if it can (drones that fly in step, like CAPT's
     shared profile, rarely meet), else as fast as it can. It takes the first departure that keeps it
     clear of every drone scheduled before it, at the samples and between them.
+    ``earliest`` (n,) steps, optional: no drone leaves before it (a search can push a drone later
+    to let another one pass first).
     Raises ScheduleError naming the first drone that finds none.
     """
     n = len(legs.start)
@@ -371,7 +374,7 @@ def schedule_departures(
         others = other[done_rows]
         their = window[mirror[done_rows]]
         blocker = -1
-        m = 0
+        m = 0 if earliest is None else int(earliest[d])
         while True:
             if m > max_delay:
                 raise ScheduleError(int(d), blocker, m * dt)
