@@ -8,9 +8,12 @@ separation). Every plan is measured with one yardstick (planner.verify.verify_pl
 separation, 3D speed, acceleration and jerk at 25 Hz, and arrival one-to-one on the targets at
 rest. "bound" is the bottleneck assignment's longest leg flown rest to rest on the time-optimal
 jerk-limited profile; "min-sum" is the total length of the min-sum assignment (exact, dense
-Hungarian; not computed above 2,000 drones, where it alone takes minutes). CAPT (dense
-Hungarian) and ORCA (a Python loop over agents) are skipped above 2,000 drones, and the paper's
-method above 2,000, for the same reason: each would take many minutes per case.
+Hungarian on a row- and column-reduced matrix: about 27 s at 5,000 drones). ORCA (a Python
+loop over agents) is skipped above 2,000 drones, where one case would take many minutes.
+
+``--update`` merges the rows measured in this run into the existing JSON (same case, size and
+method replaced), so that the baselines, which do not change with scheduled-lines, need not be
+re-run with it; the printed table is the merged one.
 
 The ablation re-plans every case at one size with one ingredient of scheduled-lines removed.
 """
@@ -27,13 +30,13 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 from scipy.spatial import cKDTree
 from scipy.spatial.distance import cdist
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks.baselines.capt import plan_capt  # noqa: E402
+from benchmarks.baselines.min_sum import min_sum_targets  # noqa: E402
 from benchmarks.baselines.orca import plan_orca  # noqa: E402
 from planner import formations as F  # noqa: E402
 from planner.assignment import bottleneck_matching  # noqa: E402
@@ -43,7 +46,7 @@ from planner.profiles import rest_to_rest_time  # noqa: E402
 from planner.scheduled import build_scheduled_plan, plan_scheduled  # noqa: E402
 from planner.verify import verify_plan  # noqa: E402
 
-BASELINE_MAX_DRONES = 2000
+ORCA_MAX_DRONES = 2000
 ABLATION = {
     "scheduled-lines (all)": {},
     "without departure delays": {"delays": False},
@@ -150,8 +153,8 @@ def run_method(method: str, start, end, config: PlannerConfig, bound_s, min_sum_
 def skip_reason(method: str, n: int) -> str | None:
     if method == "paper" and _paper_planner() is None:
         return "planner.transition (paper method) not present in this build"
-    if method in ("CAPT", "ORCA-3D", "paper") and n > BASELINE_MAX_DRONES:
-        return f"skipped above {BASELINE_MAX_DRONES} drones: dense Hungarian / per-agent Python loop take many minutes"
+    if method == "ORCA-3D" and n > ORCA_MAX_DRONES:
+        return f"skipped above {ORCA_MAX_DRONES} drones: its per-agent Python loop takes many minutes per case"
     if method == "ORCA-3D":
         try:
             import rvo23d  # noqa: F401
@@ -160,14 +163,13 @@ def skip_reason(method: str, n: int) -> str | None:
     return None
 
 
-def references(start, end, limits) -> tuple[float, float | None]:
+def references(start, end, limits) -> tuple[float, float]:
+    """(the duration bound in s, the min-sum assignment's total length in m) of one case."""
     distances = cdist(start, end)
     _, bottleneck_m = bottleneck_matching(distances)
     bound_s = float(rest_to_rest_time(bottleneck_m, limits.vmax_mps, limits.amax_mps2, limits.jmax_mps3))
-    if len(start) > BASELINE_MAX_DRONES:
-        return bound_s, None
-    rows, cols = linear_sum_assignment(distances)
-    return bound_s, float(distances[rows, cols].sum())
+    targets = min_sum_targets(start, end)
+    return bound_s, float(distances[np.arange(len(start)), targets].sum())
 
 
 def _cell(result: dict) -> list[str]:
@@ -184,6 +186,28 @@ def _cell(result: dict) -> list[str]:
     return ok + [f"{result['duration_over_bound']:.3f}", path, f"{result['wall_s']:.2f}", extra]
 
 
+def table_row(result: dict) -> list:
+    """One printed row of the table for a result (or a skipped method) of benchmark JSON."""
+    if "skipped" in result:
+        return [result["case"], result["n"], result["method"]] + ["-"] * 8 + [result["skipped"]]
+    return [result["case"], result["n"], result["method"]] + _cell(result)
+
+
+METHODS_ORDER = ["scheduled-lines", "paper", "CAPT", "ORCA-3D"]
+
+
+def _sort_key(result: dict) -> tuple:
+    names = list(cases(1))
+    return (result["n"], names.index(result["case"]) if result["case"] in names else len(names),
+            METHODS_ORDER.index(result["method"]) if result["method"] in METHODS_ORDER else len(METHODS_ORDER))
+
+
+def merged(previous: list[dict], new: list[dict]) -> list[dict]:
+    """previous rows with those of the same (case, n, method) replaced by new ones; sorted by size, case, method."""
+    rows = {(r["n"], r["case"], r["method"]): r for r in previous + new}
+    return sorted(rows.values(), key=_sort_key)
+
+
 HEADER = ["case", "n", "method", "sep", "v", "a", "j", "arrive", "T/bound", "path/minsum", "wall s", "figures"]
 
 
@@ -197,13 +221,14 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", default="100,500,2000,5000")
     parser.add_argument("--cases", default=None, help="comma-separated case names (default: all)")
-    parser.add_argument("--methods", default="scheduled-lines,paper,CAPT,ORCA-3D")
+    parser.add_argument("--methods", default=",".join(METHODS_ORDER))
     parser.add_argument("--ablation-size", type=int, default=500, help="drones for the ablation (0: none)")
     parser.add_argument("--json", default=str(Path(__file__).parent / "results" / "planner.json"))
+    parser.add_argument("--update", action="store_true", help="merge this run's rows into the existing JSON")
     args = parser.parse_args(argv)
     config = PlannerConfig()
     wanted = args.cases.split(",") if args.cases else None
-    results, rows = [], []
+    results = []
     for n in [int(s) for s in args.sizes.split(",") if s]:
         for case, (start, end) in cases(n).items():
             if wanted and case not in wanted:
@@ -212,14 +237,15 @@ def main(argv=None) -> int:
             for method in args.methods.split(","):
                 reason = skip_reason(method, n)
                 if reason:
-                    rows.append([case, n, method] + ["-"] * 8 + [reason])
                     results.append({"case": case, "n": n, "method": method, "skipped": reason})
                     continue
                 result = run_method(method, start, end, config, bound_s, min_sum_m)
-                rows.append([case, n, method] + _cell(result))
                 results.append({"case": case, "n": n, "method": method, "bound_s": bound_s, **result})
-                print(" ".join(str(v) for v in rows[-1]), file=sys.stderr, flush=True)
-    print_table(rows)
+                print(" ".join(str(v) for v in table_row(results[-1])), file=sys.stderr, flush=True)
+    previous = json.loads(Path(args.json).read_text()) if args.update and Path(args.json).exists() else None
+    if previous:
+        results = merged(previous["results"], results)
+    print_table([table_row(r) for r in results])
     ablation = []
     if args.ablation_size:
         n = args.ablation_size
@@ -250,6 +276,8 @@ def main(argv=None) -> int:
                 f"T/bound worst {entry['worst_duration_over_bound'] or 0:.3f} median {entry['median_duration_over_bound'] or 0:.3f}, "
                 f"wall {entry['wall_s']:.1f} s"
             )
+    if previous and not ablation:
+        ablation = previous.get("ablation", [])
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)
     Path(args.json).write_text(json.dumps({"results": results, "ablation": ablation}, indent=1, default=float) + "\n")
     print(f"\nwrote {args.json}")
