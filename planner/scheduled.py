@@ -23,11 +23,20 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from planner.capped_assignment import capped_assignment, exchange_targets
-from planner.departure_schedule import Legs, ScheduleError, conflict_pairs, precedence_order, schedule_departures
+from planner.departure_schedule import (
+    ConflictPairs,
+    Legs,
+    Schedule,
+    ScheduleError,
+    conflict_pairs,
+    precedence_order,
+    schedule_departures,
+)
 from planner.errors import InputError
 from planner.limits import Limits
 from planner.plan import Plan
 from planner.profiles import rest_to_rest_time
+from planner.schedule_search import Scheduled, chain_search
 from planner.verify import verify_plan
 
 
@@ -52,6 +61,7 @@ class ScheduledParams:
     repair_rounds: int = 2  # reschedules with the late drones first (0: none)
     repair_above: float = 0.05  # repair only while the duration exceeds the bound by more than this fraction
     in_step: bool = False  # stretch legs to arrive together (measured slower: off by default)
+    search_drones: int = 500  # drone departures the chain search may reschedule in all, after the repair rounds (0: no search)
 
 
 def scheduled_params(raw: dict | None, where: str = "planner config") -> ScheduledParams:
@@ -145,28 +155,34 @@ def _build(start, end, config, assignment, began: float, exact: bool = True) -> 
     delay_step = max(1, round(params.delay_step_s / dt))
     max_delay = int(params.max_delay_factor * bound_s / dt)
     planned = planning_limits(config)
+
+    def scheduler(legs: Legs, pairs: ConflictPairs, order: np.ndarray, earliest: np.ndarray | None = None) -> Schedule:
+        checked = pairs if params.delays else pairs.subset(np.zeros(len(pairs.i), dtype=bool))
+        target_s = float(legs.fastest_s.max(initial=0.0)) if params.in_step else 0.0
+        return schedule_departures(legs, checked, order, clearance, target_s, delay_step, max_delay, earliest)
+
+    goal_step = int(np.floor((1 + params.repair_above) * bound_s / dt + 1e-9)) - 1  # latest arrival step within repair_above
     best = failure = order = None
     exchanges = 0
     for _ in range(params.repair_rounds + 1):
         legs = Legs(start, end[assignment], planned, dt)
         if order is None:  # new legs: find their conflicts and the scheduling order
             pairs = conflict_pairs(legs, clearance)
-            checked = pairs if params.delays else pairs.subset(np.zeros(len(pairs.i), dtype=bool))
             order = precedence_order(legs, pairs, clearance, use_rules=params.ordering_rules)
         fastest_s = float(legs.fastest_s.max(initial=0.0))
         try:
-            schedule = schedule_departures(legs, checked, order, clearance, fastest_s if params.in_step else 0.0, delay_step, max_delay)
+            schedule = scheduler(legs, pairs, order)
         except ScheduleError as exc:
             failure = failure or (exc, legs)
             late, blockers = np.array([exc.drone]), np.array([exc.other])
         else:
-            if best is None or schedule.arrival.max() < best[0].arrival.max():
-                best = (schedule, legs, assignment.copy(), len(pairs.i))
+            if best is None or schedule.arrival.max() < best.schedule.arrival.max():
+                best = Scheduled(assignment.copy(), legs, pairs, order, schedule)
             lateness = schedule.arrival - int(np.ceil(fastest_s / dt - 1e-9))
             late = np.flatnonzero(lateness > 1)
             late = late[np.argsort(-lateness[late], kind="stable")]
             blockers = schedule.blocker[late]
-            if not len(late) or (best[0].arrival.max() + 1) * dt <= (1 + params.repair_above) * bound_s:
+            if not len(late) or best.schedule.arrival.max() <= goal_step:
                 break
         swaps = 0 if fixed else exchange_targets(start, end, assignment, late, blockers, bottleneck_m * (1 + params.exchange_slack), clearance)
         exchanges += swaps
@@ -174,7 +190,14 @@ def _build(start, end, config, assignment, began: float, exact: bool = True) -> 
         order = None if swaps else np.concatenate([late, order[~np.isin(order, late)]])
     if best is None:
         raise NoValidPlanError(_schedule_failure(*failure, limits))
-    schedule, legs, assignment, conflict_count = best
+    if not fixed and params.delays and best.schedule.arrival.max() > goal_step:
+        best, searched = chain_search(
+            best, start, end, scheduler, bottleneck_m * (1 + params.exchange_slack), clearance,
+            params.search_drones, goal_step, use_rules=params.ordering_rules,
+        )
+        exchanges += searched
+    schedule, legs, assignment = best.schedule, best.legs, best.assignment
+    conflict_count = len(best.pairs.i)
     steps = int(schedule.arrival.max(initial=0)) + 2  # one sample at rest on the target closes the plan
     positions = schedule.positions(legs, np.arange(len(start)), np.arange(steps))
     delays = schedule.delay

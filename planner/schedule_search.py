@@ -1,0 +1,171 @@
+"""Chain search: target exchanges that break the wait chains making the latest drone late.
+
+The greedy scheduler gives each drone, in a fixed order, the first departure that keeps it clear
+of the drones before it. A drone is late because it waited for a *blocker*, which may itself have
+waited for another: a chain (Schedule.blocker). Where drones queue along nearly the same line
+(100-drone helix: drone 4 waited 0.96 s for drone 1, which waited for drone 6, ...), the ordering
+rules force that order, so no reordering helps; exchanging targets along the chain does. For the
+latest drone and each drone c on its chain, the search exchanges their targets (both new legs
+within the cap) and reschedules: the paper's target exchange, judged by the schedule it gives
+rather than by a rule. A candidate is kept only if it lowers the latest arrival (ties: the summed
+lateness). The search stops once the plan is within the goal, when no exchange on the chains of
+the latest drones helps, or when its budget of rescheduled drones is spent. It is deterministic:
+candidates are tried in a fixed order.
+
+Each reschedule repeats only what an exchange changes: the conflict pairs of the two drones are
+found again among the legs that can pass near them, and the drones before the first place where
+the new scheduling order differs keep their departures (via ``earliest``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from planner.departure_schedule import (
+    LEG_SAMPLE_SPACING_M,
+    ConflictPairs,
+    Legs,
+    Schedule,
+    ScheduleError,
+    conflict_pairs,
+    point_segment_distance,
+    precedence_order,
+)
+
+CHAIN_LENGTH = 12  # blockers followed from the latest drone
+LEG_PROBE_POINTS = 33  # points per exchanged leg that find the legs that may pass near it
+
+# (legs, pairs, order, earliest (n,) steps) -> Schedule; raises ScheduleError
+Scheduler = Callable[[Legs, ConflictPairs, np.ndarray, "np.ndarray | None"], Schedule]
+
+
+@dataclass
+class Scheduled:
+    """One candidate plan: assignment (n,) target rows, its legs, conflict pairs, order and schedule."""
+
+    assignment: np.ndarray
+    legs: Legs
+    pairs: ConflictPairs
+    order: np.ndarray
+    schedule: Schedule
+
+    def score(self, on_time_step: int) -> tuple[int, int]:
+        """(latest arrival step, summed steps of lateness past on_time_step): smaller is better."""
+        arrival = self.schedule.arrival
+        return int(arrival.max(initial=0)), int(np.maximum(arrival - on_time_step, 0).sum())
+
+
+def blocker_chain(schedule: Schedule, drone: int, max_length: int = CHAIN_LENGTH) -> list[int]:
+    """``drone``, the drone it waited for, the one that one waited for, ... (no repeats)."""
+    chain = [int(drone)]
+    while len(chain) < max_length:
+        blocker = int(schedule.blocker[chain[-1]])
+        if blocker < 0 or blocker in chain:
+            break
+        chain.append(blocker)
+    return chain
+
+
+def pairs_after_exchange(pairs: ConflictPairs, legs: Legs, changed: np.ndarray, radius_m: float) -> ConflictPairs:
+    """The conflict pairs of ``legs`` when only the legs of ``changed`` drones differ from those of ``pairs``.
+
+    Equal to conflict_pairs(legs, radius_m), row for row: the pairs of the changed drones are found
+    again among the legs that come within radius_m + LEG_SAMPLE_SPACING_M of them (a superset of
+    what conflict_pairs' sampled search can find), and all rows are sorted by (i, j) as it sorts them.
+    """
+    n = len(legs.start)
+    fraction = np.linspace(0.0, 1.0, LEG_PROBE_POINTS)[:, None, None]
+    probes = legs.start[changed][None] + fraction * (legs.end[changed] - legs.start[changed])[None]  # (K, c, 3)
+    distance = point_segment_distance(probes[:, :, None, :], legs.start[None, None], legs.end[None, None])  # (K, c, n)
+    half_spacing = legs.length_m[changed][None, :, None] / (2 * (LEG_PROBE_POINTS - 1))
+    near = (distance - half_spacing).min(axis=0) <= radius_m + LEG_SAMPLE_SPACING_M
+    involved = np.flatnonzero(near.any(axis=0) | np.isin(np.arange(n), changed))
+    local = conflict_pairs(Legs(legs.start[involved], legs.end[involved], legs.limits, legs.dt), radius_m)
+    i, j = involved[local.i], involved[local.j]
+    new = np.isin(i, changed) | np.isin(j, changed)
+    kept = ~(np.isin(pairs.i, changed) | np.isin(pairs.j, changed))
+    merged = ConflictPairs(
+        np.concatenate([pairs.i[kept], i[new]]),
+        np.concatenate([pairs.j[kept], j[new]]),
+        np.concatenate([pairs.near_i[kept], local.near_i[new]]),
+        np.concatenate([pairs.near_j[kept], local.near_j[new]]),
+    )
+    return merged.subset(np.lexsort((merged.j, merged.i)))
+
+
+def _kept_prefix(current: Scheduled, order: np.ndarray, changed: np.ndarray) -> int:
+    """How many drones at the head of ``order`` leave as in ``current``: those before the first
+    difference from current.order and before any changed drone (they would find the same departures)."""
+    differs = (order != current.order) | np.isin(order, changed)
+    return int(np.argmax(differs)) if differs.any() else len(order)
+
+
+def _reschedule(current: Scheduled, legs: Legs, pairs: ConflictPairs, order: np.ndarray, assignment: np.ndarray,
+                kept: int, scheduler: Scheduler) -> Scheduled | None:
+    """Schedule ``order``, the first ``kept`` drones at their current departures; None if it fails."""
+    earliest = np.zeros(len(order), dtype=np.int64)
+    prefix = order[:kept]
+    earliest[prefix] = current.schedule.delay[prefix]
+    try:
+        schedule = scheduler(legs, pairs, order, earliest)
+    except ScheduleError:
+        return None
+    schedule.blocker[prefix] = current.schedule.blocker[prefix]  # they waited for these before
+    return Scheduled(assignment, legs, pairs, order, schedule)
+
+
+def chain_search(
+    current: Scheduled,
+    start: np.ndarray,
+    end: np.ndarray,
+    scheduler: Scheduler,
+    cap_m: float,
+    clearance_m: float,
+    drone_budget: int,
+    goal_step: int,
+    use_rules: bool = True,
+) -> tuple[Scheduled, int]:
+    """Improve ``current`` by target exchanges along the latest drones' blocker chains.
+
+    start, end: (n, 3) metres (current.assignment indexes the rows of end); cap_m: the longest leg
+    an exchange may create; clearance_m: the scheduled separation; drone_budget: the most drone
+    departures rescheduled in all (a reschedule from order position k costs n - k); goal_step:
+    the search stops once the latest arrival (steps) is at most this; use_rules: the ordering
+    rules of precedence_order. Returns the best plan found and the number of exchanges it made.
+    """
+    on_time = int(np.ceil(current.legs.fastest_s.max(initial=0.0) / current.legs.dt - 1e-9))
+    best_score = current.score(on_time)
+    made = 0
+    tried: set[bytes] = set()
+    while drone_budget > 0 and best_score[0] > goal_step:
+        improved = False
+        arrival = current.schedule.arrival
+        for late in np.flatnonzero(arrival == arrival.max(initial=0)):
+            for other in blocker_chain(current.schedule, int(late))[1:]:
+                drones = np.array([late, other])
+                assignment = current.assignment.copy()
+                assignment[drones] = assignment[drones[::-1]]
+                key = assignment.tobytes()
+                if key in tried or np.linalg.norm(end[assignment[drones]] - start[drones], axis=1).max() > cap_m:
+                    continue
+                tried.add(key)
+                legs = Legs(start, end[assignment], current.legs.limits, current.legs.dt)
+                pairs = pairs_after_exchange(current.pairs, legs, drones, clearance_m)
+                order = precedence_order(legs, pairs, clearance_m, use_rules)
+                kept = _kept_prefix(current, order, drones)
+                if len(order) - kept > drone_budget:
+                    continue
+                drone_budget -= len(order) - kept
+                candidate = _reschedule(current, legs, pairs, order, assignment, kept, scheduler)
+                if candidate is not None and candidate.score(on_time) < best_score:
+                    current, best_score, improved = candidate, candidate.score(on_time), True
+                    made += 1
+                    break
+            if improved:
+                break
+        if not improved:
+            break
+    return current, made
