@@ -31,7 +31,7 @@ scheduled:
   exchange_slack: 0.05       # a repair exchange may lengthen a leg to (1 + this) x the bottleneck
   repair_rounds: 2           # reschedules with the late drones first (0: none)
   repair_above: 0.05         # ... only while the duration exceeds the bound by more than this fraction
-  search_drones: 500         # then the chain search (target exchanges) may reschedule this many drone departures in all (0: off)
+  search_drones: 300         # then the chain search (target exchanges) may reschedule this many drone departures in all (0: off)
   capped: true               # ingredients, switchable for the ablation
   delays: true
   ordering_rules: true

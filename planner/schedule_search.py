@@ -4,13 +4,16 @@ The greedy scheduler gives each drone, in a fixed order, the first departure tha
 of the drones before it. A drone is late because it waited for a *blocker*, which may itself have
 waited for another: a chain (Schedule.blocker). Where drones queue along nearly the same line
 (100-drone helix: drone 4 waited 0.96 s for drone 1, which waited for drone 6, ...), the ordering
-rules force that order, so no reordering helps; exchanging targets along the chain does. For the
-latest drone and each drone c on its chain, the search exchanges their targets (both new legs
-within the cap) and reschedules: the paper's target exchange, judged by the schedule it gives
-rather than by a rule. A candidate is kept only if it lowers the latest arrival (ties: the summed
-lateness). The search stops once the plan is within the goal, when no exchange on the chains of
-the latest drones helps, or when its budget of rescheduled drones is spent. It is deterministic:
-candidates are tried in a fixed order.
+rules force that order: scheduling the late drone ahead of a chain member leaves the member no
+departure at all, and pushing a member later only delays the chain (both measured on that helix).
+Exchanging targets along the chain does help. The search exchanges the targets of the latest
+drone and each drone on its chain, then of each two neighbours on the chain, and reschedules:
+the paper's target exchange, judged by the schedule it gives rather than by a rule. A new leg may
+be longer than the bottleneck as long as it can be flown before the current latest arrival.
+A candidate is kept only if it lowers the latest arrival (ties: the summed lateness). The search
+stops once the plan is within the goal, when no exchange on the chains of the latest drones
+helps, or when its budget of rescheduled drones is spent. It is deterministic: candidates are
+tried in a fixed order.
 
 Each reschedule repeats only what an exchange changes: the conflict pairs of the two drones are
 found again among the legs that can pass near them, and the drones before the first place where
@@ -34,6 +37,7 @@ from planner.departure_schedule import (
     point_segment_distance,
     precedence_order,
 )
+from planner.profiles import rest_to_rest_time
 
 CHAIN_LENGTH = 12  # blockers followed from the latest drone
 LEG_PROBE_POINTS = 33  # points per exchanged leg that find the legs that may pass near it
@@ -96,6 +100,13 @@ def pairs_after_exchange(pairs: ConflictPairs, legs: Legs, changed: np.ndarray, 
     return merged.subset(np.lexsort((merged.j, merged.i)))
 
 
+def _fastest_steps(legs: Legs, start: np.ndarray, end: np.ndarray) -> np.ndarray:
+    """Steps (k,) to fly straight legs start -> end (k, 3) at the limits of ``legs``, from departure to arrival."""
+    lim = legs.limits
+    seconds = rest_to_rest_time(np.linalg.norm(end - start, axis=1), lim.vmax_mps, lim.amax_mps2, lim.jmax_mps3)
+    return np.ceil(np.atleast_1d(seconds) / legs.dt - 1e-9).astype(np.int64)
+
+
 def _kept_prefix(current: Scheduled, order: np.ndarray, changed: np.ndarray) -> int:
     """How many drones at the head of ``order`` leave as in ``current``: those before the first
     difference from current.order and before any changed drone (they would find the same departures)."""
@@ -122,7 +133,6 @@ def chain_search(
     start: np.ndarray,
     end: np.ndarray,
     scheduler: Scheduler,
-    cap_m: float,
     clearance_m: float,
     drone_budget: int,
     goal_step: int,
@@ -130,11 +140,12 @@ def chain_search(
 ) -> tuple[Scheduled, int]:
     """Improve ``current`` by target exchanges along the latest drones' blocker chains.
 
-    start, end: (n, 3) metres (current.assignment indexes the rows of end); cap_m: the longest leg
-    an exchange may create; clearance_m: the scheduled separation; drone_budget: the most drone
-    departures rescheduled in all (a reschedule from order position k costs n - k); goal_step:
-    the search stops once the latest arrival (steps) is at most this; use_rules: the ordering
-    rules of precedence_order. Returns the best plan found and the number of exchanges it made.
+    start, end: (n, 3) metres (current.assignment indexes the rows of end); clearance_m: the
+    scheduled separation; drone_budget: the most drone departures rescheduled in all (a
+    reschedule from order position k costs n - k; candidates that would cost more than what is
+    left are skipped); goal_step: the search stops once the latest arrival (steps) is at most
+    this; use_rules: the ordering rules of precedence_order. Returns the best plan found and the
+    number of exchanges it made.
     """
     on_time = int(np.ceil(current.legs.fastest_s.max(initial=0.0) / current.legs.dt - 1e-9))
     best_score = current.score(on_time)
@@ -144,12 +155,13 @@ def chain_search(
         improved = False
         arrival = current.schedule.arrival
         for late in np.flatnonzero(arrival == arrival.max(initial=0)):
-            for other in blocker_chain(current.schedule, int(late))[1:]:
-                drones = np.array([late, other])
+            chain = blocker_chain(current.schedule, int(late))
+            for drones in [np.array([late, c]) for c in chain[1:]] + [np.array(p) for p in zip(chain[1:], chain[2:])]:
                 assignment = current.assignment.copy()
                 assignment[drones] = assignment[drones[::-1]]
                 key = assignment.tobytes()
-                if key in tried or np.linalg.norm(end[assignment[drones]] - start[drones], axis=1).max() > cap_m:
+                too_long = _fastest_steps(current.legs, start[drones], end[assignment[drones]]).max() >= best_score[0]
+                if key in tried or too_long:
                     continue
                 tried.add(key)
                 legs = Legs(start, end[assignment], current.legs.limits, current.legs.dt)

@@ -7,11 +7,15 @@
    differences stay inside the true limits.
 3. Give each drone a departure delay, greedily, so that no pair of legs comes within the
    separation (planner.departure_schedule), in an order set by the ordering rules.
-4. Verify the sampled plan (planner.verify) and return it, or raise NoValidPlanError naming
+4. While the plan is more than ``repair_above`` over the bound: reschedule with the late drones
+   first or after target exchanges (``repair_rounds``), then exchange targets along the latest
+   drones' wait chains (planner.schedule_search, at most ``search_drones`` drones rescheduled).
+5. Verify the sampled plan (planner.verify) and return it, or raise NoValidPlanError naming
    the drones, where they are and which limit fails.
 
 Options (``config.scheduled``, all optional; see docs/planner.md): exponent, limit_margin,
-separation_margin_m, delay_step_s, max_delay_factor, capped, delays, ordering_rules, repair_rounds, repair_above.
+separation_margin_m, delay_step_s, max_delay_factor, capped, delays, ordering_rules, jerk_limited,
+exchange_slack, repair_rounds, repair_above, in_step, search_drones.
 """
 
 from __future__ import annotations
@@ -61,7 +65,7 @@ class ScheduledParams:
     repair_rounds: int = 2  # reschedules with the late drones first (0: none)
     repair_above: float = 0.05  # repair only while the duration exceeds the bound by more than this fraction
     in_step: bool = False  # stretch legs to arrive together (measured slower: off by default)
-    search_drones: int = 500  # drone departures the chain search may reschedule in all, after the repair rounds (0: no search)
+    search_drones: int = 300  # drone departures the chain search may reschedule in all, after the repair rounds (0: no search)
 
 
 def scheduled_params(raw: dict | None, where: str = "planner config") -> ScheduledParams:
@@ -192,8 +196,7 @@ def _build(start, end, config, assignment, began: float, exact: bool = True) -> 
         raise NoValidPlanError(_schedule_failure(*failure, limits))
     if not fixed and params.delays and best.schedule.arrival.max() > goal_step:
         best, searched = chain_search(
-            best, start, end, scheduler, bottleneck_m * (1 + params.exchange_slack), clearance,
-            params.search_drones, goal_step, use_rules=params.ordering_rules,
+            best, start, end, scheduler, clearance, params.search_drones, goal_step, use_rules=params.ordering_rules
         )
         exchanges += searched
     schedule, legs, assignment = best.schedule, best.legs, best.assignment

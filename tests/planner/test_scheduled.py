@@ -7,7 +7,7 @@ from hypothesis import strategies as st
 
 from planner.config import PlannerConfig
 from planner.errors import InputError
-from planner.formations import cube_lattice, sphere, takeoff_grid
+from planner.formations import cube_lattice, helix, sphere, takeoff_grid
 from planner.limits import Limits
 from planner.profiles import rest_to_rest_time
 from planner.scheduled import NoValidPlanError, build_scheduled_plan, scheduled_params
@@ -141,7 +141,8 @@ def test_without_delays_crossing_legs_collide():
 @pytest.mark.parametrize(
     "raw, key",
     [({"exponent": -1}, "scheduled.exponent"), ({"delays": "yes"}, "scheduled.delays"), ({"speed": 1}, "scheduled.speed"),
-     ({"limit_margin": 1.5}, "scheduled.limit_margin")],
+     ({"limit_margin": 1.5}, "scheduled.limit_margin"), ({"search_drones": -1}, "scheduled.search_drones"),
+     ({"search_drones": 2.5}, "scheduled.search_drones")],
 )
 def test_bad_options_name_the_key(raw, key):
     with pytest.raises(InputError, match=key):
@@ -156,3 +157,44 @@ def test_plan_scheduled_returns_a_plan_that_planner_verify_passes():
     end = takeoff_grid(40, 3.0, center=(0, 0, 15))
     plan = plan_scheduled(start, end, CONFIG)
     assert verify_plan(plan.positions, plan.dt, start, end, CONFIG.limits).ok
+
+
+def test_chain_search_shortens_the_queued_helix_and_the_plan_still_holds_every_limit():
+    # the benchmark's 100-drone helix: drones queue on nearly the same line, the ordering rules
+    # force who leaves first, and the wait chain makes the plan long without the search
+    start = sphere(100, 3.0, center=(0, 0, 40))
+    end = helix(100, 2.8, center=(0, 5, 40))
+    without = build_scheduled_plan(start, end, PlannerConfig(scheduled={"search_drones": 0}))
+    searched = build_scheduled_plan(start, end, CONFIG)
+    bound = bound_s(start, end)
+    assert without.duration_s > 1.15 * bound  # the case needs the search
+    assert searched.duration_s <= 1.15 * bound
+    assert violations(searched.positions, searched.dt, start, end, CONFIG.limits) == []
+    assert searched.positions.tobytes() == build_scheduled_plan(start, end, CONFIG).positions.tobytes()
+
+
+def test_chain_search_plan_is_what_the_scheduler_gives_from_scratch():
+    # the search reschedules only what an exchange changes; the result must be the full answer
+    from planner.capped_assignment import capped_assignment
+    from planner.departure_schedule import Legs, conflict_pairs, precedence_order, schedule_departures
+    from planner.scheduled import planning_limits
+    from planner.schedule_search import Scheduled, chain_search
+
+    start = helix(70, 3.1, center=(0, 0, 40))
+    end = cube_lattice(70, 2.75, center=(0, 0, 45))
+    assignment, _ = capped_assignment(start, end, 3.0)
+    legs = Legs(start, end[assignment], planning_limits(CONFIG), CONFIG.dt_s)
+    pairs = conflict_pairs(legs, 2.52)
+    order = precedence_order(legs, pairs, 2.52)
+
+    def scheduler(legs, pairs, order, earliest=None):
+        return schedule_departures(legs, pairs, order, 2.52, 0.0, 2, 200, earliest)
+
+    first = Scheduled(assignment, legs, pairs, order, scheduler(legs, pairs, order))
+    best, exchanges = chain_search(first, start, end, scheduler, 2.52, 10_000, goal_step=0)
+    assert exchanges >= 1 and best.schedule.arrival.max() < first.schedule.arrival.max()
+    fresh_pairs = conflict_pairs(best.legs, 2.52)
+    for field in ("i", "j", "near_i", "near_j"):
+        np.testing.assert_array_equal(getattr(best.pairs, field), getattr(fresh_pairs, field))
+    np.testing.assert_array_equal(best.order, precedence_order(best.legs, fresh_pairs, 2.52))
+    np.testing.assert_array_equal(best.schedule.profile, scheduler(best.legs, fresh_pairs, best.order).profile)
