@@ -17,6 +17,8 @@ import heapq
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from planner.limits import Limits
@@ -156,6 +158,10 @@ def precedence_order(legs: Legs, pairs: ConflictPairs, radius_m: float, use_rule
     first = np.concatenate(before) if before else np.zeros(0, dtype=np.int64)
     second = np.concatenate(after) if after else np.zeros(0, dtype=np.int64)
     indegree = np.bincount(second, minlength=n)
+    # edges inside a cycle (a strongly connected component) cannot all hold; the others can
+    _, component = connected_components(csr_matrix((np.ones(len(first)), (first, second)), shape=(n, n)),
+                                        directed=True, connection="strong")
+    outside_indegree = np.bincount(second[component[first] != component[second]], minlength=n)
     order_by_edge = np.argsort(first, kind="stable")
     successors_start = np.searchsorted(first[order_by_edge], np.arange(n + 1))
     successors = second[order_by_edge]
@@ -165,12 +171,10 @@ def precedence_order(legs: Legs, pairs: ConflictPairs, radius_m: float, use_rule
     by_rank = np.argsort(rank)
     done = np.zeros(n, dtype=bool)
     order = []
-    next_unblocked = 0  # scan position in rank order for breaking cycles
     while len(order) < n:
-        if not ready:
-            while done[by_rank[next_unblocked]]:
-                next_unblocked += 1
-            heapq.heappush(ready, next_unblocked)
+        if not ready:  # a cycle: release its longest leg, once everything before the cycle has gone
+            free = np.flatnonzero(~done & (outside_indegree == 0))
+            heapq.heappush(ready, int(rank[free].min()))
         drone = int(by_rank[heapq.heappop(ready)])
         if done[drone]:
             continue
@@ -178,6 +182,8 @@ def precedence_order(legs: Legs, pairs: ConflictPairs, radius_m: float, use_rule
         order.append(drone)
         for succ in successors[successors_start[drone] : successors_start[drone + 1]]:
             indegree[succ] -= 1
+            if component[succ] != component[drone]:
+                outside_indegree[succ] -= 1
             if indegree[succ] == 0 and not done[succ]:
                 heapq.heappush(ready, int(rank[succ]))
     return np.asarray(order, dtype=np.int64)
@@ -191,10 +197,25 @@ class ScheduleError(Exception):
         self.drone, self.other, self.delay_s = drone, other, delay_s
 
 
-def _closest_approach(rel: np.ndarray) -> np.ndarray:
-    """Closest approach (m) on each segment of relative tracks rel (..., k, 3) between consecutive samples."""
-    a, b = rel[..., :-1, :], rel[..., 1:, :]
-    return point_segment_distance(np.zeros_like(a), a, b)
+def _clashing_owners(rel: np.ndarray, owner: np.ndarray, separation_m: float, reach_m: float) -> np.ndarray:
+    """Owners of the segments, between consecutive samples of relative tracks rel (k, 3) with the same owner, that come within separation_m.
+
+    Only segments with an end within reach_m (``_reach_m``) are measured exactly, as closest
+    approach: a segment of length q whose ends are both r or more away comes no closer than
+    sqrt(r^2 - q^2 / 4), and q is at most twice the most a drone moves in one step.
+    """
+    near = np.einsum("ij,ij->i", rel, rel) < reach_m * reach_m
+    segment = np.flatnonzero((owner[:-1] == owner[1:]) & (near[:-1] | near[1:]))
+    if not len(segment):
+        return segment
+    a, b = rel[segment], rel[segment + 1]
+    return owner[segment[point_segment_distance(np.zeros_like(a), a, b) < separation_m]]
+
+
+def _reach_m(legs: Legs, separation_m: float) -> float:
+    """The distance beyond which a sample and its neighbours cannot start a clash (see _clashing_owners)."""
+    max_step_m = 1.01 * legs.limits.vmax_mps * legs.dt  # 1 % to spare over the fastest step
+    return float(np.hypot(separation_m, max_step_m))
 
 
 def _steps_window(profile: np.ndarray, interval_m: np.ndarray) -> np.ndarray:
@@ -248,8 +269,8 @@ def _fill_undelayed_rows(legs: Legs, target_s: float, cache: dict) -> None:
             cache.setdefault(_row_key(legs, d, float(duration[d])), row[:length])
 
 
-def _leg_positions(legs: Legs, drones: np.ndarray, along: np.ndarray) -> np.ndarray:
-    """(k, 3) positions of drones[k] along[k] metres along their legs (exactly on the target at the end)."""
+def _leg_positions(legs: Legs, drones: np.ndarray | int, along: np.ndarray) -> np.ndarray:
+    """(k, 3) positions of drones[k] (or of one drone) along[k] metres along their legs (exactly on the target at the end)."""
     moving = legs.start[drones] + legs.direction[drones] * along[:, None]
     return np.where((along >= legs.length_m[drones])[:, None], legs.end[drones], moving)
 
@@ -267,8 +288,8 @@ class Schedule:
         """Step at which each drone reaches its target."""
         return (self.profile < self.profile[:, -1:]).sum(axis=1)
 
-    def positions_flat(self, legs: Legs, drones: np.ndarray, steps: np.ndarray) -> np.ndarray:
-        """(k, 3) positions of drones[k] at absolute steps[k]."""
+    def positions_flat(self, legs: Legs, drones: np.ndarray | int, steps: np.ndarray) -> np.ndarray:
+        """(k, 3) positions of drones[k] (or of one drone) at absolute steps[k]."""
         return _leg_positions(legs, drones, self.profile[drones, np.clip(steps, 0, self.profile.shape[1] - 1)])
 
     def positions(self, legs: Legs, drones: np.ndarray, steps: np.ndarray) -> np.ndarray:
@@ -293,12 +314,8 @@ def _first_clash(schedule: Schedule, legs: Legs, drone: int, others, lo, hi, sep
     owner = np.repeat(np.arange(len(pairs)), lengths)
     first = np.cumsum(lengths) - lengths
     steps = lo[pairs][owner] + np.arange(owner.size) - first[owner]
-    rel = schedule.positions_flat(legs, np.full(owner.size, drone), steps) - schedule.positions_flat(
-        legs, others[pairs][owner], steps
-    )
-    approach = _closest_approach(rel)
-    same_pair = owner[:-1] == owner[1:]
-    bad = owner[:-1][same_pair & (approach < separation_m)]
+    rel = schedule.positions_flat(legs, drone, steps) - schedule.positions_flat(legs, others[pairs][owner], steps)
+    bad = _clashing_owners(rel, owner, separation_m, _reach_m(legs, separation_m))
     return int(others[pairs[bad.min()]]) if len(bad) else -1
 
 
@@ -321,10 +338,15 @@ def _first_clear_departure(schedule: Schedule, legs: Legs, drone: int, other: in
     owner = np.repeat(np.arange(len(departures)), lengths)
     first = np.cumsum(lengths) - lengths
     steps = lo[owner] + np.arange(owner.size) - first[owner]
-    mine_at = _leg_positions(legs, np.full(owner.size, drone), row[np.clip(steps - departures[owner], 0, len(row) - 1)])
-    approach = _closest_approach(mine_at - schedule.positions_flat(legs, np.full(owner.size, other), steps))
+    if not owner.size:
+        return 0
+    # both tracks are computed once over the steps the windows span, then gathered
+    mine_track = _leg_positions(legs, drone, row)
+    first_step = int(lo[lengths > 0].min())
+    their_track = schedule.positions_flat(legs, other, np.arange(first_step, int(hi[lengths > 0].max()) + 2))
+    rel = mine_track[np.clip(steps - departures[owner], 0, len(row) - 1)] - their_track[steps - first_step]
     clashing = np.zeros(len(departures), dtype=bool)
-    clashing[owner[:-1][(owner[:-1] == owner[1:]) & (approach < separation_m)]] = True
+    clashing[_clashing_owners(rel, owner, separation_m, _reach_m(legs, separation_m))] = True
     clear = np.flatnonzero(~clashing)
     return int(clear[0]) if len(clear) else -1
 

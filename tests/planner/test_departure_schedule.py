@@ -1,9 +1,16 @@
-"""The scheduler's shortcut (skipping, in batches, the departures the last blocker rules out) changes no plan."""
+"""The scheduler's shortcuts change no plan; the ordering rules hold wherever they can."""
 
 import numpy as np
 
 from planner.capped_assignment import capped_assignment
-from planner.departure_schedule import Legs, conflict_pairs, precedence_order, schedule_departures
+from planner.departure_schedule import (
+    Legs,
+    _clashing_owners,
+    conflict_pairs,
+    point_segment_distance,
+    precedence_order,
+    schedule_departures,
+)
 from planner.formations import cube_lattice, sphere
 from planner.limits import Limits
 
@@ -28,3 +35,33 @@ def test_skipping_blocked_departures_gives_the_same_schedule_as_trying_each():
     np.testing.assert_array_equal(skipping.delay, one_by_one.delay)
     np.testing.assert_array_equal(skipping.blocker, one_by_one.blocker)
     np.testing.assert_array_equal(skipping.profile, one_by_one.profile)
+
+
+def test_only_segments_too_far_to_clash_are_skipped():
+    # relative tracks that fly straight past at 2.45-2.60 m, the closest point falling between samples
+    rng = np.random.default_rng(7)
+    max_step_m = 0.12  # per drone and sample, so the relative track moves at most twice that
+    passes, samples = 200, 12
+    miss = rng.uniform(2.45, 2.6, passes)
+    step = rng.uniform(0.05, 2 * max_step_m, passes)
+    along = (np.arange(samples) - samples / 2 + rng.random((passes, 1))) * step[:, None]
+    rel = np.stack([miss[:, None] + 0 * along, along, 0 * along], axis=2).reshape(-1, 3)
+    owner = np.repeat(np.arange(passes), samples)
+    approach = point_segment_distance(np.zeros((len(rel) - 1, 3)), rel[:-1], rel[1:])
+    expected = owner[:-1][(owner[:-1] == owner[1:]) & (approach < 2.52)]
+    assert 0 < len(np.unique(expected)) < passes  # some passes clash and some do not
+    reach = np.hypot(2.52, max_step_m)
+    np.testing.assert_array_equal(_clashing_owners(rel, owner, 2.52, reach), expected)
+    assert len(_clashing_owners(rel, owner, 2.52, 2.52)) < len(expected)  # a smaller reach would miss some
+
+
+def test_a_cycle_of_the_ordering_rules_breaks_only_its_own_edges():
+    # a sits on b's leg (a leaves first), b's leg passes a's target (b fills first): a cycle;
+    # a also sits on c's leg, so a leaves before c, although c's leg is the longest
+    a, b, c = 0, 1, 2
+    start = np.array([[0.5, 5.0, 0.0], [0.0, 0.0, 0.0], [-30.0, 5.0, 1.0]])
+    end = np.array([[1.0, 15.0, 0.0], [0.0, 20.0, 0.0], [30.0, 5.0, 1.0]])
+    legs = Legs(start, end, LIMITS, DT)
+    order = precedence_order(legs, conflict_pairs(legs, 2.52), 2.52).tolist()
+    assert order.index(b) < order.index(a)  # the cycle is broken in favour of the longer leg
+    assert order.index(a) < order.index(c)
