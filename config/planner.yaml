@@ -31,7 +31,9 @@ scheduled:
   exchange_slack: 0.05       # a repair exchange may lengthen a leg to (1 + this) x the bottleneck
   repair_rounds: 2           # reschedules with the late drones first (0: none)
   repair_above: 0.05         # ... only while the duration exceeds the bound by more than this fraction
-  search_drones: 300         # then the chain search (target exchanges) may reschedule this many drone departures in all (0: off)
+  search_drones: 300         # then the chain search (target exchanges) may reschedule this many drone departures in all
+  late_above: 0.15           # a plan longer than (1 + this) x the bound misses the target ...
+  search_drones_late: 2000   # ... and the search may reschedule this many until it is within it (both 0: no search)
   capped: true               # ingredients, switchable for the ablation
   delays: true
   ordering_rules: true

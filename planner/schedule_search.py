@@ -128,6 +128,20 @@ def _reschedule(current: Scheduled, legs: Legs, pairs: ConflictPairs, order: np.
     return Scheduled(assignment, legs, pairs, order, schedule)
 
 
+def _exchange_candidates(current: Scheduled) -> list[np.ndarray]:
+    """Drone pairs (2,) whose targets to exchange: each latest drone with each drone on its chain,
+    then each two neighbours on the chain; the ones that reschedule fewer drones first (the later
+    of the two in the scheduling order, the fewer drones after it)."""
+    arrival = current.schedule.arrival
+    position = np.empty(len(current.order), dtype=np.int64)
+    position[current.order] = np.arange(len(current.order))
+    candidates = []
+    for late in np.flatnonzero(arrival == arrival.max(initial=0)).tolist():
+        chain = blocker_chain(current.schedule, late)
+        candidates += [np.array([late, c]) for c in chain[1:]] + [np.array(p) for p in zip(chain[1:], chain[2:])]
+    return sorted(candidates, key=lambda drones: -int(position[drones].min()))
+
+
 def chain_search(
     current: Scheduled,
     start: np.ndarray,
@@ -153,30 +167,25 @@ def chain_search(
     tried: set[bytes] = set()
     while drone_budget > 0 and best_score[0] > goal_step:
         improved = False
-        arrival = current.schedule.arrival
-        for late in np.flatnonzero(arrival == arrival.max(initial=0)):
-            chain = blocker_chain(current.schedule, int(late))
-            for drones in [np.array([late, c]) for c in chain[1:]] + [np.array(p) for p in zip(chain[1:], chain[2:])]:
-                assignment = current.assignment.copy()
-                assignment[drones] = assignment[drones[::-1]]
-                key = assignment.tobytes()
-                too_long = _fastest_steps(current.legs, start[drones], end[assignment[drones]]).max() >= best_score[0]
-                if key in tried or too_long:
-                    continue
-                tried.add(key)
-                legs = Legs(start, end[assignment], current.legs.limits, current.legs.dt)
-                pairs = pairs_after_exchange(current.pairs, legs, drones, clearance_m)
-                order = precedence_order(legs, pairs, clearance_m, use_rules)
-                kept = _kept_prefix(current, order, drones)
-                if len(order) - kept > drone_budget:
-                    continue
-                drone_budget -= len(order) - kept
-                candidate = _reschedule(current, legs, pairs, order, assignment, kept, scheduler)
-                if candidate is not None and candidate.score(on_time) < best_score:
-                    current, best_score, improved = candidate, candidate.score(on_time), True
-                    made += 1
-                    break
-            if improved:
+        for drones in _exchange_candidates(current):
+            assignment = current.assignment.copy()
+            assignment[drones] = assignment[drones[::-1]]
+            key = assignment.tobytes()
+            too_long = _fastest_steps(current.legs, start[drones], end[assignment[drones]]).max() >= best_score[0]
+            if key in tried or too_long:
+                continue
+            tried.add(key)
+            legs = Legs(start, end[assignment], current.legs.limits, current.legs.dt)
+            pairs = pairs_after_exchange(current.pairs, legs, drones, clearance_m)
+            order = precedence_order(legs, pairs, clearance_m, use_rules)
+            kept = _kept_prefix(current, order, drones)
+            if len(order) - kept > drone_budget:
+                continue
+            drone_budget -= len(order) - kept
+            candidate = _reschedule(current, legs, pairs, order, assignment, kept, scheduler)
+            if candidate is not None and candidate.score(on_time) < best_score:
+                current, best_score, improved = candidate, candidate.score(on_time), True
+                made += 1
                 break
         if not improved:
             break

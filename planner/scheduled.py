@@ -9,13 +9,14 @@
    separation (planner.departure_schedule), in an order set by the ordering rules.
 4. While the plan is more than ``repair_above`` over the bound: reschedule with the late drones
    first or after target exchanges (``repair_rounds``), then exchange targets along the latest
-   drones' wait chains (planner.schedule_search, at most ``search_drones`` drones rescheduled).
+   drones' wait chains (planner.schedule_search): at most ``search_drones_late`` drones
+   rescheduled while the plan is more than ``late_above`` over the bound, then ``search_drones``.
 5. Verify the sampled plan (planner.verify) and return it, or raise NoValidPlanError naming
    the drones, where they are and which limit fails.
 
 Options (``config.scheduled``, all optional; see docs/planner.md): exponent, limit_margin,
 separation_margin_m, delay_step_s, max_delay_factor, capped, delays, ordering_rules, jerk_limited,
-exchange_slack, repair_rounds, repair_above, in_step, search_drones.
+exchange_slack, repair_rounds, repair_above, in_step, search_drones, late_above, search_drones_late.
 """
 
 from __future__ import annotations
@@ -65,7 +66,9 @@ class ScheduledParams:
     repair_rounds: int = 2  # reschedules with the late drones first (0: none)
     repair_above: float = 0.05  # repair only while the duration exceeds the bound by more than this fraction
     in_step: bool = False  # stretch legs to arrive together (measured slower: off by default)
-    search_drones: int = 300  # drone departures the chain search may reschedule in all, after the repair rounds (0: no search)
+    search_drones: int = 300  # drone departures the chain search may reschedule in all, after the repair rounds
+    late_above: float = 0.15  # a plan longer than (1 + this) x the bound misses the target: it gets search_drones_late
+    search_drones_late: int = 2000  # the chain search's budget while the plan is over late_above (both 0: no search)
 
 
 def scheduled_params(raw: dict | None, where: str = "planner config") -> ScheduledParams:
@@ -165,7 +168,7 @@ def _build(start, end, config, assignment, began: float, exact: bool = True) -> 
         target_s = float(legs.fastest_s.max(initial=0.0)) if params.in_step else 0.0
         return schedule_departures(legs, checked, order, clearance, target_s, delay_step, max_delay, earliest)
 
-    goal_step = int(np.floor((1 + params.repair_above) * bound_s / dt + 1e-9)) - 1  # latest arrival step within repair_above
+    goal_step = _latest_step_within(params.repair_above, bound_s, dt)
     best = failure = order = None
     exchanges = 0
     for _ in range(params.repair_rounds + 1):
@@ -194,11 +197,15 @@ def _build(start, end, config, assignment, began: float, exact: bool = True) -> 
         order = None if swaps else np.concatenate([late, order[~np.isin(order, late)]])
     if best is None:
         raise NoValidPlanError(_schedule_failure(*failure, limits))
-    if not fixed and params.delays and best.schedule.arrival.max() > goal_step:
-        best, searched = chain_search(
-            best, start, end, scheduler, clearance, params.search_drones, goal_step, use_rules=params.ordering_rules
-        )
+    # a plan over the target gets the larger budget until it is within it, then the smaller one
+    late_step = _latest_step_within(params.late_above, bound_s, dt)
+    for budget, goal in ((params.search_drones_late, late_step), (params.search_drones, goal_step)):
+        if fixed or not params.delays or best.schedule.arrival.max() <= goal:
+            continue
+        best, searched = chain_search(best, start, end, scheduler, clearance, budget, goal, use_rules=params.ordering_rules)
         exchanges += searched
+        if best.schedule.arrival.max() > goal:
+            break  # the search stalled or ran out: the smaller budget would retry the same exchanges
     schedule, legs, assignment = best.schedule, best.legs, best.assignment
     conflict_count = len(best.pairs.i)
     steps = int(schedule.arrival.max(initial=0)) + 2  # one sample at rest on the target closes the plan
@@ -215,6 +222,11 @@ def _build(start, end, config, assignment, began: float, exact: bool = True) -> 
         "max_delay_s": float(delays.max() * dt) if len(delays) else 0.0,
     }
     return Plan(positions=positions, dt=dt, assignment=assignment.astype(np.int64), stats=stats)
+
+
+def _latest_step_within(fraction: float, bound_s: float, dt: float) -> int:
+    """The latest arrival step of a plan that lasts at most (1 + fraction) x bound_s (one sample closes it)."""
+    return int(np.floor((1 + fraction) * bound_s / dt + 1e-9)) - 1
 
 
 def _schedule_failure(exc: ScheduleError, legs: Legs, limits: Limits) -> str:

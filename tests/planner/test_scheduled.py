@@ -142,7 +142,7 @@ def test_without_delays_crossing_legs_collide():
     "raw, key",
     [({"exponent": -1}, "scheduled.exponent"), ({"delays": "yes"}, "scheduled.delays"), ({"speed": 1}, "scheduled.speed"),
      ({"limit_margin": 1.5}, "scheduled.limit_margin"), ({"search_drones": -1}, "scheduled.search_drones"),
-     ({"search_drones": 2.5}, "scheduled.search_drones")],
+     ({"search_drones": 2.5}, "scheduled.search_drones"), ({"late_above": 0}, "scheduled.late_above")],
 )
 def test_bad_options_name_the_key(raw, key):
     with pytest.raises(InputError, match=key):
@@ -164,7 +164,7 @@ def test_chain_search_shortens_the_queued_helix_and_the_plan_still_holds_every_l
     # force who leaves first, and the wait chain makes the plan long without the search
     start = sphere(100, 3.0, center=(0, 0, 40))
     end = helix(100, 2.8, center=(0, 5, 40))
-    without = build_scheduled_plan(start, end, PlannerConfig(scheduled={"search_drones": 0}))
+    without = build_scheduled_plan(start, end, PlannerConfig(scheduled={"search_drones": 0, "search_drones_late": 0}))
     searched = build_scheduled_plan(start, end, CONFIG)
     bound = bound_s(start, end)
     assert without.duration_s > 1.15 * bound  # the case needs the search
