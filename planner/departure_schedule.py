@@ -142,7 +142,8 @@ def precedence_order(legs: Legs, pairs: ConflictPairs, radius_m: float, use_rule
 
     Rules (edges "a before b"): a drone whose leg passes over another's target fills its own target
     before that one is taken; a drone sitting on another's leg leaves before that one comes by.
-    Cycles, where no order can satisfy both, are broken in favour of the longer leg.
+    Where the rules form a cycle, which no order can satisfy, only the cycle's own edges are broken,
+    in favour of its longest leg.
     """
     n = len(legs.start)
     before: list[np.ndarray] = []
@@ -208,8 +209,16 @@ def _clashing_owners(rel: np.ndarray, owner: np.ndarray, separation_m: float, re
     segment = np.flatnonzero((owner[:-1] == owner[1:]) & (near[:-1] | near[1:]))
     if not len(segment):
         return segment
-    a, b = rel[segment], rel[segment + 1]
-    return owner[segment[point_segment_distance(np.zeros_like(a), a, b) < separation_m]]
+    return owner[segment[_closest_to_origin(rel[segment], rel[segment + 1]) < separation_m]]
+
+
+def _closest_to_origin(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """point_segment_distance(0, a, b) for segments a-b (k, 3), the same arithmetic without its broadcasting overhead."""
+    ab = b - a
+    denom = np.einsum("ij,ij->i", ab, ab)
+    projection = np.einsum("ij,ij->i", -a, ab)
+    t = np.divide(projection, denom, out=np.zeros(projection.shape), where=denom > 0)
+    return np.linalg.norm(a + np.minimum(np.maximum(t, 0.0), 1.0)[:, None] * ab, axis=1)
 
 
 def _reach_m(legs: Legs, separation_m: float) -> float:
@@ -223,11 +232,12 @@ def _steps_window(profile: np.ndarray, interval_m: np.ndarray) -> np.ndarray:
 
     One step of slack on each side covers the segments between samples; +-FOREVER for open ends.
     """
-    first = np.searchsorted(profile, interval_m[:, 0], side="left") - 1
-    last = np.searchsorted(profile, interval_m[:, 1], side="right")
-    first = np.where(np.isneginf(interval_m[:, 0]), -FOREVER, first)
-    last = np.where(np.isposinf(interval_m[:, 1]), FOREVER, last)
-    return np.stack([first, last], axis=1)
+    window = np.empty(interval_m.shape, dtype=np.int64)
+    window[:, 0] = np.searchsorted(profile, interval_m[:, 0], side="left") - 1
+    window[:, 1] = np.searchsorted(profile, interval_m[:, 1], side="right")
+    window[np.isneginf(interval_m[:, 0]), 0] = -FOREVER
+    window[np.isposinf(interval_m[:, 1]), 1] = FOREVER
+    return window
 
 
 def _duration_s(legs: Legs, drones, delay, target_s: float) -> np.ndarray:
@@ -269,6 +279,11 @@ def _fill_undelayed_rows(legs: Legs, target_s: float, cache: dict) -> None:
             cache.setdefault(_row_key(legs, d, float(duration[d])), row[:length])
 
 
+def _clamp(steps: np.ndarray, last: int) -> np.ndarray:
+    """steps clipped to [0, last] (np.clip's own overhead is several times this on the short arrays here)."""
+    return np.minimum(np.maximum(steps, 0), last)
+
+
 def _leg_positions(legs: Legs, drones: np.ndarray | int, along: np.ndarray) -> np.ndarray:
     """(k, 3) positions of drones[k] (or of one drone) along[k] metres along their legs (exactly on the target at the end)."""
     moving = legs.start[drones] + legs.direction[drones] * along[:, None]
@@ -290,7 +305,7 @@ class Schedule:
 
     def positions_flat(self, legs: Legs, drones: np.ndarray | int, steps: np.ndarray) -> np.ndarray:
         """(k, 3) positions of drones[k] (or of one drone) at absolute steps[k]."""
-        return _leg_positions(legs, drones, self.profile[drones, np.clip(steps, 0, self.profile.shape[1] - 1)])
+        return _leg_positions(legs, drones, self.profile[drones, _clamp(steps, self.profile.shape[1] - 1)])
 
     def positions(self, legs: Legs, drones: np.ndarray, steps: np.ndarray) -> np.ndarray:
         """(len(steps), len(drones), 3) positions at absolute steps."""
@@ -301,11 +316,12 @@ class Schedule:
         return np.where(arrived[..., None], legs.end[drones][None], moving)  # exactly on target
 
 
-def _first_clash(schedule: Schedule, legs: Legs, drone: int, others, lo, hi, separation_m: float) -> int:
+def _first_clash(schedule: Schedule, tracks: np.ndarray, legs: Legs, drone: int, others, lo, hi, separation_m: float) -> int:
     """The first of ``others`` that comes within separation_m of ``drone`` in its window [lo, hi] (steps), or -1.
 
     All windows are checked in one pass: their steps are laid end to end, and the closest approach
-    is taken on each segment between consecutive samples of the same pair.
+    is taken on each segment between consecutive samples of the same pair. ``tracks`` (n, steps, 3)
+    holds the positions of the drones already scheduled, ``schedule.profile`` the drone's own try.
     """
     pairs = np.flatnonzero(lo <= hi)
     if not len(pairs):
@@ -314,7 +330,7 @@ def _first_clash(schedule: Schedule, legs: Legs, drone: int, others, lo, hi, sep
     owner = np.repeat(np.arange(len(pairs)), lengths)
     first = np.cumsum(lengths) - lengths
     steps = lo[pairs][owner] + np.arange(owner.size) - first[owner]
-    rel = schedule.positions_flat(legs, drone, steps) - schedule.positions_flat(legs, others[pairs][owner], steps)
+    rel = schedule.positions_flat(legs, drone, steps) - tracks[others[pairs][owner], _clamp(steps, tracks.shape[1] - 1)]
     bad = _clashing_owners(rel, owner, separation_m, _reach_m(legs, separation_m))
     return int(others[pairs[bad.min()]]) if len(bad) else -1
 
@@ -322,7 +338,7 @@ def _first_clash(schedule: Schedule, legs: Legs, drone: int, others, lo, hi, sep
 SKIP_BATCH = 16  # at most this many departures are tried at once against the drone that blocked the last try
 
 
-def _first_clear_departure(schedule: Schedule, legs: Legs, drone: int, other: int, own_interval: np.ndarray,
+def _first_clear_departure(tracks: np.ndarray, legs: Legs, drone: int, other: int, own_interval: np.ndarray,
                            their_window: np.ndarray, other_end: int, row: np.ndarray, departures: np.ndarray,
                            separation_m: float) -> int:
     """Index into ``departures`` (steps) of the first at which ``drone``, flying ``row``, keeps clear of ``other``; -1 if none.
@@ -340,11 +356,8 @@ def _first_clear_departure(schedule: Schedule, legs: Legs, drone: int, other: in
     steps = lo[owner] + np.arange(owner.size) - first[owner]
     if not owner.size:
         return 0
-    # both tracks are computed once over the steps the windows span, then gathered
-    mine_track = _leg_positions(legs, drone, row)
-    first_step = int(lo[lengths > 0].min())
-    their_track = schedule.positions_flat(legs, other, np.arange(first_step, int(hi[lengths > 0].max()) + 2))
-    rel = mine_track[np.clip(steps - departures[owner], 0, len(row) - 1)] - their_track[steps - first_step]
+    mine_track = _leg_positions(legs, drone, row)  # once, then shifted by each departure
+    rel = mine_track[_clamp(steps - departures[owner], len(row) - 1)] - tracks[other, _clamp(steps, tracks.shape[1] - 1)]
     clashing = np.zeros(len(departures), dtype=bool)
     clashing[_clashing_owners(rel, owner, separation_m, _reach_m(legs, separation_m))] = True
     clear = np.flatnonzero(~clashing)
@@ -379,6 +392,7 @@ def schedule_departures(
     delay = np.zeros(n, dtype=np.int64)
     profile = np.zeros((n, horizon))
     schedule = Schedule(delay, profile, np.full(n, -1, dtype=np.int64))
+    tracks = np.zeros((n, horizon, 3))  # (n, steps, 3) metres: positions of the drones scheduled so far
     scheduled = np.zeros(n, dtype=bool)
     # conflict pairs in both directions; row r and its mirror r +- P describe the same pair
     count = len(pairs.i)
@@ -411,9 +425,9 @@ def schedule_departures(
             delay[d] = m
             # the drone that blocked the last try usually blocks this one too: check it alone first
             last = others == blocker
-            clash = _first_clash(schedule, legs, d, others[last], lo[last], hi[last], separation_m) if blocker >= 0 else -1
+            clash = _first_clash(schedule, tracks, legs, d, others[last], lo[last], hi[last], separation_m) if blocker >= 0 else -1
             if clash < 0:
-                clash = _first_clash(schedule, legs, d, others, lo, hi, separation_m)
+                clash = _first_clash(schedule, tracks, legs, d, others, lo, hi, separation_m)
             if clash < 0:
                 break
             blocker = clash
@@ -424,7 +438,7 @@ def schedule_departures(
                 while m <= max_delay:
                     batch = min(2 * batch, SKIP_BATCH)  # most waits are short: try few departures first
                     departures = np.arange(m, min(m + batch * delay_step, max_delay + 1), delay_step)
-                    k = _first_clear_departure(schedule, legs, d, blocker, own_interval[done_rows[j]], their[j],
+                    k = _first_clear_departure(tracks, legs, d, blocker, own_interval[done_rows[j]], their[j],
                                                int(end_step[blocker]), row, departures, separation_m)
                     if k >= 0:
                         m = int(departures[k])
@@ -432,6 +446,7 @@ def schedule_departures(
                     m = int(departures[-1]) + delay_step
         end_step[d] = my_end
         schedule.blocker[d] = blocker
+        tracks[d] = _leg_positions(legs, d, profile[d])
         window[rows] = _steps_window(row, own_interval[rows]) + m
         scheduled[d] = True
     return schedule
