@@ -128,10 +128,10 @@ def _reschedule(current: Scheduled, legs: Legs, pairs: ConflictPairs, order: np.
     return Scheduled(assignment, legs, pairs, order, schedule)
 
 
-def _exchange_candidates(current: Scheduled) -> list[np.ndarray]:
-    """Drone pairs (2,) whose targets to exchange: each latest drone with each drone on its chain,
-    then each two neighbours on the chain; the ones that reschedule fewer drones first (the later
-    of the two in the scheduling order, the fewer drones after it)."""
+def _exchange_candidates(current: Scheduled) -> list[tuple[np.ndarray, int]]:
+    """Drone pairs (2,) whose targets to exchange, each with the earlier of their places in the
+    scheduling order: each latest drone with each drone on its chain, then each two neighbours on
+    the chain. Those that reschedule fewer drones (a later first place) come first."""
     arrival = current.schedule.arrival
     position = np.empty(len(current.order), dtype=np.int64)
     position[current.order] = np.arange(len(current.order))
@@ -139,7 +139,8 @@ def _exchange_candidates(current: Scheduled) -> list[np.ndarray]:
     for late in np.flatnonzero(arrival == arrival.max(initial=0)).tolist():
         chain = blocker_chain(current.schedule, late)
         candidates += [np.array([late, c]) for c in chain[1:]] + [np.array(p) for p in zip(chain[1:], chain[2:])]
-    return sorted(candidates, key=lambda drones: -int(position[drones].min()))
+    placed = [(drones, int(position[drones].min())) for drones in candidates]
+    return sorted(placed, key=lambda candidate: -candidate[1])
 
 
 def chain_search(
@@ -165,9 +166,12 @@ def chain_search(
     best_score = current.score(on_time)
     made = 0
     tried: set[bytes] = set()
+    n = len(current.order)
     while drone_budget > 0 and best_score[0] > goal_step:
         improved = False
-        for drones in _exchange_candidates(current):
+        for drones, first_position in _exchange_candidates(current):
+            if n - first_position > drone_budget:
+                break  # it would reschedule at least the drones from there on, and so would all after it
             assignment = current.assignment.copy()
             assignment[drones] = assignment[drones[::-1]]
             key = assignment.tobytes()
