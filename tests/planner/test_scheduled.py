@@ -98,6 +98,7 @@ def test_crossing_legs_are_separated_by_a_departure_delay():
     straight = rest_to_rest_time(np.hypot(20, 20), 3.0 * 0.995, 3.0 * 0.995, 5.0 * 0.995)
     assert plan.stats["delayed_drones"] == 1
     assert plan.duration_s > straight + 0.5  # one of them waited for the other to pass
+    np.testing.assert_array_equal(plan.assignment, [0, 1])  # a given assignment is never exchanged
 
 
 def test_takeoff_grid_to_sphere_is_valid():
