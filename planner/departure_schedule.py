@@ -105,12 +105,21 @@ def near_leg_pairs(start: np.ndarray, end: np.ndarray, radius_m: float) -> tuple
     return codes // n, codes % n
 
 
+NEAR_INTERVAL_CHUNK = 2048  # pairs per pass, so that the (pairs, samples, 3) temporaries stay in cache
+
+
 def _near_interval(legs: Legs, drone: np.ndarray, other: np.ndarray, radius_m: float) -> np.ndarray:
     """(P, 2) metres along ``drone``'s leg, [first, last], within radius_m of ``other``'s leg.
 
     -inf / +inf mark an interval that includes the start / the end (the drone is near while it waits
     there); an empty interval has first > last.
     """
+    parts = [_near_interval_chunk(legs, drone[k : k + NEAR_INTERVAL_CHUNK], other[k : k + NEAR_INTERVAL_CHUNK], radius_m)
+             for k in range(0, len(drone), NEAR_INTERVAL_CHUNK)]
+    return np.concatenate(parts) if parts else np.zeros((0, 2))
+
+
+def _near_interval_chunk(legs: Legs, drone: np.ndarray, other: np.ndarray, radius_m: float) -> np.ndarray:
     length = legs.length_m[drone]
     fraction = np.linspace(0.0, 1.0, NEAR_INTERVAL_SAMPLES)
     along = length[:, None] * fraction  # (P, M) metres
