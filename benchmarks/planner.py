@@ -54,6 +54,7 @@ ABLATION = {
     "without ordering rules": {"ordering_rules": False},
     "with in-step stretching (off by default)": {"in_step": True},
     "without repair (late-first, exchange)": {"repair_rounds": 0},
+    "without chain search": {"search_drones": 0, "search_drones_late": 0},
     "without jerk limit (trapezoids)": {"jerk_limited": False},
 }
 
