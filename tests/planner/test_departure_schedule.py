@@ -51,8 +51,8 @@ def test_only_segments_too_far_to_clash_are_skipped():
     expected = owner[:-1][(owner[:-1] == owner[1:]) & (approach < 2.52)]
     assert 0 < len(np.unique(expected)) < passes  # some passes clash and some do not
     reach = np.hypot(2.52, max_step_m)
-    np.testing.assert_array_equal(_clashing_owners(rel, owner, 2.52, reach), expected)
-    assert len(_clashing_owners(rel, owner, 2.52, 2.52)) < len(expected)  # a smaller reach would miss some
+    np.testing.assert_array_equal(_clashing_owners(rel, owner, 2.52, reach), np.unique(expected))
+    assert len(_clashing_owners(rel, owner, 2.52, 2.52)) < len(np.unique(expected))  # a smaller reach would miss some
 
 
 def test_a_cycle_of_the_ordering_rules_breaks_only_its_own_edges():
