@@ -1,12 +1,14 @@
-"""Move drones between spots of a horizontal grid in any given permutation, safely by construction.
+"""Land drones hovering over a horizontal grid, each on the spot of a given permutation, safely by construction.
 
 Straight legs with delays cannot realise an arbitrary permutation (two drones that must swap
 places block each other), so each drone that has to move climbs in its own column to a layer,
-flies level to above its destination, and descends in that column. Drones share a layer only
-when their level legs keep the separation everywhere, so no timing is needed:
+flies level to above its destination, and descends in that column to the ground. Drones share a
+layer only when their level legs keep the separation everywhere, so no timing is needed:
 - while climbing and descending, every drone is in a different column (grid spots are apart);
 - while flying level, drones in different layers are ``layer_spacing_m`` apart vertically, and
-  drones in the same layer have legs that never come within the separation.
+  drones in the same layer have legs that never come within the separation;
+- drones already above their own spot land while the others climb and fly level: they are in
+  their own columns, and below the lowest layer.
 """
 
 from __future__ import annotations
@@ -60,7 +62,7 @@ def layers_for(spots: np.ndarray, destination: np.ndarray, separation_m: float) 
     return layer
 
 
-def _moves(start: np.ndarray, end: np.ndarray, dt: float, limits: Limits) -> np.ndarray:
+def straight_moves(start: np.ndarray, end: np.ndarray, dt: float, limits: Limits) -> np.ndarray:
     """(steps, n, 3) straight simultaneous rest-to-rest moves start -> end on time-optimal profiles."""
     delta = end - start
     length = np.linalg.norm(delta, axis=1)
@@ -75,14 +77,22 @@ def _moves(start: np.ndarray, end: np.ndarray, dt: float, limits: Limits) -> np.
 CLEARANCE_MARGIN_M = 0.05  # level legs sharing a layer keep at least the separation plus this
 
 
-def reshuffle(spots: np.ndarray, destination: np.ndarray, layer_spacing_m: float, dt: float, limits: Limits) -> np.ndarray:
-    """(steps, n, 3) trajectory taking the drone on spots[k] to spots[destination[k]] (spots: one altitude).
+def land_on_spots(
+    spots: np.ndarray, destination: np.ndarray, altitude_m: float, layer_spacing_m: float, dt: float, limits: Limits
+) -> tuple[np.ndarray, np.ndarray]:
+    """(reshuffle, landing) trajectories, (steps, n, 3) each: the drone on spots[k] lands below spots[destination[k]].
 
-    layer_spacing_m must be at least the separation; ``limits`` are the planning limits.
+    spots (n, 3): one altitude, altitude_m above the ground. During the reshuffle the moving
+    drones climb and fly level while the others land; during the landing the moving drones
+    descend to the ground. layer_spacing_m must be at least the separation; ``limits`` are the
+    planning limits.
     """
     layer = layers_for(spots, destination, limits.min_separation_m + CLEARANCE_MARGIN_M)
-    lift = np.where(layer >= 0, (layer + 1) * layer_spacing_m, 0.0)
-    up = spots + np.column_stack([np.zeros((len(spots), 2)), lift])
-    across = spots[destination] + np.column_stack([np.zeros((len(spots), 2)), lift])
-    phases = [_moves(spots, up, dt, limits), _moves(up, across, dt, limits), _moves(across, spots[destination], dt, limits)]
-    return np.concatenate([phases[0], phases[1][1:], phases[2][1:]])
+    moving = (layer >= 0)[:, None]
+    down = np.array([0.0, 0.0, altitude_m])
+    up = spots + np.column_stack([np.zeros((len(spots), 2)), (layer + 1) * layer_spacing_m])
+    up = np.where(moving, up, spots - down)
+    across = np.where(moving, up - spots + spots[destination], up)
+    climb_and_cross = [straight_moves(spots, up, dt, limits), straight_moves(up, across, dt, limits)]
+    reshuffle = np.concatenate([climb_and_cross[0], climb_and_cross[1][1:]])
+    return reshuffle, straight_moves(across, spots[destination] - down, dt, limits)

@@ -24,8 +24,8 @@ from planner.config import PlannerConfig, load_planner_config
 from planner.errors import InputError
 from planner.yaml_input import read_yaml
 from planner.profiles import rest_to_rest_time, sample_rest_to_rest
-from planner.reshuffle import reshuffle
-from planner.scheduled import plan_scheduled, planning_limits, verify_tracks
+from planner.reshuffle import land_on_spots, straight_moves
+from planner.scheduled import NoValidPlanError, plan_scheduled, planning_limits, verify_tracks
 
 GENERATORS = {
     "sphere": formations.sphere,
@@ -171,8 +171,8 @@ def _formation(where: str, index: int, raw, n: int, base_dir: Path) -> _Formatio
 # ---- planning --------------------------------------------------------------------------------
 
 
-def _vertical_moves(ground: np.ndarray, height_m: float, delays_s: np.ndarray, dt: float, config, up: bool) -> np.ndarray:
-    """(steps, n, 3) vertical climbs (or descents) of height_m between ground and ground + height, per-drone delays."""
+def _climbs(ground: np.ndarray, height_m: float, delays_s: np.ndarray, dt: float, config) -> np.ndarray:
+    """(steps, n, 3) vertical climbs of height_m from ground to ground + height, per-drone delays."""
     limits = planning_limits(config)
     n = len(ground)
     t_end = delays_s.max() + rest_to_rest_time(height_m, limits.vmax_mps, limits.amax_mps2, limits.jmax_mps3)
@@ -180,9 +180,8 @@ def _vertical_moves(ground: np.ndarray, height_m: float, delays_s: np.ndarray, d
     t = np.arange(steps)[None, :] * dt - delays_s[:, None]
     along, _, _ = sample_rest_to_rest(np.full(n, height_m), t, limits.vmax_mps, limits.amax_mps2, limits.jmax_mps3)
     along[:, -1] = height_m
-    height = along.T if up else height_m - along.T
     positions = np.repeat(ground[None, :, :], steps, axis=0)
-    positions[:, :, 2] += height
+    positions[:, :, 2] += along.T
     return positions
 
 
@@ -240,36 +239,33 @@ def _plan(name, n, config, origin, spacing, altitude, row_interval, ground_color
     air = ground + np.array([0.0, 0.0, altitude])
     takeoff_delays = np.rint(row * row_interval / dt) * dt
     segments: list[tuple[str, np.ndarray, np.ndarray]] = []  # (phase, positions, colors)
-    climb = _vertical_moves(ground, altitude, takeoff_delays, dt, config, up=True)
+    climb = _climbs(ground, altitude, takeoff_delays, dt, config)
     ground_colors = np.broadcast_to(ground_color, (n, 3))
     segments.append(("takeoff", climb, np.broadcast_to(ground_colors, climb.shape).copy()))
 
     starts = [air] + [spec.points for spec in specs[:-1]]
-    # the return to the takeoff grid (free assignment, then the reshuffle) is independent too
+    # the fallback return to the takeoff grid (free assignment, then the reshuffle) is independent too
     tasks = [(s, spec.points, config, None) for s, spec in zip(starts, specs)] + [(specs[-1].points, air, config, None)]
     with ProcessPoolExecutor(max_workers=min(len(tasks), os.cpu_count() or 1)) as pool:
-        *plans, home = pool.map(_plan_task, tasks)
-    slot = np.arange(n)  # drone k sits on row slot[k] of the current formation
-    color = ground_colors.copy()
-    for spec, plan in zip(specs, plans):
-        moves = plan.positions[:, slot]
-        slot = plan.assignment[slot]
-        target_color = spec.colors[slot]
-        segments.append((f"transition:{spec.name}", moves, _fade(color, target_color, len(moves))))
-        color = target_color
-        hold = int(round(spec.hold_s / dt))
-        if hold:
-            segments.append((f"hold:{spec.name}", np.repeat(moves[-1:], hold + 1, axis=0), np.repeat(color[None], hold + 1, axis=0)))
-    moves = home.positions[:, slot]
-    segments.append(("return", moves, _fade(color, ground_colors, len(moves))))
-    at_spot = home.assignment[slot]  # drone k hovers above spot at_spot[k]; it must land on spot k
-    destination = np.empty(n, dtype=np.int64)
-    destination[at_spot] = np.arange(n)
-    limits = planning_limits(config)
-    shuffle = reshuffle(air, destination, max(spacing, limits.min_separation_m + 0.5), dt, limits)[:, at_spot]
-    segments.append(("reshuffle", shuffle, np.broadcast_to(ground_colors, shuffle.shape).copy()))
-    descent = _vertical_moves(ground, altitude, takeoff_delays, dt, config, up=False)
-    segments.append(("landing", descent, np.broadcast_to(ground_colors, descent.shape).copy()))
+        *futures, free_home = [pool.submit(_plan_task, task) for task in tasks]
+        slot = np.arange(n)  # drone k sits on row slot[k] of the current formation
+        color = ground_colors.copy()
+        for spec, future in zip(specs, futures):
+            plan = future.result()
+            moves = plan.positions[:, slot]
+            slot = plan.assignment[slot]
+            target_color = spec.colors[slot]
+            segments.append((f"transition:{spec.name}", moves, _fade(color, target_color, len(moves))))
+            color = target_color
+            hold = int(round(spec.hold_s / dt))
+            if hold:
+                segments.append((f"hold:{spec.name}", np.repeat(moves[-1:], hold + 1, axis=0), np.repeat(color[None], hold + 1, axis=0)))
+        staged = _staged_return(specs[-1].points, slot, ground, altitude, dt, config)
+        layered = _layered_return(free_home.result(), slot, air, altitude, spacing, dt, config)
+    ending = min((e for e in (staged, layered) if e is not None), key=lambda e: sum(len(pos) - 1 for _, pos in e))
+    for phase, pos in ending:
+        fade = _fade(color, ground_colors, len(pos)) if phase == "return" else np.broadcast_to(ground_colors, pos.shape).copy()
+        segments.append((phase, pos, fade))
 
     positions, colors, phases, t = [], [], [], 0.0
     for k, (phase, pos, col) in enumerate(segments):
@@ -296,6 +292,39 @@ def _plan(name, n, config, origin, spacing, altitude, row_interval, ground_color
         policy=policy,
         report=report,
     )
+
+
+def _staged_return(last: np.ndarray, slot: np.ndarray, ground: np.ndarray, altitude_m: float, dt: float, config):
+    """[("return", …), ("landing", …)] (steps, n, 3) each, drone-ordered; None if scheduled-lines finds no plan.
+
+    Drone k flies straight from its point ``last[slot[k]]`` to above its own spot ``ground[k]``,
+    staged at its formation height less the drop that brings the lowest drone to ``altitude_m``
+    (drones one above another stay one above another, so their legs do not cross), then every
+    drone descends in its own column at once (the columns are apart, so this is safe by construction).
+    """
+    height = last[slot, 2] - last[:, 2].min() + altitude_m
+    staging = ground + np.column_stack([np.zeros((len(ground), 2)), height])
+    assignment = np.empty(len(slot), dtype=np.int64)
+    assignment[slot] = np.arange(len(slot))
+    try:
+        home = plan_scheduled(last, staging, config, assignment)
+    except NoValidPlanError:
+        return None
+    return [("return", home.positions[:, slot]), ("landing", straight_moves(staging, ground, dt, planning_limits(config)))]
+
+
+def _layered_return(home, slot: np.ndarray, air: np.ndarray, altitude_m: float, spacing_m: float, dt: float, config):
+    """[("return", …), ("reshuffle", …), ("landing", …)] (steps, n, 3) each, drone-ordered, valid by construction.
+
+    ``home`` is the free-assignment return to ``air``; the reshuffle (planner.reshuffle) then
+    brings every drone above its own spot, and the drones land there.
+    """
+    at_spot = home.assignment[slot]  # drone k hovers above spot at_spot[k]; it must land on spot k
+    destination = np.empty(len(slot), dtype=np.int64)
+    destination[at_spot] = np.arange(len(slot))
+    limits = planning_limits(config)
+    shuffle, descent = land_on_spots(air, destination, altitude_m, max(spacing_m, limits.min_separation_m + 0.5), dt, limits)
+    return [("return", home.positions[:, slot]), ("reshuffle", shuffle[:, at_spot]), ("landing", descent[:, at_spot])]
 
 
 def _verify_show(positions: np.ndarray, dt: float, ground: np.ndarray, config) -> dict:

@@ -132,3 +132,30 @@ def test_show_is_deterministic(small_show):
     again = plan_show(DEMO, n_drones=16)
     assert again.positions.tobytes() == small_show.positions.tobytes()
     assert again.show_id == small_show.show_id
+
+
+def _phase_steps(show, name):
+    _, t0, t1 = next(p for p in show.phases if p[0] == name)
+    return int(round(t0 / show.dt)), int(round(t1 / show.dt))
+
+
+def test_staged_return_flies_straight_above_the_own_spots_keeping_the_height_order(small_show):
+    show = small_show
+    assert "reshuffle" not in [p[0] for p in show.phases]  # the 16-drone demo needs no reshuffle
+    first, last = _phase_steps(show, "return")
+    np.testing.assert_allclose(show.positions[last, :, :2], show.takeoff[:, :2], atol=1e-9)
+    before, after = show.positions[first, :, 2], show.positions[last, :, 2]
+    assert np.array_equal(np.sign(before[:, None] - before[None]), np.sign(np.round(after[:, None] - after[None], 9)))
+    landing = show.positions[last:]
+    assert np.all(np.abs(landing[:, :, :2] - show.takeoff[None, :, :2]) < 1e-9)  # straight down in the own column
+
+
+def test_without_a_staged_return_the_layered_reshuffle_still_lands_each_drone_on_its_spot(small_show, monkeypatch):
+    import planner.show as show_module
+
+    monkeypatch.setattr(show_module, "_staged_return", lambda *args: None)
+    layered = plan_show(DEMO, n_drones=16)
+    assert [p[0] for p in layered.phases][-3:] == ["return", "reshuffle", "landing"]
+    np.testing.assert_allclose(layered.positions[-1], layered.takeoff, atol=1e-9)
+    assert layered.report["ok"] and layered.report["violations"] == []
+    assert small_show.duration_s < layered.duration_s  # the shorter ending is chosen
