@@ -77,22 +77,76 @@ def straight_moves(start: np.ndarray, end: np.ndarray, dt: float, limits: Limits
 CLEARANCE_MARGIN_M = 0.05  # level legs sharing a layer keep at least the separation plus this
 
 
+def _steps(duration_s, dt: float) -> np.ndarray:
+    return np.ceil(np.asarray(duration_s) / dt - 1e-9).astype(np.int64)
+
+
+def _profile(length_m: float, dt: float, limits: Limits) -> np.ndarray:
+    """Metres along a rest-to-rest move of length_m at every sample until (and including) arrival."""
+    steps = int(_steps(rest_to_rest_time(length_m, limits.vmax_mps, limits.amax_mps2, limits.jmax_mps3), dt)) + 1
+    return sample_rest_to_rest(np.array([length_m]), np.arange(steps) * dt, limits.vmax_mps, limits.amax_mps2, limits.jmax_mps3)[0][0]
+
+
+def _moves_from(start: np.ndarray, end: np.ndarray, first_step: np.ndarray, steps: int, dt: float, limits: Limits) -> np.ndarray:
+    """(steps, n, 3) straight rest-to-rest moves start -> end, drone k leaving at first_step[k]."""
+    delta = end - start
+    length = np.linalg.norm(delta, axis=1)
+    direction = np.divide(delta, length[:, None], out=np.zeros_like(delta), where=length[:, None] > 0)
+    t = (np.arange(steps)[None, :] - first_step[:, None]) * dt
+    along, _, _ = sample_rest_to_rest(length, t, limits.vmax_mps, limits.amax_mps2, limits.jmax_mps3)
+    arrived = t >= rest_to_rest_time(length, limits.vmax_mps, limits.amax_mps2, limits.jmax_mps3)[:, None]
+    return np.where(arrived.T[:, :, None], end[None], start[None] + direction[None] * along.T[:, :, None])
+
+
 def land_on_spots(
     spots: np.ndarray, destination: np.ndarray, altitude_m: float, layer_spacing_m: float, dt: float, limits: Limits
 ) -> tuple[np.ndarray, np.ndarray]:
     """(reshuffle, landing) trajectories, (steps, n, 3) each: the drone on spots[k] lands below spots[destination[k]].
 
-    spots (n, 3): one altitude, altitude_m above the ground. During the reshuffle the moving
-    drones climb and fly level while the others land; during the landing the moving drones
-    descend to the ground. layer_spacing_m must be at least the separation; ``limits`` are the
-    planning limits.
+    spots (n, 3): one altitude, altitude_m above the ground; layer_spacing_m >= the separation;
+    ``limits``: the planning limits. The reshuffle ends when the last level leg ends; from then on
+    every drone only descends in its own column. Layers are timed one by one, not all at once:
+    - a layer flies level once every climber bound higher is above it (by the separation);
+    - a drone descends from its layer once it has arrived and it cannot be below a lower layer
+      (plus the separation) before that layer's last level leg has ended;
+    - drones above their own spot land at once.
     """
-    layer = layers_for(spots, destination, limits.min_separation_m + CLEARANCE_MARGIN_M)
-    moving = (layer >= 0)[:, None]
-    down = np.array([0.0, 0.0, altitude_m])
-    up = spots + np.column_stack([np.zeros((len(spots), 2)), (layer + 1) * layer_spacing_m])
-    up = np.where(moving, up, spots - down)
-    across = np.where(moving, up - spots + spots[destination], up)
-    climb_and_cross = [straight_moves(spots, up, dt, limits), straight_moves(up, across, dt, limits)]
-    reshuffle = np.concatenate([climb_and_cross[0], climb_and_cross[1][1:]])
-    return reshuffle, straight_moves(across, spots[destination] - down, dt, limits)
+    n = len(spots)
+    clearance = limits.min_separation_m + CLEARANCE_MARGIN_M
+    layer = layers_for(spots, destination, clearance)
+    layers = int(layer.max(initial=-1)) + 1
+    rise = (np.arange(layers) + 1) * layer_spacing_m  # metres above the spots
+    climb = [_profile(r, dt, limits) for r in rise]
+    descent = [_profile(r + altitude_m, dt, limits) for r in rise]
+    length = np.linalg.norm(spots[destination] - spots, axis=1)
+    level_steps = _steps(rest_to_rest_time(length, limits.vmax_mps, limits.amax_mps2, limits.jmax_mps3), dt)
+    level_start = np.zeros(layers, dtype=np.int64)  # per layer
+    level_end = np.zeros(layers, dtype=np.int64)
+    for low in range(layers):
+        above = [int(np.searchsorted(climb[high], rise[low] + clearance)) for high in range(low + 1, layers)]
+        level_start[low] = max([len(climb[low]) - 1] + above)
+        level_end[low] = level_start[low] + level_steps[layer == low].max(initial=0)
+    descent_start = np.zeros(n, dtype=np.int64)
+    moving = layer >= 0
+    descent_start[moving] = level_start[layer[moving]] + level_steps[moving]
+    for high in range(1, layers):
+        # steps of the descent from layer ``high`` spent above each lower layer plus the clearance
+        above = np.array([np.searchsorted(descent[high], rise[high] - rise[low] - clearance, side="right") - 1 for low in range(high)])
+        wait = (level_end[:high] - above).max()
+        descent_start[layer == high] = np.maximum(descent_start[layer == high], wait)
+    drop = np.where(moving, rise[np.maximum(layer, 0)] * moving + altitude_m, altitude_m)
+    steps = int((descent_start + _steps(rest_to_rest_time(drop, limits.vmax_mps, limits.amax_mps2, limits.jmax_mps3), dt)).max()) + 1
+    lift = np.column_stack([np.zeros((n, 2)), np.where(moving, rise[np.maximum(layer, 0)], 0.0)])
+    up, across, ground = spots + lift, spots[destination] + lift, spots[destination] - [0.0, 0.0, altitude_m]
+    zero = np.zeros(n, dtype=np.int64)
+    positions = np.where(
+        (np.arange(steps)[:, None] < np.where(moving, descent_start, 0))[:, :, None],
+        np.where(
+            (np.arange(steps)[:, None] < level_start[np.maximum(layer, 0)])[:, :, None],
+            _moves_from(spots, up, zero, steps, dt, limits),
+            _moves_from(up, across, level_start[np.maximum(layer, 0)], steps, dt, limits),
+        ),
+        _moves_from(np.where(moving[:, None], across, spots), ground, np.where(moving, descent_start, 0), steps, dt, limits),
+    )
+    split = int(level_end.max(initial=0))
+    return positions[: split + 1], positions[split:]

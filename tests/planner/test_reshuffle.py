@@ -5,6 +5,7 @@ import pytest
 
 from planner.formations import takeoff_grid
 from planner.limits import Limits
+from planner.profiles import rest_to_rest_time
 from planner.reshuffle import land_on_spots
 from planner.verify import verify_plan
 
@@ -25,9 +26,14 @@ def test_any_permutation_lands_each_drone_below_its_destination_within_the_limit
     assert report.ok, report.violations
     np.testing.assert_allclose(positions[-1], ground[destination], atol=1e-9)
     staying = destination == np.arange(25)
-    # drones above their own spot are down by the end of the reshuffle; the others are up at a layer
-    np.testing.assert_allclose(shuffle[-1, staying, 2], 0.0, atol=1e-9)
-    assert np.all(shuffle[-1, ~staying, 2] >= ALTITUDE_M + 3.0)
+    landed = int(np.ceil(rest_to_rest_time(ALTITUDE_M, LIMITS.vmax_mps, LIMITS.amax_mps2, LIMITS.jmax_mps3) / DT))
+    assert np.allclose(positions[landed:, staying], ground[None, staying], atol=1e-9)  # they land at once
+    assert np.all(landing[:, :, :2] == landing[:1, :, :2])  # the landing is vertical only
+    # layers timed one by one beat all climbs, then all level legs, then all descents
+    layers = round((positions[:, :, 2].max() - ALTITUDE_M) / 3.0)
+    top, longest = layers * 3.0, np.linalg.norm(spots[destination] - spots, axis=1).max()
+    all_at_once = sum(rest_to_rest_time(d, LIMITS.vmax_mps, LIMITS.amax_mps2, LIMITS.jmax_mps3) for d in (top, longest, top + ALTITUDE_M))
+    assert (len(positions) - 1) * DT < all_at_once
 
 
 def test_a_swap_of_neighbours_uses_two_layers():
@@ -35,6 +41,6 @@ def test_a_swap_of_neighbours_uses_two_layers():
     spots = ground + [0.0, 0.0, ALTITUDE_M]
     destination = np.array([1, 0, 2, 3])
     shuffle, landing = land_on_spots(spots, destination, ALTITUDE_M, 3.0, DT, LIMITS)
-    cruise = np.sort(shuffle[-1, :2, 2])
+    cruise = np.sort(shuffle[:, :2, 2].max(axis=0))
     assert cruise[1] - cruise[0] == pytest.approx(3.0)
     np.testing.assert_allclose(landing[-1], ground[destination], atol=1e-9)
