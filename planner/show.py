@@ -38,6 +38,7 @@ DEFAULT_ORIGIN = {"lat": 47.397742, "lon": 8.545594, "alt": 488.0, "heading_deg"
 DEFAULT_POLICY = {"abort": "land", "allow_exclude": False, "rtk_required": True, "countdown_s": 10.0, "rtk_loss": "hold"}
 POLICY_CHOICES = {"abort": ("land", "hold"), "rtk_loss": ("continue", "hold")}
 GROUND_COLOR = (32, 32, 32)
+LAYER_MARGIN_M = 0.1  # reshuffle layers are the separation plus this apart (3 m before: 500 drones 110.9 -> 106.8 s)
 
 
 class ShowError(InputError):
@@ -261,7 +262,7 @@ def _plan(name, n, config, origin, spacing, altitude, row_interval, ground_color
             if hold:
                 segments.append((f"hold:{spec.name}", np.repeat(moves[-1:], hold + 1, axis=0), np.repeat(color[None], hold + 1, axis=0)))
         staged = _staged_return(specs[-1].points, slot, ground, altitude, dt, config)
-        layered = _layered_return(free_home.result(), slot, air, altitude, spacing, dt, config)
+        layered = _layered_return(free_home.result(), slot, air, altitude, dt, config)
     ending = min((e for e in (staged, layered) if e is not None), key=lambda e: sum(len(pos) - 1 for _, pos in e))
     for phase, pos in ending:
         fade = _fade(color, ground_colors, len(pos)) if phase == "return" else np.broadcast_to(ground_colors, pos.shape).copy()
@@ -313,7 +314,7 @@ def _staged_return(last: np.ndarray, slot: np.ndarray, ground: np.ndarray, altit
     return [("return", home.positions[:, slot]), ("landing", straight_moves(staging, ground, dt, planning_limits(config)))]
 
 
-def _layered_return(home, slot: np.ndarray, air: np.ndarray, altitude_m: float, spacing_m: float, dt: float, config):
+def _layered_return(home, slot: np.ndarray, air: np.ndarray, altitude_m: float, dt: float, config):
     """[("return", …), ("reshuffle", …), ("landing", …)] (steps, n, 3) each, drone-ordered, valid by construction.
 
     ``home`` is the free-assignment return to ``air``; the reshuffle (planner.reshuffle) then
@@ -323,7 +324,8 @@ def _layered_return(home, slot: np.ndarray, air: np.ndarray, altitude_m: float, 
     destination = np.empty(len(slot), dtype=np.int64)
     destination[at_spot] = np.arange(len(slot))
     limits = planning_limits(config)
-    shuffle, descent = land_on_spots(air, destination, altitude_m, max(spacing_m, limits.min_separation_m + 0.5), dt, limits)
+    layer_spacing_m = limits.min_separation_m + LAYER_MARGIN_M
+    shuffle, descent = land_on_spots(air, destination, altitude_m, layer_spacing_m, dt, limits)
     return [("return", home.positions[:, slot]), ("reshuffle", shuffle[:, at_spot]), ("landing", descent[:, at_spot])]
 
 
