@@ -210,19 +210,22 @@ class ScheduleError(Exception):
 def _clashing_owners(rel: np.ndarray, owner: np.ndarray, separation_m: float, reach_m: float) -> np.ndarray:
     """Owners (sorted, unique) of the segments between consecutive samples of relative tracks rel (k, 3), with the same owner, that come within separation_m.
 
-    Every owner has at least two consecutive samples. A sample within separation_m decides its
-    owner at once. Otherwise only segments with an end within reach_m (``_reach_m``) are measured
-    exactly, as closest approach: a segment of length q whose ends are both r or more away comes
-    no closer than sqrt(r^2 - q^2 / 4), and q is at most twice the most a drone moves in one step.
+    owner (k,) is non-decreasing, and every owner has at least two consecutive samples. A sample
+    within separation_m decides its owner at once. Otherwise only segments with an end within
+    reach_m (``_reach_m``) are measured exactly, as closest approach: a segment of length q whose
+    ends are both r or more away comes no closer than sqrt(r^2 - q^2 / 4), and q is at most twice
+    the most a drone moves in one step.
     """
+    if not len(owner):
+        return owner
     squared = np.einsum("ij,ij->i", rel, rel)
-    inside = np.unique(owner[squared < separation_m * separation_m])
-    near = (squared < reach_m * reach_m) & ~np.isin(owner, inside)
+    clashing = np.zeros(int(owner[-1]) + 1, dtype=bool)
+    clashing[owner[squared < separation_m * separation_m]] = True
+    near = (squared < reach_m * reach_m) & ~clashing[owner]
     segment = np.flatnonzero((owner[:-1] == owner[1:]) & (near[:-1] | near[1:]))
-    if not len(segment):
-        return inside
-    passing = owner[segment[_closest_to_origin(rel[segment], rel[segment + 1]) < separation_m]]
-    return np.union1d(inside, passing)
+    if len(segment):
+        clashing[owner[segment[_closest_to_origin(rel[segment], rel[segment + 1]) < separation_m]]] = True
+    return np.flatnonzero(clashing)
 
 
 def _closest_to_origin(a: np.ndarray, b: np.ndarray) -> np.ndarray:
