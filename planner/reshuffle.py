@@ -14,6 +14,7 @@ layer only when their level legs keep the separation everywhere, so no timing is
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from planner.departure_schedule import near_leg_pairs, point_segment_distance
 from planner.limits import Limits
@@ -62,18 +63,6 @@ def layers_for(spots: np.ndarray, destination: np.ndarray, separation_m: float) 
     return layer
 
 
-def straight_moves(start: np.ndarray, end: np.ndarray, dt: float, limits: Limits) -> np.ndarray:
-    """(steps, n, 3) straight simultaneous rest-to-rest moves start -> end on time-optimal profiles."""
-    delta = end - start
-    length = np.linalg.norm(delta, axis=1)
-    direction = np.divide(delta, length[:, None], out=np.zeros_like(delta), where=length[:, None] > 0)
-    total = float(np.max(rest_to_rest_time(length, limits.vmax_mps, limits.amax_mps2, limits.jmax_mps3), initial=0.0))
-    steps = int(np.ceil(total / dt - 1e-9)) + 1
-    along, _, _ = sample_rest_to_rest(length, np.arange(steps) * dt, limits.vmax_mps, limits.amax_mps2, limits.jmax_mps3)
-    along[:, -1] = length
-    return start[None] + direction[None] * along.T[:, :, None]
-
-
 CLEARANCE_MARGIN_M = 0.05  # level legs sharing a layer keep at least the separation plus this
 
 
@@ -87,14 +76,22 @@ def _profile(length_m: float, dt: float, limits: Limits) -> np.ndarray:
     return sample_rest_to_rest(np.array([length_m]), np.arange(steps) * dt, limits.vmax_mps, limits.amax_mps2, limits.jmax_mps3)[0][0]
 
 
-def _moves_from(start: np.ndarray, end: np.ndarray, first_step: np.ndarray, steps: int, dt: float, limits: Limits) -> np.ndarray:
-    """(steps, n, 3) straight rest-to-rest moves start -> end, drone k leaving at first_step[k]."""
+def straight_moves(start: np.ndarray, end: np.ndarray, dt: float, limits: Limits, first_step: np.ndarray | None = None,
+                   steps: int | None = None) -> np.ndarray:
+    """(steps, n, 3) straight rest-to-rest moves start -> end on time-optimal profiles, exactly on ``end`` on arrival.
+
+    Drone k leaves at step first_step[k] (default: all at once); by default the moves end with the last arrival.
+    """
+    first_step = np.zeros(len(start), dtype=np.int64) if first_step is None else first_step
     delta = end - start
     length = np.linalg.norm(delta, axis=1)
     direction = np.divide(delta, length[:, None], out=np.zeros_like(delta), where=length[:, None] > 0)
+    duration_s = np.atleast_1d(rest_to_rest_time(length, limits.vmax_mps, limits.amax_mps2, limits.jmax_mps3))
+    if steps is None:
+        steps = int((first_step + _steps(duration_s, dt)).max(initial=0)) + 1
     t = (np.arange(steps)[None, :] - first_step[:, None]) * dt
     along, _, _ = sample_rest_to_rest(length, t, limits.vmax_mps, limits.amax_mps2, limits.jmax_mps3)
-    arrived = t >= rest_to_rest_time(length, limits.vmax_mps, limits.amax_mps2, limits.jmax_mps3)[:, None]
+    arrived = t >= duration_s[:, None]
     return np.where(arrived.T[:, :, None], end[None], start[None] + direction[None] * along.T[:, :, None])
 
 
@@ -138,15 +135,46 @@ def land_on_spots(
     steps = int((descent_start + _steps(rest_to_rest_time(drop, limits.vmax_mps, limits.amax_mps2, limits.jmax_mps3), dt)).max()) + 1
     lift = np.column_stack([np.zeros((n, 2)), np.where(moving, rise[np.maximum(layer, 0)], 0.0)])
     up, across, ground = spots + lift, spots[destination] + lift, spots[destination] - [0.0, 0.0, altitude_m]
-    zero = np.zeros(n, dtype=np.int64)
     positions = np.where(
         (np.arange(steps)[:, None] < np.where(moving, descent_start, 0))[:, :, None],
         np.where(
             (np.arange(steps)[:, None] < level_start[np.maximum(layer, 0)])[:, :, None],
-            _moves_from(spots, up, zero, steps, dt, limits),
-            _moves_from(up, across, level_start[np.maximum(layer, 0)], steps, dt, limits),
+            straight_moves(spots, up, dt, limits, steps=steps),
+            straight_moves(up, across, dt, limits, level_start[np.maximum(layer, 0)], steps),
         ),
-        _moves_from(np.where(moving[:, None], across, spots), ground, np.where(moving, descent_start, 0), steps, dt, limits),
+        straight_moves(np.where(moving[:, None], across, spots), ground, dt, limits, np.where(moving, descent_start, 0), steps),
     )
     split = int(level_end.max(initial=0))
     return positions[: split + 1], positions[split:]
+
+
+COLUMN_SAMPLE_MARGIN_M = 0.25  # two drones at 3 m/s close by at most this between samples 0.04 s apart
+
+
+def land_when_clear(positions: np.ndarray, ground: np.ndarray, dt: float, limits: Limits) -> tuple[np.ndarray, np.ndarray]:
+    """positions (steps, n, 3) extended by vertical descents onto ground (n, 3), split where ``positions`` ends.
+
+    Every drone ends ``positions`` above its ground spot. It descends once it is there and no
+    other drone comes within the separation (horizontally) of its column below it any more, so
+    drones descend while others still fly, safely by construction (the columns are apart).
+    """
+    final = positions[-1]
+    radius = limits.min_separation_m + CLEARANCE_MARGIN_M + COLUMN_SAMPLE_MARGIN_M
+    # a disk of this radius holds at most 3 x 3 spots of a grid at least the separation apart
+    distance, column = cKDTree(final[:, :2]).query(positions[:, :, :2].reshape(-1, 2), k=9, distance_upper_bound=radius)
+    step, drone = np.divmod(np.repeat(np.arange(positions[:, :, 0].size), 9), positions.shape[1])
+    column = column.ravel()
+    found = column < len(final)
+    column_safe = np.where(found, column, 0)
+    intrudes = found & (column_safe != drone) & (positions[step, drone, 2] < final[column_safe, 2] + radius)
+    free = np.zeros(len(final), dtype=np.int64)
+    np.maximum.at(free, column_safe[intrudes], step[intrudes] + 1)
+    away = np.any(positions != final[None], axis=2)
+    arrived = len(positions) - np.argmax(away[::-1], axis=0)
+    arrived = np.where(away.any(axis=0), arrived, 0)
+    descent = straight_moves(final, ground, dt, limits, np.maximum(free, arrived))
+    steps = max(len(descent), len(positions))
+    now = np.arange(steps)
+    before = positions[np.minimum(now, len(positions) - 1)]
+    both = np.where((now[:, None] < np.maximum(free, arrived)[None])[:, :, None], before, descent[np.minimum(now, len(descent) - 1)])
+    return both[: len(positions)], both[len(positions) - 1 :]

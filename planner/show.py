@@ -24,7 +24,7 @@ from planner.config import PlannerConfig, load_planner_config
 from planner.errors import InputError
 from planner.yaml_input import read_yaml
 from planner.profiles import rest_to_rest_time, sample_rest_to_rest
-from planner.reshuffle import land_on_spots, straight_moves
+from planner.reshuffle import land_on_spots, land_when_clear
 from planner.scheduled import NoValidPlanError, plan_scheduled, planning_limits, verify_tracks
 
 GENERATORS = {
@@ -300,8 +300,8 @@ def _staged_return(last: np.ndarray, slot: np.ndarray, ground: np.ndarray, altit
 
     Drone k flies straight from its point ``last[slot[k]]`` to above its own spot ``ground[k]``,
     staged at its formation height less the drop that brings the lowest drone to ``altitude_m``
-    (drones one above another stay one above another, so their legs do not cross), then every
-    drone descends in its own column at once (the columns are apart, so this is safe by construction).
+    (drones one above another stay one above another, so their legs do not cross), then each
+    drone descends in its own column as soon as no other drone can cross it (planner.reshuffle.land_when_clear).
     """
     height = last[slot, 2] - last[:, 2].min() + altitude_m
     staging = ground + np.column_stack([np.zeros((len(ground), 2)), height])
@@ -311,7 +311,8 @@ def _staged_return(last: np.ndarray, slot: np.ndarray, ground: np.ndarray, altit
         home = plan_scheduled(last, staging, config, assignment)
     except NoValidPlanError:
         return None
-    return [("return", home.positions[:, slot]), ("landing", straight_moves(staging, ground, dt, planning_limits(config)))]
+    flight, landing = land_when_clear(home.positions[:, slot], ground, dt, planning_limits(config))
+    return [("return", flight), ("landing", landing)]
 
 
 def _layered_return(home, slot: np.ndarray, air: np.ndarray, altitude_m: float, dt: float, config):

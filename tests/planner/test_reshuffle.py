@@ -6,7 +6,7 @@ import pytest
 from planner.formations import takeoff_grid
 from planner.limits import Limits
 from planner.profiles import rest_to_rest_time
-from planner.reshuffle import land_on_spots
+from planner.reshuffle import land_on_spots, land_when_clear, straight_moves
 from planner.verify import verify_plan
 
 LIMITS = Limits()
@@ -44,3 +44,22 @@ def test_a_swap_of_neighbours_uses_two_layers():
     cruise = np.sort(shuffle[:, :2, 2].max(axis=0))
     assert cruise[1] - cruise[0] == pytest.approx(3.0)
     np.testing.assert_allclose(landing[-1], ground[destination], atol=1e-9)
+
+
+PLANNED = Limits(vmax_mps=2.985, amax_mps2=2.985, jmax_mps3=4.975)  # the planning margin below LIMITS
+
+
+def test_a_drone_lands_once_no_other_drone_can_cross_its_column():
+    # drone 1 flies past column 0 (1 m beside it, below drone 0); drone 2 is far from everything
+    start = np.array([[0.0, 0.0, 10.0], [-9.0, 1.0, 7.0], [30.0, 0.0, 10.0]])
+    end = np.array([[0.0, 0.0, 10.0], [9.0, 1.0, 7.0], [30.0, 0.0, 10.0]])
+    flight = straight_moves(start, end, DT, PLANNED)
+    ground = end * [1.0, 1.0, 0.0]
+    during, landing = land_when_clear(flight, ground, DT, PLANNED)
+    positions = np.concatenate([during, landing[1:]])
+    assert verify_plan(positions, DT, start, ground, LIMITS, path_ratio=False).ok
+    np.testing.assert_array_equal(during[:, 1], flight[:, 1])  # drone 1's flight is unchanged
+    beside = np.flatnonzero(np.abs(flight[:, 1, 0]) < 2.5)
+    leaves = np.argmax(positions[:, 0, 2] < 10.0)
+    assert leaves > beside.max()  # drone 0 waits for drone 1 to pass
+    assert np.argmax(positions[:, 2, 2] < 10.0) == 1 and positions[len(flight) - 1, 2, 2] < 10.0  # drone 2 does not

@@ -144,7 +144,11 @@ def test_staged_return_flies_straight_above_the_own_spots_keeping_the_height_ord
     assert "reshuffle" not in [p[0] for p in show.phases]  # the 16-drone demo needs no reshuffle
     first, last = _phase_steps(show, "return")
     np.testing.assert_allclose(show.positions[last, :, :2], show.takeoff[:, :2], atol=1e-9)
-    before, after = show.positions[first, :, 2], show.positions[last, :, 2]
+    flight = show.positions[first : last + 1]
+    above_spot = np.all(np.abs(flight[:, :, :2] - show.takeoff[None, :, :2]) < 1e-9, axis=2)
+    arrival = np.argmax(above_spot, axis=0)  # from here on each drone only descends
+    assert np.all(above_spot[arrival.max() :])
+    before, after = flight[0, :, 2], flight[arrival, np.arange(flight.shape[1]), 2]
     assert np.array_equal(np.sign(before[:, None] - before[None]), np.sign(np.round(after[:, None] - after[None], 9)))
     landing = show.positions[last:]
     assert np.all(np.abs(landing[:, :, :2] - show.takeoff[None, :, :2]) < 1e-9)  # straight down in the own column
