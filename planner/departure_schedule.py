@@ -354,26 +354,25 @@ def _first_clash(schedule: Schedule, tracks: np.ndarray, legs: Legs, drone: int,
 SKIP_BATCH = 16  # at most this many departures are tried at once against the drone that blocked the last try
 
 
-def _first_clear_departure(tracks: np.ndarray, legs: Legs, drone: int, other: int, own_interval: np.ndarray,
-                           their_window: np.ndarray, other_end: int, row: np.ndarray, departures: np.ndarray,
+def _first_clear_departure(tracks: np.ndarray, legs: Legs, other: int, own_window: np.ndarray, their_window: np.ndarray,
+                           other_end: int, mine_track: np.ndarray, my_end: int, departures: np.ndarray,
                            separation_m: float) -> int:
-    """Index into ``departures`` (steps) of the first at which ``drone``, flying ``row``, keeps clear of ``other``; -1 if none.
+    """Index into ``departures`` (steps) of the first at which a drone flying ``mine_track`` keeps clear of ``other``; -1 if none.
 
-    The same check as _first_clash for one pair, for many departures at once (the row is the same
-    for all of them, so only its shift changes).
+    The same check as _first_clash for one pair, for many departures at once (the track is the same
+    for all of them, so only its shift changes). mine_track: (k, 3) positions per step after
+    departure, ending on arrival at step my_end; own_window: [first, last] steps after departure
+    near ``other``.
     """
-    mine = _steps_window(row, own_interval[None])[0]
-    my_end = int(np.count_nonzero(row < row[-1]))
-    lo = np.maximum(np.maximum(mine[0] + departures, their_window[0]), 0)
-    hi = np.minimum(np.minimum(mine[1] + departures, their_window[1]), np.maximum(my_end + departures, other_end) + 1)
+    lo = np.maximum(np.maximum(own_window[0] + departures, their_window[0]), 0)
+    hi = np.minimum(np.minimum(own_window[1] + departures, their_window[1]), np.maximum(my_end + departures, other_end) + 1)
     lengths = np.where(lo <= hi, hi - lo + 2, 0)
     owner = np.repeat(np.arange(len(departures)), lengths)
     first = np.cumsum(lengths) - lengths
     steps = lo[owner] + np.arange(owner.size) - first[owner]
     if not owner.size:
         return 0
-    mine_track = _leg_positions(legs, drone, row)  # once, then shifted by each departure
-    rel = mine_track[_clamp(steps - departures[owner], len(row) - 1)] - tracks[other, _clamp(steps, tracks.shape[1] - 1)]
+    rel = mine_track[_clamp(steps - departures[owner], len(mine_track) - 1)] - tracks[other, _clamp(steps, tracks.shape[1] - 1)]
     clashing = np.zeros(len(departures), dtype=bool)
     clashing[_clashing_owners(rel, owner, separation_m, _reach_m(legs, separation_m))] = True
     clear = np.flatnonzero(~clashing)
@@ -450,12 +449,14 @@ def schedule_departures(
             m += delay_step
             if target_s <= 0:  # the row does not change with the delay: skip the departures the blocker rules out
                 j = int(np.flatnonzero(others == blocker)[0])
+                own_window = _steps_window(row, own_interval[done_rows[j]][None])[0]
+                mine_track = _leg_positions(legs, d, row)
                 batch = 1
                 while m <= max_delay:
                     batch = min(2 * batch, SKIP_BATCH)  # most waits are short: try few departures first
                     departures = np.arange(m, min(m + batch * delay_step, max_delay + 1), delay_step)
-                    k = _first_clear_departure(tracks, legs, d, blocker, own_interval[done_rows[j]], their[j],
-                                               int(end_step[blocker]), row, departures, separation_m)
+                    k = _first_clear_departure(tracks, legs, blocker, own_window, their[j], int(end_step[blocker]),
+                                               mine_track, my_end - int(delay[d]), departures, separation_m)
                     if k >= 0:
                         m = int(departures[k])
                         break
