@@ -112,37 +112,37 @@ def land_on_spots(
     clearance = limits.min_separation_m + CLEARANCE_MARGIN_M
     layer = layers_for(spots, destination, clearance)
     layers = int(layer.max(initial=-1)) + 1
-    rise = (np.arange(layers) + 1) * layer_spacing_m  # metres above the spots
+    moving = layer >= 0
+    level = np.maximum(layer, 0)  # the layer of the moving drones
+    rise = (np.arange(max(layers, 1)) + 1) * layer_spacing_m  # metres above the spots (one layer at least)
     climb = [_profile(r, dt, limits) for r in rise]
     descent = [_profile(r + altitude_m, dt, limits) for r in rise]
     length = np.linalg.norm(spots[destination] - spots, axis=1)
     level_steps = _steps(rest_to_rest_time(length, limits.vmax_mps, limits.amax_mps2, limits.jmax_mps3), dt)
-    level_start = np.zeros(layers, dtype=np.int64)  # per layer
-    level_end = np.zeros(layers, dtype=np.int64)
+    level_start = np.zeros(len(rise), dtype=np.int64)  # per layer
+    level_end = np.zeros(len(rise), dtype=np.int64)
     for low in range(layers):
         above = [int(np.searchsorted(climb[high], rise[low] + clearance)) for high in range(low + 1, layers)]
         level_start[low] = max([len(climb[low]) - 1] + above)
         level_end[low] = level_start[low] + level_steps[layer == low].max(initial=0)
-    descent_start = np.zeros(n, dtype=np.int64)
-    moving = layer >= 0
-    descent_start[moving] = level_start[layer[moving]] + level_steps[moving]
+    descent_start = np.where(moving, level_start[level] + level_steps, 0)
     for high in range(1, layers):
         # steps of the descent from layer ``high`` spent above each lower layer plus the clearance
         above = np.array([np.searchsorted(descent[high], rise[high] - rise[low] - clearance, side="right") - 1 for low in range(high)])
         wait = (level_end[:high] - above).max()
         descent_start[layer == high] = np.maximum(descent_start[layer == high], wait)
-    drop = np.where(moving, rise[np.maximum(layer, 0)] * moving + altitude_m, altitude_m)
+    drop = np.where(moving, rise[level], 0.0) + altitude_m
     steps = int((descent_start + _steps(rest_to_rest_time(drop, limits.vmax_mps, limits.amax_mps2, limits.jmax_mps3), dt)).max()) + 1
-    lift = np.column_stack([np.zeros((n, 2)), np.where(moving, rise[np.maximum(layer, 0)], 0.0)])
+    lift = np.column_stack([np.zeros((n, 2)), np.where(moving, rise[level], 0.0)])
     up, across, ground = spots + lift, spots[destination] + lift, spots[destination] - [0.0, 0.0, altitude_m]
     positions = np.where(
-        (np.arange(steps)[:, None] < np.where(moving, descent_start, 0))[:, :, None],
+        (np.arange(steps)[:, None] < descent_start)[:, :, None],
         np.where(
-            (np.arange(steps)[:, None] < level_start[np.maximum(layer, 0)])[:, :, None],
+            (np.arange(steps)[:, None] < level_start[level])[:, :, None],
             straight_moves(spots, up, dt, limits, steps=steps),
-            straight_moves(up, across, dt, limits, level_start[np.maximum(layer, 0)], steps),
+            straight_moves(up, across, dt, limits, level_start[level], steps),
         ),
-        straight_moves(np.where(moving[:, None], across, spots), ground, dt, limits, np.where(moving, descent_start, 0), steps),
+        straight_moves(np.where(moving[:, None], across, spots), ground, dt, limits, descent_start, steps),
     )
     split = int(level_end.max(initial=0))
     return positions[: split + 1], positions[split:]

@@ -63,3 +63,11 @@ def test_a_drone_lands_once_no_other_drone_can_cross_its_column():
     leaves = np.argmax(positions[:, 0, 2] < 10.0)
     assert leaves > beside.max()  # drone 0 waits for drone 1 to pass
     assert np.argmax(positions[:, 2, 2] < 10.0) == 1 and positions[len(flight) - 1, 2, 2] < 10.0  # drone 2 does not
+
+
+def test_drones_all_above_their_own_spot_just_land():
+    ground = takeoff_grid(4, 3.0)
+    shuffle, landing = land_on_spots(ground + [0.0, 0.0, ALTITUDE_M], np.arange(4), ALTITUDE_M, 3.0, DT, LIMITS)
+    assert len(shuffle) == 1  # no level leg
+    assert np.all(landing[:, :, :2] == ground[None, :, :2])
+    np.testing.assert_allclose(landing[-1], ground, atol=1e-9)
