@@ -61,6 +61,14 @@ class StreamScheduler:
         self.next_due_s[drone, column] = now_s + (interval if math.isfinite(interval) else 0.0)
         return True
 
+    def interval_us(self, drone: int, msg_id: int) -> int:
+        """MESSAGE_INTERVAL's interval_us for ``drone``'s stream ``msg_id``: -1 disabled, 0 not available, else microseconds."""
+        column = _COLUMN.get(msg_id)
+        if column is None:
+            return 0
+        interval = float(self.interval_s[drone, column])
+        return -1 if not math.isfinite(interval) else max(1, round(interval * 1e6))
+
     def reset(self, drone: int, first_due_s: float) -> None:
         """Default rates for ``drone`` again (as after a reboot), nothing due before ``first_due_s``."""
         self.interval_s[drone] = self.default_interval_s

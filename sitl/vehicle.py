@@ -204,6 +204,7 @@ class SimVehicle(ShowFirmware, asyncio.DatagramProtocol):
             MavCmd.NAV_RETURN_TO_LAUNCH: lambda p: (self.request_rtl(), None),
             MavCmd.DO_SET_MODE: self._cmd_set_mode,
             MavCmd.SET_MESSAGE_INTERVAL: self._cmd_message_interval,
+            MavCmd.GET_MESSAGE_INTERVAL: lambda p: self._answer_interval(p[0]),
             MavCmd.REQUEST_MESSAGE: self._cmd_request_message,
             MavCmd.REQUEST_AUTOPILOT_CAPABILITIES: self._cmd_request_capabilities,
             mavlink2.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN: self._cmd_reboot,
@@ -240,8 +241,18 @@ class SimVehicle(ShowFirmware, asyncio.DatagramProtocol):
             return MavResult.DENIED, None
         return MavResult.ACCEPTED, None
 
+    def _answer_interval(self, stream_param: float):
+        """MESSAGE_INTERVAL for one stream, after the ack (GET_MESSAGE_INTERVAL, or REQUEST_MESSAGE(244, id))."""
+        stream = _whole(stream_param)
+        if stream is None or not 0 <= stream <= 0xFFFF:  # MESSAGE_INTERVAL.message_id is a uint16
+            return MavResult.DENIED, None
+        interval = self.world.scheduler.interval_us(self.index, stream)
+        return MavResult.ACCEPTED, lambda addr: self.send(mavlink2.MAVLink_message_interval_message(stream, interval), addr)
+
     def _cmd_request_message(self, p):
         msg_id = _whole(p[0])
+        if msg_id == mavlink2.MAVLINK_MSG_ID_MESSAGE_INTERVAL:
+            return self._answer_interval(p[1])
         if msg_id not in telemetry.BUILDERS:
             return MavResult.DENIED, None
         return MavResult.ACCEPTED, lambda addr: self.send(telemetry.BUILDERS[msg_id](self), addr)

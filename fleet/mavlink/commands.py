@@ -20,6 +20,7 @@ class MavCmd(IntEnum):
     NAV_TAKEOFF = mavlink2.MAV_CMD_NAV_TAKEOFF  # 22
     DO_SET_MODE = mavlink2.MAV_CMD_DO_SET_MODE  # 176
     COMPONENT_ARM_DISARM = mavlink2.MAV_CMD_COMPONENT_ARM_DISARM  # 400
+    GET_MESSAGE_INTERVAL = mavlink2.MAV_CMD_GET_MESSAGE_INTERVAL  # 510 (deprecated for REQUEST_MESSAGE(244, id))
     SET_MESSAGE_INTERVAL = mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL  # 511
     REQUEST_MESSAGE = mavlink2.MAV_CMD_REQUEST_MESSAGE  # 512
     REQUEST_AUTOPILOT_CAPABILITIES = mavlink2.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES  # 520
@@ -133,9 +134,9 @@ def set_stage(target_system: int, target_component: int, stage: ShowStage) -> MA
     return command_long(target_system, target_component, MavCmd.DO_SET_MODE, float(mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(stage))
 
 
-def request_message(target_system: int, target_component: int, message_id: int) -> MAVLinkMessage:
-    """REQUEST_MESSAGE (512): send ``message_id`` once."""
-    return command_long(target_system, target_component, MavCmd.REQUEST_MESSAGE, float(message_id))
+def request_message(target_system: int, target_component: int, message_id: int, *params: float) -> MAVLinkMessage:
+    """REQUEST_MESSAGE (512): send ``message_id`` once; ``params`` are param2.. (e.g. the stream id for MESSAGE_INTERVAL)."""
+    return command_long(target_system, target_component, MavCmd.REQUEST_MESSAGE, message_id, *params)
 
 
 def set_message_interval(target_system: int, target_component: int, message_id: int, interval_us: int) -> MAVLinkMessage:

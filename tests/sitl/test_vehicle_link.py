@@ -56,6 +56,31 @@ async def test_set_message_interval_changes_the_rate_and_disables_a_stream(peer)
         assert ack.result == MavResult.DENIED
 
 
+async def test_message_intervals_read_back_as_set_by_both_requests(peer):
+    """GET_MESSAGE_INTERVAL and REQUEST_MESSAGE(MESSAGE_INTERVAL, id) answer -1 disabled, 0 unknown, else us."""
+    gpi, sys_status, heartbeat = (mavlink2.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, mavlink2.MAVLINK_MSG_ID_SYS_STATUS,
+                                  mavlink2.MAVLINK_MSG_ID_HEARTBEAT)
+    async with SimFleet(1, gcs=peer.address) as fleet:
+        drone = fleet.endpoints[0]
+        assert (await command(peer, drone, set_message_interval(1, 1, gpi, 100_000))).result == MavResult.ACCEPTED
+        assert (await command(peer, drone, set_message_interval(1, 1, sys_status, -1))).result == MavResult.ACCEPTED
+        asked = {
+            gpi: command_long(1, 1, mavlink2.MAV_CMD_GET_MESSAGE_INTERVAL, gpi),
+            sys_status: request_message(1, 1, mavlink2.MAVLINK_MSG_ID_MESSAGE_INTERVAL, sys_status),
+            heartbeat: command_long(1, 1, mavlink2.MAV_CMD_GET_MESSAGE_INTERVAL, heartbeat),
+            9999: request_message(1, 1, mavlink2.MAVLINK_MSG_ID_MESSAGE_INTERVAL, 9999),
+        }
+        answers = {}
+        for stream, message in asked.items():
+            mark = peer.mark()
+            assert (await command(peer, drone, message)).result == MavResult.ACCEPTED
+            reply = await peer.expect("MESSAGE_INTERVAL", lambda m, s=stream: m.message_id == s, since=mark)
+            answers[stream] = reply.interval_us
+        assert answers == {gpi: 100_000, sys_status: -1, heartbeat: 1_000_000, 9999: 0}
+        too_big = command_long(1, 1, mavlink2.MAV_CMD_GET_MESSAGE_INTERVAL, 99999)  # no uint16 message id
+        assert (await command(peer, drone, too_big)).result == MavResult.DENIED
+
+
 async def test_request_message_sends_autopilot_version_with_bytewise_params_and_ftp(peer):
     async with SimFleet(1, gcs=peer.address) as fleet:
         mark = peer.mark()
