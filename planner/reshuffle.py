@@ -3,12 +3,16 @@
 Straight legs with delays cannot realise an arbitrary permutation (two drones that must swap
 places block each other), so each drone that has to move climbs in its own column to a layer,
 flies level to above its destination, and descends in that column to the ground. Drones share a
-layer only when their level legs keep the separation everywhere, so no timing is needed:
+layer only when their level legs keep the separation everywhere:
 - while climbing and descending, every drone is in a different column (grid spots are apart);
 - while flying level, drones in different layers are ``layer_spacing_m`` apart vertically, and
-  drones in the same layer have legs that never come within the separation;
+  drones in the same layer have legs that never come within the separation; a layer waits for
+  the drones climbing through it, and a drone descends through a lower layer only once that
+  layer's level legs are over (see land_on_spots);
 - drones already above their own spot land while the others climb and fly level: they are in
   their own columns, and below the lowest layer.
+land_when_clear lands drones that end any flight above their own spots, each as soon as no other
+drone can cross its column below it.
 """
 
 from __future__ import annotations
