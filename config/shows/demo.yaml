@@ -1,4 +1,4 @@
-# The embedded demo show: 100 drones (any N from 10 to 1,000 with --drones N), about 80 s from takeoff to landed.
+# The embedded demo show: 100 drones (any N from 10 to 1,000 with --drones N), 54 s from takeoff to landed.
 # Keys are validated by planner/show.py; errors name the key. Positions are metres in the show frame.
 name: demo
 drones: 100
