@@ -9,6 +9,13 @@ the part of their leg that is near the other leg.
 Drones are scheduled one by one in a precedence order (``ordering_rules``), each taking the
 smallest delay that keeps it clear of every drone scheduled before it, checked at the sample
 times and between them (closest approach of the straight segments between samples).
+
+The clash checks are the hot path. The positions of the drones already scheduled are kept as
+tracks, a sample inside the separation settles a pair, and only segments with an end within
+sqrt(separation^2 + step^2) are measured exactly. Measured on the 2,000-drone cases (same
+assignment, same plans, load 1.2): schedule_departures lattice 4.36 -> 1.84 s, torus 2.72 ->
+1.25 s, takeoff grid 4.70 -> 2.26 s CPU; conflict_pairs 1.5-1.9x faster (near intervals in
+chunks of 2,048 pairs).
 """
 
 from __future__ import annotations
