@@ -28,6 +28,8 @@ FAULTS_DIR = REPO / "config" / "faults"
 CAPTURE = REPO / "tests" / "data" / "rtcm" / "pygpsdata-RTCM3.log"
 
 DT = 0.04
+STAGGER_S = 0.1  # between consecutive drones' takeoffs, ...
+STAGGER_SPAN_S = 2.0  # ... but all of them take off within this, so that every drone is up before the descent
 CLIMB_S = 3.0
 HOVER_UNTIL_S = 7.0
 ALTITUDE_M = 3.0
@@ -38,11 +40,15 @@ def _smooth_step(u: np.ndarray) -> np.ndarray:
     return 0.5 - 0.5 * np.cos(np.pi * u)
 
 
-def small_plan(n: int, policy: dict | None = None, stagger_s: float = 0.1):
-    """A ShowPlan-shaped object: each drone climbs ALTITUDE_M, hovers, and lands where it took off."""
+def small_plan(n: int, policy: dict | None = None):
+    """A ShowPlan-shaped object: each drone climbs ALTITUDE_M, hovers, and lands where it took off.
+
+    Takeoffs are staggered by STAGGER_S, squeezed into STAGGER_SPAN_S for large fleets (with 0.1 s
+    at 100 drones the last third would start climbing after the descent began, and never fly).
+    """
     takeoff = grid_takeoff(n, 3.0)
     t = np.arange(0.0, HOVER_UNTIL_S + CLIMB_S + 0.5, DT)
-    start_s = 0.5 + stagger_s * np.arange(n)
+    start_s = 0.5 + min(STAGGER_S, STAGGER_SPAN_S / max(n, 1)) * np.arange(n)
     up = _smooth_step((t[:, None] - start_s[None, :]) / CLIMB_S)
     down = _smooth_step((t[:, None] - HOVER_UNTIL_S) / CLIMB_S)
     positions = np.repeat(takeoff[None, :, :], t.size, axis=0)
