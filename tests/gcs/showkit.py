@@ -69,6 +69,20 @@ def small_plan(n: int, policy: dict | None = None):
     )
 
 
+def ring_show_yaml(name: str, drones: int, hold_s: float = 1.0, allow_exclude: bool = False,
+                   rtk_loss: str = "continue") -> str:
+    """A show YAML for planner.show: ``drones`` take off from a 3 m grid to one ring at 6 m, hold, and land."""
+    return f"""\
+name: {name}
+drones: {drones}
+origin: {{lat: 47.397742, lon: 8.545594, alt: 488.0, heading_deg: 0.0}}
+takeoff: {{spacing_m: 3.0, altitude_m: 3.0, row_interval_s: 0.2, color: [32, 32, 32]}}
+formations:
+  - {{name: ring, generator: ring, params: {{spacing_m: 3.0, center: [0, 0, 6]}}, hold_s: {hold_s:g}, color: [255, 40, 40]}}
+policy: {{abort: land, allow_exclude: {str(allow_exclude).lower()}, rtk_required: false, countdown_s: 5, rtk_loss: {rtk_loss}}}
+"""
+
+
 def small_assets(n: int, policy: dict | None = None) -> tuple[object, ShowAssets]:
     plan = small_plan(n, policy)
     return plan, assets_from_plan(plan)

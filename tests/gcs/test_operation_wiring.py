@@ -29,19 +29,10 @@ from sitl.fleet import SimFleet
 sys.path.insert(0, str(Path(__file__).parent))
 sys.path.insert(0, str(Path(__file__).parents[1] / "ux"))
 from ux_helpers import needs_mosquitto  # noqa: E402
-from showkit import small_assets  # noqa: E402
+from showkit import ring_show_yaml, small_assets  # noqa: E402
 
 REPO = Path(__file__).parents[2]
 CAPTURE = Path(__file__).parents[1] / "data" / "rtcm" / "pygpsdata-RTCM3.log"
-SHORT_SHOW = """\
-name: short
-drones: 12
-origin: {lat: 47.397742, lon: 8.545594, alt: 488.0, heading_deg: 0.0}
-takeoff: {spacing_m: 3.0, altitude_m: 3.0, row_interval_s: 0.2, color: [32, 32, 32]}
-formations:
-  - {name: ring, generator: ring, params: {spacing_m: 3.0, center: [0, 0, 6]}, hold_s: 1, color: [255, 40, 40]}
-policy: {abort: land, allow_exclude: true, rtk_required: false, countdown_s: 5, rtk_loss: hold}
-"""
 
 
 def droneshow(*args: str, timeout_s: float) -> subprocess.CompletedProcess:
@@ -51,7 +42,7 @@ def droneshow(*args: str, timeout_s: float) -> subprocess.CompletedProcess:
 
 def test_a_rehearsal_log_replays_to_a_report_with_the_same_landed_count(tmp_path):
     show, log, report, replayed = (tmp_path / name for name in ("short.yaml", "flight.jsonl", "r.json", "r2.json"))
-    show.write_text(SHORT_SHOW)
+    show.write_text(ring_show_yaml("short", 12, allow_exclude=True, rtk_loss="hold"))
     rehearsal = droneshow("rehearse", str(show), "--no-ui", "--no-stdin", "--drones", "12", "--log", str(log),
                           "--report", str(report), timeout_s=120)
     assert rehearsal.returncode == 0, rehearsal.stdout[-3000:] + rehearsal.stderr[-3000:]
@@ -117,7 +108,7 @@ async def test_fly_with_a_signed_fleet_and_the_fleet_files_broker_publishes_stat
 
     n = 4
     show = tmp_path / "short.yaml"
-    show.write_text(SHORT_SHOW.replace("drones: 12", f"drones: {n}"))
+    show.write_text(ring_show_yaml("short", n, allow_exclude=True, rtk_loss="hold"))
     plan = plan_show(show)
     users = {"station": "station-pw", "operator": "operator-pw"}
     broker = Mosquitto(tmp_path, users)

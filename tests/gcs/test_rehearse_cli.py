@@ -9,6 +9,9 @@ from pathlib import Path
 
 import yaml
 
+sys.path.insert(0, str(Path(__file__).parent))
+from showkit import ring_show_yaml  # noqa: E402
+
 REPO = Path(__file__).parents[2]
 
 
@@ -45,15 +48,7 @@ def test_a_bad_show_yaml_is_one_line_and_exit_2_before_anything_starts(tmp_path)
     assert "sitl" not in run.stdout  # nothing was started
 
 
-SMALL_SHOW = """\
-name: small
-drones: 6
-origin: {lat: 47.397742, lon: 8.545594, alt: 488.0, heading_deg: 0.0}
-takeoff: {spacing_m: 3.0, altitude_m: 3.0, row_interval_s: 0.2, color: [32, 32, 32]}
-formations:
-  - {name: ring, generator: ring, params: {spacing_m: 3.0, center: [0, 0, 6]}, hold_s: 1, color: [255, 40, 40]}
-policy: {abort: land, allow_exclude: false, rtk_required: false, countdown_s: 5, rtk_loss: continue}
-"""
+SMALL_SHOW = ring_show_yaml("small", 6)
 
 
 def key_spellings(key: bytes) -> list[bytes]:

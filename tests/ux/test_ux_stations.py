@@ -39,19 +39,14 @@ from sitl.fleet import SimFleet
 
 from ux_helpers import RTCM_CAPTURE, Mosquitto, needs_mosquitto
 
+sys.path.insert(0, str(Path(__file__).parents[1] / "gcs"))
+from showkit import ring_show_yaml, station, workflow  # noqa: E402
+
 REPO = Path(__file__).parents[2]
 KEY = bytes(range(32))
 COUNTDOWN_S = 5.0
 USERS = {"station-a": "pw-a", "station-b": "pw-b", "operator": "pw-op"}
-SHOW = """\
-name: duo
-drones: 6
-origin: {lat: 47.397742, lon: 8.545594, alt: 488.0, heading_deg: 0.0}
-takeoff: {spacing_m: 3.0, altitude_m: 3.0, row_interval_s: 0.2, color: [32, 32, 32]}
-formations:
-  - {name: ring, generator: ring, params: {spacing_m: 3.0, center: [0, 0, 6]}, hold_s: 20, color: [255, 40, 40]}
-policy: {abort: land, allow_exclude: false, rtk_required: false, countdown_s: 5, rtk_loss: continue}
-"""
+SHOW = ring_show_yaml("duo", 6, hold_s=20)
 
 
 def free_udp_port() -> int:
@@ -191,8 +186,6 @@ async def test_a_station_that_cannot_agree_aborts_every_station_when_the_show_al
 
 
 async def test_an_abort_during_the_countdown_keeps_the_fleet_on_the_ground():
-    sys.path.insert(0, str(Path(__file__).parents[1] / "gcs"))
-    from showkit import station, workflow
 
     n = 2
     async with station(n) as (link, sim, assets):
