@@ -28,17 +28,23 @@ DATA = Path(__file__).parents[1] / "data" / "rtcm"
 REPO = Path(__file__).parents[2]
 
 
+@contextlib.asynccontextmanager
+async def heard_drone(link: MavlinkLink):
+    """(a raw UDP socket that ``link`` has heard as drone 1 by one HEARTBEAT, the codec to read what it receives)."""
+    codec = MavCodec(1, 1)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as peer:
+        peer.bind(("127.0.0.1", 0))
+        peer.setblocking(False)
+        peer.sendto(codec.encode(mavlink2.MAVLink_heartbeat_message(2, 0, 0, 0, 3, 3)), link.local_address)
+        await link.wait_for_drones(1, timeout_s=2.0)
+        yield peer, codec
+
+
 async def test_rtk_frames_reach_a_drone_whole_and_the_bad_crc_frame_is_dropped():
     capture = (DATA / "pygpsdata-MIXED-RTCM3BADCRC.log").read_bytes()
     with open(DATA / "pygpsdata-MIXED-RTCM3BADCRC.log", "rb") as stream:
         good = [raw for raw, _ in RTCMReader(stream, quitonerror=0)]  # pyrtcm's own reading, as the reference
-    async with MavlinkLink(bind=("127.0.0.1", 0)) as link:
-        peer = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        peer.bind(("127.0.0.1", 0))
-        peer.setblocking(False)
-        codec = MavCodec(1, 1)
-        peer.sendto(codec.encode(mavlink2.MAVLink_heartbeat_message(2, 0, 0, 0, 3, 3)), link.local_address)
-        await link.wait_for_drones(1, timeout_s=2.0)
+    async with MavlinkLink(bind=("127.0.0.1", 0)) as link, heard_drone(link) as (peer, codec):
         forwarder = RtkForwarder(link, file_source(DATA / "pygpsdata-MIXED-RTCM3BADCRC.log", loop=False))
         async with asyncio.timeout(5):
             await forwarder.run()
@@ -51,7 +57,6 @@ async def test_rtk_frames_reach_a_drone_whole_and_the_bad_crc_frame_is_dropped()
                     frame = reassembler.push_message(message)
                     if frame:
                         received.append(frame)
-        peer.close()
     assert forwarder.stats.frames == len(good) and len(good) > 0
     assert received == [bytes(raw) for raw in good]
     assert len(capture) > sum(map(len, received))  # the broken frame did not go out
@@ -159,13 +164,7 @@ async def forwarded_through_a_link_losing_every_other_datagram(copies: int) -> t
     capture = DATA / "pygpsdata-MIXED-RTCM3.log"
     with open(capture, "rb") as stream:
         good = [bytes(raw) for raw, _ in RTCMReader(stream, quitonerror=0)]
-    async with MavlinkLink(bind=("127.0.0.1", 0)) as link:
-        peer = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        peer.bind(("127.0.0.1", 0))
-        peer.setblocking(False)
-        codec = MavCodec(1, 1)
-        peer.sendto(codec.encode(mavlink2.MAVLink_heartbeat_message(2, 0, 0, 0, 3, 3)), link.local_address)
-        await link.wait_for_drones(1, timeout_s=2.0)
+    async with MavlinkLink(bind=("127.0.0.1", 0)) as link, heard_drone(link) as (peer, codec):
         forwarder = RtkForwarder(link, file_source(capture, loop=False), copies=copies)
         async with asyncio.timeout(5):
             await forwarder.run()
@@ -179,7 +178,6 @@ async def forwarded_through_a_link_losing_every_other_datagram(copies: int) -> t
                             frame = reassembler.push_message(message)
                             if frame:
                                 received.append(frame)
-        peer.close()
     return good, received
 
 
