@@ -19,13 +19,13 @@ import pytest
 from gcs.flightlog import read_flight_log
 
 sys.path.insert(0, str(Path(__file__).parent))
-from test_operation_wiring import REPO, SHORT_SHOW  # noqa: E402
+from showkit import REPO, ring_show_yaml  # noqa: E402
 
 
 @pytest.mark.slow
 async def test_the_operator_aborts_a_rehearsal_with_the_dashboards_keys(tmp_path):
     show, log_path = tmp_path / "short.yaml", tmp_path / "flight.jsonl"
-    show.write_text(SHORT_SHOW.replace("hold_s: 1", "hold_s: 20"))
+    show.write_text(ring_show_yaml("short", 12, hold_s=20, allow_exclude=True, rtk_loss="hold"))
     master, slave = pty.openpty()
     fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 50, 160, 0, 0))
     rehearsal = subprocess.Popen(
