@@ -26,8 +26,7 @@ from planner import formations
 from planner.config import PlannerConfig, load_planner_config
 from planner.errors import InputError
 from planner.yaml_input import read_yaml
-from planner.profiles import rest_to_rest_time, sample_rest_to_rest
-from planner.reshuffle import land_on_spots, land_when_clear
+from planner.reshuffle import land_on_spots, land_when_clear, straight_moves
 from planner.scheduled import NoValidPlanError, plan_scheduled, planning_limits, verify_tracks
 
 GENERATORS = {
@@ -175,20 +174,6 @@ def _formation(where: str, index: int, raw, n: int, base_dir: Path) -> _Formatio
 # ---- planning --------------------------------------------------------------------------------
 
 
-def _climbs(ground: np.ndarray, height_m: float, delays_s: np.ndarray, dt: float, config) -> np.ndarray:
-    """(steps, n, 3) vertical climbs of height_m from ground to ground + height, per-drone delays."""
-    limits = planning_limits(config)
-    n = len(ground)
-    t_end = delays_s.max() + rest_to_rest_time(height_m, limits.vmax_mps, limits.amax_mps2, limits.jmax_mps3)
-    steps = int(math.ceil(t_end / dt - 1e-9)) + 2  # closing sample at rest
-    t = np.arange(steps)[None, :] * dt - delays_s[:, None]
-    along, _, _ = sample_rest_to_rest(np.full(n, height_m), t, limits.vmax_mps, limits.amax_mps2, limits.jmax_mps3)
-    along[:, -1] = height_m
-    positions = np.repeat(ground[None, :, :], steps, axis=0)
-    positions[:, :, 2] += along.T
-    return positions
-
-
 def _plan_task(args):
     start, end, config, assignment = args
     return plan_scheduled(start, end, config, assignment)
@@ -241,9 +226,10 @@ def _plan(name, n, config, origin, spacing, altitude, row_interval, ground_color
     ground = formations.takeoff_grid(n, spacing)
     row = np.unique(np.round(ground[:, 0], 6), return_inverse=True)[1]
     air = ground + np.array([0.0, 0.0, altitude])
-    takeoff_delays = np.rint(row * row_interval / dt) * dt
+    takeoff_steps = np.rint(row * row_interval / dt).astype(np.int64)
     segments: list[tuple[str, np.ndarray, np.ndarray]] = []  # (phase, positions, colors)
-    climb = _climbs(ground, altitude, takeoff_delays, dt, config)
+    climb = straight_moves(ground, air, dt, planning_limits(config), takeoff_steps)
+    climb = np.concatenate([climb, climb[-1:]])  # a closing sample at rest, so the show's timeline is unchanged
     ground_colors = np.broadcast_to(ground_color, (n, 3))
     segments.append(("takeoff", climb, np.broadcast_to(ground_colors, climb.shape).copy()))
 
