@@ -197,16 +197,13 @@ def table_row(result: dict) -> list:
 METHODS_ORDER = ["scheduled-lines", "paper", "CAPT", "ORCA-3D"]
 
 
-def _sort_key(result: dict) -> tuple:
-    names = list(cases(1))
-    return (result["n"], names.index(result["case"]) if result["case"] in names else len(names),
-            METHODS_ORDER.index(result["method"]) if result["method"] in METHODS_ORDER else len(METHODS_ORDER))
-
-
 def merged(previous: list[dict], new: list[dict]) -> list[dict]:
     """previous rows with those of the same (case, n, method) replaced by new ones; sorted by size, case, method."""
     rows = {(r["n"], r["case"], r["method"]): r for r in previous + new}
-    return sorted(rows.values(), key=_sort_key)
+    case_rank = {name: k for k, name in enumerate(cases(1))}
+    method_rank = {name: k for k, name in enumerate(METHODS_ORDER)}
+    return sorted(rows.values(), key=lambda r: (r["n"], case_rank.get(r["case"], len(case_rank)),
+                                                method_rank.get(r["method"], len(method_rank))))
 
 
 HEADER = ["case", "n", "method", "sep", "v", "a", "j", "arrive", "T/bound", "path/minsum", "wall s", "figures"]
