@@ -8,8 +8,9 @@ separation). Every plan is measured with one yardstick (planner.verify.verify_pl
 separation, 3D speed, acceleration and jerk at 25 Hz, and arrival one-to-one on the targets at
 rest. "bound" is the bottleneck assignment's longest leg flown rest to rest on the time-optimal
 jerk-limited profile; "min-sum" is the total length of the min-sum assignment (exact, dense
-Hungarian on a row- and column-reduced matrix: about 27 s at 5,000 drones). ORCA (a Python
-loop over agents) is skipped above 2,000 drones, where one case would take many minutes.
+Hungarian on a reduced matrix, planner.assignment.reduced_assignment: about 27 s at 5,000
+drones). ORCA (a Python loop over agents) is skipped above 2,000 drones, where one case would
+take many minutes.
 
 ``--update`` merges the rows measured in this run into the existing JSON (same case, size and
 method replaced), so that the baselines, which do not change with scheduled-lines, need not be
@@ -36,10 +37,9 @@ from scipy.spatial.distance import cdist
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks.baselines.capt import plan_capt  # noqa: E402
-from benchmarks.baselines.min_sum import min_sum_targets  # noqa: E402
 from benchmarks.baselines.orca import plan_orca  # noqa: E402
 from planner import formations as F  # noqa: E402
-from planner.assignment import bottleneck_matching  # noqa: E402
+from planner.assignment import bottleneck_matching, reduced_assignment  # noqa: E402
 from planner.config import PlannerConfig  # noqa: E402
 from planner.errors import InputError  # noqa: E402
 from planner.profiles import rest_to_rest_time  # noqa: E402
@@ -169,7 +169,7 @@ def references(start, end, limits) -> tuple[float, float]:
     distances = cdist(start, end)
     _, bottleneck_m = bottleneck_matching(distances)
     bound_s = float(rest_to_rest_time(bottleneck_m, limits.vmax_mps, limits.amax_mps2, limits.jmax_mps3))
-    targets = min_sum_targets(start, end)
+    targets = reduced_assignment(distances.copy())
     return bound_s, float(distances[np.arange(len(start)), targets].sum())
 
 

@@ -9,12 +9,11 @@ would gain by swapping targets, and such pairs keep apart when they fly in step)
 from __future__ import annotations
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import min_weight_full_bipartite_matching
 from scipy.spatial.distance import cdist
 
-from planner.assignment import bottleneck_lower_bound, bottleneck_matching
+from planner.assignment import bottleneck_lower_bound, bottleneck_matching, reduced_assignment
 from planner.departure_schedule import near_leg_pairs
 
 DENSE_SOLVER_MAX_DRONES = 6000  # dense Hungarian up to here (1-5 s at 2,000, 9-34 s at 5,000); above, a sparse graph
@@ -25,17 +24,14 @@ def _dense_capped(distances: np.ndarray, cap_m: float, exponent: float, capped: 
     """Exact minimum of sum (L / cap_m)^p over the assignments with every L <= cap_m (all, if not capped).
 
     Disallowed legs cost 2n + 1, more than any whole allowed assignment (<= 1 per leg), so the
-    optimum uses one only when no allowed assignment exists. Subtracting each column's and then
-    each row's minimum changes no assignment's ranking but lets the solver finish several times
-    sooner on these geometric costs (2,000 drones: 6.6 s -> 1.1 s from a takeoff grid).
+    optimum uses one only when no allowed assignment exists. Solved on the reduced matrix
+    (planner.assignment.reduced_assignment).
     """
     n = len(distances)
     cost = (distances / max(cap_m, 1e-9)) ** exponent
     if capped:
         cost = np.where(distances <= cap_m * (1 + 1e-12), cost, 2.0 * n + 1.0)
-    cost -= cost.min(axis=0, keepdims=True)
-    cost -= cost.min(axis=1, keepdims=True)
-    return linear_sum_assignment(cost)[1]
+    return reduced_assignment(cost)
 
 
 def capped_assignment(start: np.ndarray, end: np.ndarray, exponent: float, capped: bool = True, exact: bool = True):

@@ -8,8 +8,9 @@ arrive together (Turpin et al., "CAPT: Concurrent assignment and planning of tra
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial.distance import cdist
 
-from benchmarks.baselines.min_sum import min_sum_targets
+from planner.assignment import reduced_assignment
 from planner.limits import Limits
 from planner.plan import Plan
 from planner.profiles import rest_to_rest_time, sample_rest_to_rest
@@ -17,7 +18,7 @@ from planner.profiles import rest_to_rest_time, sample_rest_to_rest
 
 def plan_capt(start: np.ndarray, end: np.ndarray, limits: Limits, dt: float) -> Plan:
     """CAPT plan start (n,3) -> end (n,3) in metres, sampled every dt seconds."""
-    assignment = min_sum_targets(start, end, "sqeuclidean")
+    assignment = reduced_assignment(cdist(start, end, "sqeuclidean"))
     legs = end[assignment] - start
     longest = float(np.linalg.norm(legs, axis=1).max(initial=0.0))
     total = rest_to_rest_time(longest, limits.vmax_mps, limits.amax_mps2)

@@ -8,8 +8,9 @@ drone is within 1 cm of its target (it is then snapped onto it) or after ``max_t
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial.distance import cdist
 
-from benchmarks.baselines.min_sum import min_sum_targets
+from planner.assignment import reduced_assignment
 from planner.limits import Limits
 from planner.plan import Plan
 
@@ -20,7 +21,7 @@ def plan_orca(start: np.ndarray, end: np.ndarray, limits: Limits, dt: float, max
     """ORCA plan start (n,3) -> end (n,3), metres; stats["stalled"] counts drones that never arrived."""
     import rvo23d
 
-    assignment = min_sum_targets(start, end)
+    assignment = reduced_assignment(cdist(start, end))
     goal = end[assignment]
     radius = 0.5 * limits.min_separation_m * 1.02
     sim = rvo23d.PyRVOSimulator(dt, 4.0 * limits.min_separation_m, 12, 2.0, radius, limits.vmax_mps)
