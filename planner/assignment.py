@@ -29,9 +29,9 @@ def reduced_assignment(cost: np.ndarray) -> np.ndarray:
     """linear_sum_assignment's columns (n,) for an (n, n) cost, after subtracting each column's and then each row's minimum.
 
     The reduction changes no assignment's ranking, but the dense solver finishes several times
-    sooner on geometric costs (2,000 drones from a takeoff grid: 6.6 s -> 1.1 s; at 5,000 drones
-    it finishes in seconds to tens of seconds where the unreduced matrix ran for minutes).
-    ``cost`` is reduced in place.
+    sooner on geometric costs (2,000 drones from a takeoff grid: 6.6 s -> 1.1 s). The benchmark's
+    min-sum reference and its CAPT and ORCA baselines use it; the planner's capped assignment
+    uses OR-Tools instead (planner.capped_assignment). ``cost`` is reduced in place.
     """
     cost -= cost.min(axis=0, keepdims=True)
     cost -= cost.min(axis=1, keepdims=True)

@@ -9,29 +9,42 @@ would gain by swapping targets, and such pairs keep apart when they fly in step)
 from __future__ import annotations
 
 import numpy as np
-from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import min_weight_full_bipartite_matching
+from ortools.graph.python.linear_sum_assignment import SimpleLinearSumAssignment
 from scipy.spatial.distance import cdist
 
-from planner.assignment import bottleneck_lower_bound, bottleneck_matching, reduced_assignment
+from planner.assignment import bottleneck_lower_bound, bottleneck_matching
 from planner.departure_schedule import near_leg_pairs
 
-DENSE_SOLVER_MAX_DRONES = 6000  # dense Hungarian up to here (1-5 s at 2,000, 9-34 s at 5,000); above, a sparse graph
+DENSE_SOLVER_MAX_DRONES = 6000  # every allowed leg is an arc up to here (3 s at 5,000); above, the nearest targets only
 NEAREST_TARGETS = 40  # candidate targets per drone for the sparse solver (plus the bottleneck matching)
+# Costs (L / cap)^p <= 1 become integers of this resolution for the integer cost-scaling solver,
+# so two assignments whose float costs differ by less than n / COST_SCALE may rank as equal.
+COST_SCALE = 1e9
 
 
-def _dense_capped(distances: np.ndarray, cap_m: float, exponent: float, capped: bool) -> np.ndarray:
+def _min_cost_matching(n: int, rows: np.ndarray, cols: np.ndarray, cost: np.ndarray) -> np.ndarray | None:
+    """Exact minimum-cost perfect matching over the arcs rows[k] -> cols[k] of cost[k] (>= 0, order 1).
+
+    Returns (n,) column per row, or None if the arcs hold no perfect matching. OR-Tools'
+    cost-scaling assignment (Goldberg-Kennedy) solves it on integer costs. It replaced scipy's
+    dense linear_sum_assignment, which gives the same assignments but took 38 s on the
+    5,000-drone torus where this takes 3 s (sphere 26 -> 2 s, helix and lattice 7-9 -> 1.3 s).
+    """
+    solver = SimpleLinearSumAssignment()
+    solver.add_arcs_with_cost(rows, cols, np.rint(cost * COST_SCALE).astype(np.int64))
+    if solver.solve() != SimpleLinearSumAssignment.Status.OPTIMAL:
+        return None
+    return np.array([solver.right_mate(row) for row in range(n)], dtype=np.intp)
+
+
+def _capped_optimum(distances: np.ndarray, cap_m: float, exponent: float, capped: bool) -> np.ndarray | None:
     """Exact minimum of sum (L / cap_m)^p over the assignments with every L <= cap_m (all, if not capped).
 
-    Disallowed legs cost 2n + 1, more than any whole allowed assignment (<= 1 per leg), so the
-    optimum uses one only when no allowed assignment exists. Solved on the reduced matrix
-    (planner.assignment.reduced_assignment).
+    Returns (n,) target per drone, or None if no assignment keeps every leg within cap_m.
     """
-    n = len(distances)
-    cost = (distances / max(cap_m, 1e-9)) ** exponent
-    if capped:
-        cost = np.where(distances <= cap_m * (1 + 1e-12), cost, 2.0 * n + 1.0)
-    return reduced_assignment(cost)
+    allowed = distances <= cap_m * (1 + 1e-12) if capped else np.ones(distances.shape, dtype=bool)
+    rows, cols = np.nonzero(allowed)
+    return _min_cost_matching(len(distances), rows, cols, (distances[rows, cols] / max(cap_m, 1e-9)) ** exponent)
 
 
 def capped_assignment(start: np.ndarray, end: np.ndarray, exponent: float, capped: bool = True, exact: bool = True):
@@ -48,17 +61,15 @@ def capped_assignment(start: np.ndarray, end: np.ndarray, exponent: float, cappe
     rows = np.arange(n)
     dense = exact and n <= DENSE_SOLVER_MAX_DRONES
     if dense and capped:
-        # the lower bound of the bottleneck is usually its value: then the capped optimum itself
-        # proves it (every leg within the bound), and no separate matching is needed
+        # the lower bound of the bottleneck is usually its value: then an assignment within it
+        # proves it, and no separate bottleneck matching is needed
         lower_m = bottleneck_lower_bound(distances)
-        assignment = _dense_capped(distances, lower_m, exponent, capped)
-        if np.all(distances[rows, assignment] <= lower_m * (1 + 1e-12)):
+        if (assignment := _capped_optimum(distances, lower_m, exponent, capped)) is not None:
             return assignment, lower_m
     bottleneck, cap_m = bottleneck_matching(distances)
     if dense:
-        return _dense_capped(distances, cap_m, exponent, capped), cap_m
+        return _capped_optimum(distances, cap_m, exponent, capped), cap_m
     allowed = distances <= cap_m * (1 + 1e-12) if capped else np.ones_like(distances, dtype=bool)
-    cost = (distances / max(cap_m, 1e-9)) ** exponent
     k = min(NEAREST_TARGETS, n)
     nearest = np.argpartition(np.where(allowed, distances, np.inf), k - 1, axis=1)[:, :k]
     rows = np.concatenate([np.repeat(rows, k), rows])
@@ -67,9 +78,8 @@ def capped_assignment(start: np.ndarray, end: np.ndarray, exponent: float, cappe
     rows, cols = rows[keep], cols[keep]
     pairs = np.unique(rows * n + cols)
     rows, cols = pairs // n, pairs % n
-    # a tiny floor keeps zero-length legs as explicit edges of the sparse graph
-    graph = csr_matrix((cost[rows, cols] + 1e-12, (rows, cols)), shape=(n, n))
-    assignment = min_weight_full_bipartite_matching(graph)[1]
+    # the bottleneck matching's legs are among the arcs, so a perfect matching exists
+    assignment = _min_cost_matching(n, rows, cols, (distances[rows, cols] / max(cap_m, 1e-9)) ** exponent)
     # the sparse graph misses some optimal edges; make the result stable against pairwise swaps
     return improve_by_swaps(start, end, assignment, exponent, cap_m if capped else np.inf), cap_m
 
