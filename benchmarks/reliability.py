@@ -79,9 +79,11 @@ def row(name: str, code: int, wall_s: float, report: dict | None, clean_upload_s
     ]
 
 
-async def station_killed(drones: int, tmp: Path) -> dict[str, str]:
+async def station_killed(drones: int, tmp: Path, from_showdir: bool = True) -> dict[str, str]:
     """The demo flown by ``droneshow fly``, the station SIGKILLed with every drone in SHOW, then
-    ``droneshow reattach`` and its ``abort``; returns the figures (times in s from the reattach's launch)."""
+    ``droneshow reattach`` and its ``abort``; returns the figures (times in s from the reattach's launch).
+
+    Both stations are given the planned SHOWDIR, or with ``from_showdir=False`` the show YAML (re-planned by each)."""
     show = REPO / "config" / "shows" / "demo.yaml"
     showdir = tmp / "demo"
     subprocess.run([sys.executable, "-m", "gcs.cli", "plan-show", str(show), "-o", str(showdir), "--drones", str(drones)],
@@ -92,7 +94,7 @@ async def station_killed(drones: int, tmp: Path) -> dict[str, str]:
     fleet = tmp / "fleet.yaml"
     fleet.write_text(json.dumps({"bind": f"127.0.0.1:{port}", "expected_drones": drones, "discover_timeout_s": 60,
                                  "rtk_source": f"file:{CAPTURE}"}))  # JSON is YAML
-    generate = ["--generate", str(drones)]
+    show_args = [str(showdir)] if from_showdir else [str(show), "--generate", str(drones)]
 
     async def start(*args: str, stdin=asyncio.subprocess.DEVNULL) -> asyncio.subprocess.Process:
         return await asyncio.create_subprocess_exec(sys.executable, "-m", "gcs.cli", *args, cwd=REPO, stdin=stdin,
@@ -110,12 +112,12 @@ async def station_killed(drones: int, tmp: Path) -> dict[str, str]:
     try:
         await until(sitl, lambda line: "ready" in line)
         asyncio.create_task(sitl.communicate())  # keep draining
-        fly = await start("fly", str(show), "--fleet", str(fleet), "--no-ui", "--log", str(tmp / "fly.jsonl"), *generate)
+        fly = await start("fly", *show_args, "--fleet", str(fleet), "--no-ui", "--log", str(tmp / "fly.jsonl"))
         await until(fly, lambda line: (m := MONITOR_LINE.search(line)) is not None and m["stages"] == f"SHOW={drones}")
         fly.kill()
         await fly.wait()
         launched = time.monotonic()
-        reattach = await start("reattach", str(show), "--fleet", str(fleet), "--no-ui", "--log", str(tmp / "re.jsonl"), *generate,
+        reattach = await start("reattach", *show_args, "--fleet", str(fleet), "--no-ui", "--log", str(tmp / "re.jsonl"),
                                stdin=asyncio.subprocess.PIPE)
         first = MONITOR_LINE.search(await until(reattach, MONITOR_LINE.search))
         monitoring_s = time.monotonic() - launched
@@ -144,11 +146,13 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--drones", type=int, default=100)
     parser.add_argument("--scenarios", nargs="+", choices=[*SCENARIOS, "station-killed"], default=[*SCENARIOS, "station-killed"])
+    parser.add_argument("--reattach-from", choices=["showdir", "yaml"], default="showdir",
+                        help="station-killed: give both stations the planned SHOWDIR, or the show YAML to re-plan")
     args = parser.parse_args()
     killed = None
     if "station-killed" in args.scenarios:
         with tempfile.TemporaryDirectory(prefix="droneshow-reattach-") as tmp:
-            killed = asyncio.run(station_killed(args.drones, Path(tmp)))
+            killed = asyncio.run(station_killed(args.drones, Path(tmp), args.reattach_from == "showdir"))
         print(f"# station-killed: {killed}", file=sys.stderr, flush=True)
         args.scenarios.remove("station-killed")
     rows, commands, clean_upload_s = [], [], None
@@ -174,7 +178,8 @@ def main() -> None:
     for name, injected, command in commands:
         print(f"{name}: {injected}\n    {command}")
     if killed is not None:
-        print(f"\nstation-killed ({args.drones} drones): droneshow fly killed (SIGKILL) with all in SHOW, then droneshow reattach + abort")
+        print(f"\nstation-killed ({args.drones} drones, from the {args.reattach_from}): droneshow fly killed (SIGKILL) with all in SHOW, "
+              "then droneshow reattach + abort")
         for key, value in killed.items():
             print(f"    {key}: {value}")
 

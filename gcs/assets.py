@@ -2,9 +2,24 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from fleet import showfile
 from gcs.policy import ShowPolicy
 from gcs.workflow import ShowAssets
+from planner.errors import InputError
+
+
+def show_plan_from(path: Path, generate: int | None = None):
+    """The ``planner.show.ShowPlan`` that ``path`` names: a show YAML, planned now (for ``generate`` drones
+    if given), or a SHOWDIR planned before by ``droneshow plan-show``, read back in well under a second."""
+    from planner.show import load_show, plan_show
+
+    if Path(path).is_dir():
+        if generate is not None:
+            raise InputError(f"{path}: a planned show directory has its drones already; --generate/--drones re-plan a show YAML")
+        return load_show(path)
+    return plan_show(path, generate)
 
 
 def assets_from_plan(plan) -> ShowAssets:

@@ -1,4 +1,6 @@
-"""``droneshow fly SHOW.yaml --fleet FLEET.yaml [--station A --drones 1-250]``: fly a show on real drones.
+"""``droneshow fly SHOW.yaml|SHOWDIR --fleet FLEET.yaml [--station A --drones 1-250]``: fly a show on real drones.
+
+SHOWDIR is a show planned ahead by ``droneshow plan-show`` (read back and checked against its show id).
 
 The same workflow as ``droneshow rehearse``; the fleet file names the link endpoints, the
 drones, the signing key and optionally an MQTT broker. Bad show or fleet YAML stops here, before
@@ -20,7 +22,7 @@ from pathlib import Path
 from fleet.mavlink.link import MavlinkLink
 from fleet.mavlink.signing import load_key
 from fleet.state import DroneId
-from gcs.assets import assets_from_plan
+from gcs.assets import assets_from_plan, show_plan_from
 from gcs.console import setup_logging
 from gcs.fleet_config import FleetConfig, load_fleet_config
 from gcs.operation import default_log_path, run_show
@@ -36,7 +38,7 @@ from gcs.workflow import WorkflowOptions
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("show", type=Path, help="show YAML")
+    parser.add_argument("show", type=Path, help="show YAML, or a SHOWDIR planned by droneshow plan-show")
     parser.add_argument("--fleet", type=Path, required=True, help="fleet YAML (see config/fleet.example.yaml)")
     parser.add_argument("--drones", metavar="A-B", help="fly only the show's slots A..B (1-based), e.g. 1-250")
     parser.add_argument("--station", help="this station's name in the fleet file's stations.names (several stations)")
@@ -59,9 +61,7 @@ def run(args: argparse.Namespace) -> int:
         raise StationConfigError(f"--station: {args.station!r} is not in {args.fleet}'s stations.names {list(fleet.stations.names)}")
     if args.generate is not None and not 1 <= args.generate <= 5000:
         raise StationConfigError(f"--generate: must be 1..5000, got {args.generate}")
-    from planner.show import plan_show
-
-    plan = plan_show(args.show, args.generate)
+    plan = show_plan_from(args.show, args.generate)
     n_slots = plan.positions.shape[1]
     share = SlotRange.parse(args.drones, n_slots) if args.drones is not None else None
     if args.station is not None and share is None:

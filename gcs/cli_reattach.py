@@ -1,6 +1,7 @@
-"""``droneshow reattach SHOW.yaml --fleet FLEET.yaml``: take over a fleet already flying a show.
+"""``droneshow reattach SHOW.yaml|SHOWDIR --fleet FLEET.yaml``: take over a fleet already flying a show.
 
 After the station was killed or restarted mid-show: the same show and fleet file as ``droneshow fly``.
+Given the show's SHOWDIR (``droneshow plan-show``) it listens at once; given the YAML it plans it again first.
 Nothing is uploaded and nothing is armed: the drones are learnt from their telemetry, mapped to
 slots (fleet file ids, else the show file each holds, else positions), their start time is read back,
 and the show is monitored, with operator commands (``abort``, ``land N``, ``return``), until all are down.
@@ -13,7 +14,7 @@ import asyncio
 from pathlib import Path
 
 from fleet.mavlink.link import MavlinkLink
-from gcs.assets import assets_from_plan
+from gcs.assets import assets_from_plan, show_plan_from
 from gcs.console import setup_logging
 from gcs.fleet_config import load_fleet_config
 from gcs.operation import default_log_path, forwarding_rtk, run_show
@@ -22,7 +23,7 @@ from gcs.workflow import WorkflowOptions
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("show", type=Path, help="the show YAML the fleet is flying")
+    parser.add_argument("show", type=Path, help="the show YAML the fleet is flying, or its SHOWDIR (faster)")
     parser.add_argument("--fleet", type=Path, required=True, help="fleet YAML (see config/fleet.example.yaml)")
     parser.add_argument("--generate", type=int, metavar="N", help="the N the show was flown with (`fly --generate N`)")
     parser.add_argument("--rtk", help="RTK source, overriding the fleet file's rtk_source")
@@ -32,9 +33,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     fleet = load_fleet_config(args.fleet)  # before planning, so a bad fleet file is reported first
-    from planner.show import plan_show
-
-    plan = plan_show(args.show, args.generate)  # the same plan as the killed station's, so the same show files
+    # the same plan as the killed station's, so the same show files: a SHOWDIR is read back at once,
+    # a show YAML is planned again first (seconds at hundreds of drones, while the show flies unmonitored)
+    plan = show_plan_from(args.show, args.generate)
     ShowPolicy.from_dict(plan.policy, f"show {plan.name!r}")  # all operator input checked before anything is sent
     setup_logging(ui=not args.no_ui)
     rtk_source = args.rtk or fleet.rtk_source

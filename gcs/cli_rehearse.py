@@ -25,7 +25,7 @@ import numpy as np
 
 from config import config_path
 from fleet.mavlink.link import MavlinkLink
-from gcs.assets import assets_from_plan
+from gcs.assets import assets_from_plan, show_plan_from
 from gcs.console import setup_logging
 from gcs.operation import default_log_path, run_show
 from gcs.report import ShowReport, show_report
@@ -44,7 +44,7 @@ SITL_STOP_TIMEOUT_S = 60.0
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("show", nargs="?", type=Path, help="show YAML (default: the embedded config/shows/demo.yaml)")
+    parser.add_argument("show", nargs="?", type=Path, help="show YAML or planned SHOWDIR (default: the embedded config/shows/demo.yaml)")
     parser.add_argument("--drones", type=int, help="re-generate the show's generated formations for N drones")
     parser.add_argument("--faults", type=Path, help="fault plan YAML for the simulated fleet")
     parser.add_argument("--report", type=Path, help="write the report JSON here")
@@ -60,9 +60,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from config import config_path
-    from planner.show import plan_show
-
     show_path = args.show if args.show is not None else config_path("shows", "demo.yaml")
     if args.drones is not None and not 1 <= args.drones <= 5000:
         raise InputError(f"--drones: must be 1..5000, got {args.drones}")
@@ -78,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
     rtk_source = args.rtk if args.rtk is not None else (f"file:{BUNDLED_CAPTURE}" if BUNDLED_CAPTURE.is_file() else None)
     rtk_types = _message_types(args.rtk_types)
     setup_logging(ui=not args.no_ui)
-    plan = plan_show(show_path, args.drones)
+    plan = show_plan_from(show_path, args.drones)
     assets = assets_from_plan(plan)
     log.info("[plan] %s: %d drones, %.1f s", assets.name, len(assets.files), assets.duration_s)
     log_path = args.log if args.log is not None else default_log_path(assets.name)

@@ -267,11 +267,10 @@ def _plan(name, n, config, origin, spacing, altitude, row_interval, ground_color
         t += duration
     positions = np.concatenate(positions)
     colors = np.concatenate(colors)
-    show_id = zlib.crc32(positions.tobytes() + colors.tobytes() + ground.tobytes()) & 0xFFFFFFFF
     report = _verify_show(positions, dt, ground, config)
     return ShowPlan(
         name=name,
-        show_id=show_id,
+        show_id=show_id_of(positions, colors, ground),
         dt=dt,
         positions=positions,
         colors=colors,
@@ -282,6 +281,11 @@ def _plan(name, n, config, origin, spacing, altitude, row_interval, ground_color
         policy=policy,
         report=report,
     )
+
+
+def show_id_of(positions: np.ndarray, colors: np.ndarray, takeoff: np.ndarray) -> int:
+    """The show's id: CRC32 of its trajectories, colours and takeoff spots (as planned, float64 and uint8)."""
+    return zlib.crc32(positions.tobytes() + colors.tobytes() + takeoff.tobytes()) & 0xFFFFFFFF
 
 
 def _staged_return(last: np.ndarray, slot: np.ndarray, ground: np.ndarray, altitude_m: float, dt: float, config):
@@ -366,26 +370,30 @@ def save_show(directory, show: ShowPlan) -> None:
 
 
 def load_show(directory) -> ShowPlan:
-    """Read a SHOWDIR written by save_show."""
+    """Read a SHOWDIR written by save_show; ShowError if it is not one, or its arrays do not match its show_id."""
     directory = Path(directory)
     try:
         meta = json.loads((directory / "show.json").read_text())
-        arrays = np.load(directory / "show.npz")
+        with np.load(directory / "show.npz") as arrays:
+            positions, colors, takeoff, dt = arrays["positions"], arrays["colors"], arrays["takeoff"], float(arrays["dt"])
         report_path = directory / "report.json"
         report = json.loads(report_path.read_text()) if report_path.is_file() else {}
-    except (OSError, ValueError) as exc:
-        raise ShowError(f"{directory}: not a show directory ({exc})") from None
-    origin = meta["origin"]
-    return ShowPlan(
-        name=meta["name"],
-        show_id=int(meta["show_id"]),
-        dt=float(arrays["dt"]),
-        positions=arrays["positions"],
-        colors=arrays["colors"],
-        takeoff=arrays["takeoff"],
-        origin=(origin["lat_deg"], origin["lon_deg"], origin["alt_m"]),
-        heading_deg=float(meta["heading_deg"]),
-        phases=[tuple(p) for p in meta["phases"]],
-        policy=meta["policy"],
-        report=report,
-    )
+        origin = meta["origin"]
+        show = ShowPlan(
+            name=str(meta["name"]),
+            show_id=int(meta["show_id"]),
+            dt=dt,
+            positions=positions,
+            colors=colors,
+            takeoff=takeoff,
+            origin=(float(origin["lat_deg"]), float(origin["lon_deg"]), float(origin["alt_m"])),
+            heading_deg=float(meta["heading_deg"]),
+            phases=[tuple(p) for p in meta["phases"]],
+            policy=meta["policy"],
+            report=report,
+        )
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise ShowError(f"{directory}: not a show directory ({type(exc).__name__}: {exc})") from None
+    if show_id_of(positions, colors, takeoff) != show.show_id:
+        raise ShowError(f"{directory}: show.npz does not match show.json's show_id {show.show_id:#010x} (edited or damaged)")
+    return show

@@ -20,6 +20,7 @@ from gcs.params import ParamClient
 from gcs.retry import Backoff
 from gcs.rtk import RtkForwarder, file_source
 from gcs.workflow import ShowAssets, ShowWorkflow, WorkflowOptions
+from planner.show import show_id_of
 from sitl.faults import faults_from_dict, load_faults
 from sitl.fleet import DEFAULT_ORIGIN, SimFleet, grid_takeoff
 
@@ -57,7 +58,7 @@ def small_plan(n: int, policy: dict | None = None):
     colors = np.full((t.size, n, 3), 255, dtype=np.uint8)
     return SimpleNamespace(
         name="test-hover",
-        show_id=0x5EED,
+        show_id=show_id_of(positions, colors, takeoff),
         dt=DT,
         positions=positions,
         colors=colors,

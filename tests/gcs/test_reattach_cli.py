@@ -1,5 +1,6 @@
 """``droneshow reattach`` end to end: a real ``droneshow fly`` killed mid-show (SIGKILL), then a new
-station process takes the flying fleet over from telemetry, with no upload, and its abort lands all."""
+station process, given the show's SHOWDIR, takes the flying fleet over from telemetry, with no upload,
+and its abort lands all."""
 
 from __future__ import annotations
 
@@ -81,11 +82,12 @@ async def reaped(process: asyncio.subprocess.Process):
 
 
 async def test_a_station_killed_mid_show_is_replaced_by_droneshow_reattach_whose_abort_lands_all(tmp_path):
-    from planner.show import plan_show
+    from planner.show import plan_show, save_show
 
     show = tmp_path / "hover.yaml"
     show.write_text(HOVER_SHOW)
     plan = plan_show(show)
+    save_show(tmp_path / "showdir", plan)  # what plan-show writes: the same plan as fly's, read back
     port = free_udp_port()
     fleet = tmp_path / "fleet.yaml"
     fleet.write_text(yaml.safe_dump({"bind": f"127.0.0.1:{port}", "expected_drones": N, "discover_timeout_s": 20,
@@ -102,7 +104,7 @@ async def test_a_station_killed_mid_show_is_replaced_by_droneshow_reattach_whose
         assert all(v.armed and v.stage == ShowStage.SHOW for v in sim.vehicles)
 
         seen: list[str] = []
-        reattach = await droneshow("reattach", str(show), "--fleet", str(fleet), "--no-ui", "--log", str(tmp_path / "re.jsonl"),
+        reattach = await droneshow("reattach", str(tmp_path / "showdir"), "--fleet", str(fleet), "--no-ui", "--log", str(tmp_path / "re.jsonl"),
                                    stdin=asyncio.subprocess.PIPE)
         async with reaped(reattach):
             async with asyncio.timeout(60):

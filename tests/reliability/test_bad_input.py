@@ -55,6 +55,21 @@ def bad_showdir(tmp_path) -> str:
     return str(showdir)
 
 
+def edited_showdir(tmp_path) -> str:
+    """A SHOWDIR as plan-show writes it (the demo for 10 drones), then one trajectory point moved by 1 m."""
+    import numpy as np
+
+    from planner.show import plan_show, save_show
+
+    showdir = tmp_path / "edited"
+    save_show(showdir, plan_show(REPO / "config" / "shows" / "demo.yaml", 10))
+    with np.load(showdir / "show.npz") as arrays:
+        data = dict(arrays)
+    data["positions"][100, 1, 0] += 1.0
+    np.savez(showdir / "show.npz", **data)
+    return str(showdir)
+
+
 def assert_refused(code: int, err: str, *words: str) -> None:
     assert code == 2, err
     lines = err.strip().splitlines()
@@ -69,6 +84,10 @@ CASES = {
     "show YAML, bad value": (lambda tmp, sim: ["fly", bad_show_yaml(tmp), "--fleet", fleet_file(tmp, sim), "--no-ui"], ["spacing_m"]),
     "reattach, show YAML, bad value": (lambda tmp, sim: ["reattach", bad_show_yaml(tmp), "--fleet", fleet_file(tmp, sim), "--no-ui"],
                                        ["spacing_m"]),
+    "fly, show directory edited after planning": (lambda tmp, sim: ["fly", edited_showdir(tmp), "--fleet", fleet_file(tmp, sim), "--no-ui"],
+                                                  ["edited", "does not match show.json's show_id"]),
+    "reattach, show directory with --generate": (lambda tmp, sim: ["reattach", bad_showdir(tmp), "--generate", "5", "--fleet",
+                                                                   fleet_file(tmp, sim), "--no-ui"], ["planned show directory", "--generate"]),
     "reattach, fleet file, unknown key": (lambda tmp, sim: ["reattach", bad_show_yaml(tmp), "--fleet", fleet_file(tmp, sim, bogus=1)],
                                           ["bogus"]),
 }

@@ -56,12 +56,13 @@ async def test_bad_fault_file_is_a_one_line_error_and_exit_code_2(tmp_path):
 
 async def test_show_option_places_the_drones_on_the_shows_takeoff_spots_in_its_frame(tmp_path):
     from fleet.geo import show_to_enu
-    from planner.show import ShowPlan, save_show
+    from planner.show import ShowPlan, save_show, show_id_of
 
     takeoff = np.array([[0.0, 0.0, 0.0], [4.0, 0.0, 0.0], [0.0, 4.0, 0.0]])
     steps = 10
     positions = np.repeat(takeoff[None], steps, axis=0)
-    plan = ShowPlan("t", 7, 0.04, positions, np.zeros((steps, 3, 3), np.uint8), takeoff, (47.0, 8.0, 400.0), 90.0, [], {})
+    colors = np.zeros((steps, 3, 3), np.uint8)
+    plan = ShowPlan("t", show_id_of(positions, colors, takeoff), 0.04, positions, colors, takeoff, (47.0, 8.0, 400.0), 90.0, [], {})
     save_show(tmp_path / "show", plan)
     record = tmp_path / "truth.npz"
     process = await asyncio.create_subprocess_exec(

@@ -9,7 +9,7 @@ import pytest
 from gcs.cli import main
 from planner.errors import InputError
 from planner.preview import PreviewError, frame_indices, load_preview_source, preview_figure
-from planner.show import ShowPlan, save_show
+from planner.show import ShowPlan, save_show, show_id_of
 
 
 def _show_dir(tmp_path, steps=301, n=6):
@@ -22,7 +22,7 @@ def _show_dir(tmp_path, steps=301, n=6):
     colors[: steps // 2, :, 0] = 255
     colors[steps // 2:, :, 2] = 255
     show = tmp_path / "show"
-    save_show(show, ShowPlan(name="rise", show_id=1, dt=0.04, positions=positions, colors=colors, takeoff=positions[0],
+    save_show(show, ShowPlan(name="rise", show_id=show_id_of(positions, colors, positions[0]), dt=0.04, positions=positions, colors=colors, takeoff=positions[0],
                              origin=(47.4, 8.5, 400.0), heading_deg=0.0, phases=[("rise", 0.0, 12.0)], policy={}))
     return show, positions, colors
 
