@@ -18,6 +18,7 @@ from fleet.mavlink.codec import AUTOPILOT_COMPONENT_ID, MAVLinkMessage, MavCodec
 from fleet.mavlink.commands import ARM_FORCE_MAGIC, CommandRequest, MavCmd, MavResult, command_ack
 from fleet.mavlink.rtcm import RtcmReassembler, RtcmStreamParser
 from fleet.mavlink.signing import KEY_LEN, enable_signing, is_signed, timestamp_now
+from fleet.mavlink.timesync import Timesync
 from fleet.stage import ShowStage
 from sitl import telemetry
 from sitl.faults import DroneFaults
@@ -73,6 +74,7 @@ class SimVehicle(ShowFirmware, asyncio.DatagramProtocol):
             "FILE_TRANSFER_PROTOCOL": self._on_ftp,
             "GPS_RTCM_DATA": self._on_rtcm,
             "SETUP_SIGNING": self._on_setup_signing,
+            "TIMESYNC": self._on_timesync,
         }
 
     @property
@@ -319,6 +321,17 @@ class SimVehicle(ShowFirmware, asyncio.DatagramProtocol):
         # outgoing timestamps never go back: the newest of the ground's, our last one and our GNSS clock's
         enable_signing(self.codec.mav, key, timestamp=max(m.initial_timestamp, signing.timestamp, self._signing_clock()))
         log.info("drone %d %s: signing key provisioned", self.number, self.stage.name)
+
+    # ---- time synchronisation ----------------------------------------------------------------
+    def _on_timesync(self, m, addr: Address) -> None:
+        """Answer a TIMESYNC request (tc1 = 0) as ArduPilot and PX4 do: ts1 echoed, tc1 = our clock
+        (ns since boot), addressed to the requester; signed when we hold a key. The station's
+        liveness challenge is such a request."""
+        request = Timesync.decode(m)
+        if not request.is_request or request.target_system not in (0, self.system_id):
+            return
+        clock_ns = int((self.world.loop_time() - self._boot_s) * 1e9)
+        self.send_frame(request.answer(clock_ns, m.get_srcSystem(), m.get_srcComponent()).encode(self.codec), addr)
 
     # ---- MAVFTP and RTCM ----------------------------------------------------------------------
     def _on_ftp(self, m, addr: Address) -> None:
