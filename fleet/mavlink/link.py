@@ -11,6 +11,13 @@ so an unsigned heartbeat never makes a drone known. Signing timestamps are track
 (link id, system id, component id) stream *of each endpoint*, since system ids repeat across
 endpoints beyond 250 drones and one drone's timestamps must not make another's look replayed.
 
+A correct signature does not prove the sender is live: a frame captured within the last minute
+and replayed from a new endpoint passes it. A drone first heard signed is therefore admitted, and
+its messages reach the fleet record, only once it has answered a signed TIMESYNC challenge
+(:mod:`fleet.mavlink.admission`); what an unproven sender sent is counted as
+``link.rejected["unproven_endpoint"]``. Unsigned links need no challenge: without a key nothing
+is authenticated anyway.
+
 The trusted setup link (key provisioning, :mod:`gcs.provision`) sets ``accept_unsigned``: unsigned
 frames from keyless drones are then heard too (``is_signed(message)`` tells them apart), while
 wrongly signed and replayed frames are still dropped. :meth:`MavlinkLink.set_signing` turns signing
@@ -25,8 +32,10 @@ from collections import Counter, defaultdict
 from collections.abc import AsyncIterator, Callable, Iterable
 from dataclasses import dataclass, field
 
+from fleet.mavlink.admission import Admission, ChallengePolicy
 from fleet.mavlink.codec import STATION_COMPONENT_ID, STATION_SYSTEM_ID, MavCodec, MAVLinkMessage, RejectReason, mavlink2
-from fleet.mavlink.signing import TimestampStore, enable_signing, timestamp_now
+from fleet.mavlink.signing import TimestampStore, enable_signing, is_signed, timestamp_now
+from fleet.mavlink.timesync import Timesync
 from fleet.mavlink.telemetry import TelemetryDecoder
 from fleet.state import DroneId, FleetState
 
@@ -85,6 +94,7 @@ class MavlinkLink:
     ``accept_unsigned``: also accept unsigned frames (the setup link); may be changed at any time.
     ``timestamps``: where outgoing signing timestamps are reserved, so that they stay monotonic
     across restarts of the station (without one they start from the clock).
+    ``challenges``: how a drone first heard signed is challenged before it is admitted.
     """
 
     def __init__(
@@ -95,6 +105,7 @@ class MavlinkLink:
         *,
         accept_unsigned: bool = False,
         timestamps: TimestampStore | None = None,
+        challenges: ChallengePolicy = ChallengePolicy(),
     ) -> None:
         self.bind = bind
         self.broadcast = broadcast
@@ -110,6 +121,7 @@ class MavlinkLink:
         """Per endpoint, the signing timestamp of each of its streams (only endpoints that signed correctly)."""
         self.accept_unsigned = accept_unsigned
         self._timestamps = timestamps
+        self._admission = Admission(lambda drone_id, request: self.send_frame(drone_id, request.encode(self._encoder)), challenges)
         if signing is not None:
             self.set_signing(signing)
 
@@ -171,23 +183,30 @@ class MavlinkLink:
             if self.accept_unsigned:
                 messages = self._without_forged(messages)
         now = time.monotonic()
-        fleet = self.fleet
         for message in messages:
             drone_id = DroneId(endpoint[0], endpoint[1], message.get_srcSystem())
-            mtype = message.get_type()
-            if drone_id not in fleet:
-                if mtype != "HEARTBEAT":
-                    self.counters["unknown_sender"] += 1
-                    continue
-                fleet.record(drone_id)
-                self._new_drone.set()
-            self._telemetry.update(drone_id, mtype, message, now)
-            subscriptions = self._subscriptions
-            if subscriptions:
-                for subscription in subscriptions.get((mtype, None), ()):
-                    subscription.offer(drone_id, message)
-                for subscription in subscriptions.get((mtype, drone_id), ()):
-                    subscription.offer(drone_id, message)
+            if drone_id in self.fleet or not is_signed(message):
+                self._deliver(drone_id, message, now)
+            else:
+                for admitted, received_s in self._admission.offer(drone_id, message, now):
+                    self._deliver(drone_id, admitted, received_s)
+
+    def _deliver(self, drone_id: DroneId, message: MAVLinkMessage, received_s: float) -> None:
+        """Apply ``message`` to the fleet record (a HEARTBEAT makes a drone known) and hand it to subscriptions."""
+        mtype = message.get_type()
+        if drone_id not in self.fleet:
+            if mtype != "HEARTBEAT":
+                self.counters["unknown_sender"] += 1
+                return
+            self.fleet.record(drone_id)
+            self._new_drone.set()
+        self._telemetry.update(drone_id, mtype, message, received_s)
+        subscriptions = self._subscriptions
+        if subscriptions:
+            for subscription in subscriptions.get((mtype, None), ()):
+                subscription.offer(drone_id, message)
+            for subscription in subscriptions.get((mtype, drone_id), ()):
+                subscription.offer(drone_id, message)
 
     def _without_forged(self, messages: list[MAVLinkMessage]) -> list[MAVLinkMessage]:
         """Drop frames that carry a signature that failed (pymavlink let them through as unsigned)."""
@@ -212,9 +231,12 @@ class MavlinkLink:
 
     @property
     def rejected(self) -> Counter[str]:
-        """Counts of malformed packets, bad CRCs, unknown messages and unknown senders."""
+        """Counts of malformed packets, bad CRCs and signatures, unknown messages, unknown senders and
+        frames of senders that have not (yet) answered their liveness challenge (``unproven_endpoint``)."""
         out: Counter[str] = Counter({reason.value: n for reason, n in self._decoder.rejects.items()})
         out.update(self.counters)
+        if self._admission.unproven:
+            out["unproven_endpoint"] = self._admission.unproven
         return out
 
     def subscribe(

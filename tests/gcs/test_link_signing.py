@@ -1,16 +1,19 @@
-"""The station verifies incoming MAVLink 2 signatures: signed drones are heard, the rest dropped and counted."""
+"""The station verifies incoming MAVLink 2 signatures: signed drones are heard (once they answer the
+liveness challenge, see test_link_admission.py), the rest dropped and counted."""
 
 from __future__ import annotations
 
 import asyncio
 import secrets
 import socket
+import time
 from collections.abc import Callable
 
 from fleet.mavlink.codec import MavCodec, mavlink2
 from fleet.mavlink.commands import MavCmd
 from fleet.mavlink.link import MavlinkLink
 from fleet.mavlink.signing import TICKS_PER_S, TimestampStore, enable_signing, is_signed, timestamp_now
+from fleet.mavlink.timesync import Timesync
 from fleet.state import DroneId
 from gcs.commands import CommandClient
 from sitl.fleet import SimFleet
@@ -27,6 +30,20 @@ async def wait_until(condition: Callable[[], bool], timeout_s: float = 5.0) -> N
     async with asyncio.timeout(timeout_s):
         while not condition():
             await asyncio.sleep(0.01)  # the link has no change notification for counters; bounded by the timeout
+
+
+async def answer_challenge(sock: socket.socket, codec: MavCodec, timeout_s: float = 5.0) -> None:
+    """Receive the station's liveness challenge (a signed TIMESYNC request) on ``sock`` and answer it as firmware does."""
+    loop = asyncio.get_running_loop()
+    sock.setblocking(False)
+    async with asyncio.timeout(timeout_s):
+        while True:
+            data, station = await loop.sock_recvfrom(sock, 4096)
+            for message in codec.parse_datagram(data):
+                if message.get_type() == "TIMESYNC" and Timesync.decode(message).is_request:
+                    answer = Timesync.decode(message).answer(time.monotonic_ns(), message.get_srcSystem(), message.get_srcComponent())
+                    sock.sendto(answer.encode(codec), station)
+                    return
 
 
 def udp_peer() -> tuple[socket.socket, DroneId]:
@@ -69,8 +86,10 @@ async def test_the_same_system_id_on_two_endpoints_keeps_separate_signing_timest
         enable_signing(behind.mav, KEY, timestamp=now)
         with ahead_sock, behind_sock:
             ahead_sock.sendto(heartbeat(ahead), link.local_address)
+            await answer_challenge(ahead_sock, ahead)
             await wait_until(lambda: ahead_id in link.fleet)
             behind_sock.sendto(heartbeat(behind), link.local_address)
+            await answer_challenge(behind_sock, behind)
             await wait_until(lambda: behind_id in link.fleet)
             # a replay within one endpoint's stream is still refused
             frame = heartbeat(behind)
@@ -92,6 +111,7 @@ async def test_the_setup_link_hears_keyless_drones_but_still_drops_wrong_signatu
             keyless_sock.sendto(heartbeat(MavCodec(1, 1)), link.local_address)
             keyed_sock.sendto(heartbeat(keyed), link.local_address)
             forged_sock.sendto(heartbeat(forger), link.local_address)
+            await answer_challenge(keyed_sock, keyed)  # only the signed drone is challenged
             heard = dict([await beats.get(5.0), await beats.get(5.0)])
             await wait_until(lambda: link.rejected["bad_signature"] == 1)
             assert set(heard) == {keyless_id, keyed_id} and forged_id not in link.fleet
