@@ -6,7 +6,7 @@ it would make a phantom drone. A new drone (endpoint + system id) is therefore *
 messages reach the fleet record, only once it has answered a liveness challenge: a signed TIMESYNC
 request whose ``ts1`` is a fresh random 63-bit number, which only a live key holder can echo back
 in a signed answer. Until then its messages are held (at most :data:`HELD_MESSAGES`), and delivered
-in order, with their arrival times, when the answer comes (the answer last).
+in order, with their arrival times, when the answer comes.
 
 The challenge is re-sent with the same number when the sender is still talking ``timeout_s`` after
 the last one, at most ``attempts`` times in all; a silent sender costs nothing more. A sender that
@@ -28,10 +28,11 @@ from fleet.state import DroneId
 
 log = logging.getLogger(__name__)
 
-HELD_MESSAGES = 32
+HELD_MESSAGES = 64
 """Messages held per unproven sender; later ones are dropped (and counted) until it answers."""
-MAX_PENDING = 4096
-"""Unproven senders challenged at once; beyond this the oldest challenge is dropped (and counted)."""
+MAX_PENDING = 1024
+"""Unproven senders challenged at once; beyond this the oldest challenge is dropped (its held messages
+counted) and that sender is challenged afresh when it talks again. Bounds the held messages to 64 Ki."""
 
 Delivery = list[tuple[MAVLinkMessage, float]]
 """Messages to deliver, each with its station monotonic arrival time (s)."""
@@ -45,7 +46,7 @@ class ChallengePolicy:
     """
 
     attempts: int = 21
-    timeout_s: float = 0.5
+    timeout_s: float = 0.25
     refused_for_s: float = 60.0
 
 
@@ -94,7 +95,7 @@ class Admission:
             del self._pending[drone_id]
             self.admitted.add(drone_id)
             log.debug("%s admitted: answered a liveness challenge after %.3f s", drone_id, received_s - pending.first_sent_s)
-            return [*pending.held, (message, received_s)]
+            return pending.held
         elif received_s - pending.last_sent_s >= self.policy.timeout_s:
             if pending.attempts >= self.policy.attempts:
                 self._refuse(drone_id, pending, received_s)
