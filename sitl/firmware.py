@@ -7,11 +7,13 @@ of the whole fleet lives in ``world.physics``; this drone is row ``index`` there
 from __future__ import annotations
 
 import logging
+import math
 
 import numpy as np
 
 from fleet.mavlink import params as P
 from fleet.mavlink.commands import MavResult
+from fleet.show_clock import ShowClock
 from fleet.stage import ShowStage
 from sitl.faults import DroneFaults
 from sitl.gnss import FixType, GnssReceiver
@@ -30,7 +32,11 @@ DRAIN_IDLE_PCT_PER_MIN = 0.1
 HOVER_CURRENT_A, IDLE_CURRENT_A = 12.0, 0.5
 TAKEOFF_DEFAULT_ALT_M = 2.5
 RTL_ARRIVED_M = 0.5
-_SHOW_STAGES = (ShowStage.TAKEOFF, ShowStage.SHOW, ShowStage.LANDING)
+RTK_LOSS_PAUSE_FALLBACK_S = 4.0
+"""Under ``SHOW_RTK_LOSS = 1`` a drone flying the show without RTK fixed for this long, and not paused by the
+station, pauses the show on its own (at once, so not in step with the others): the station's
+synchronised pause normally comes first (it sees the fix in GPS_RAW_INT at 1 Hz and pauses 1 s ahead)."""
+_SHOW_STAGES = (ShowStage.TAKEOFF, ShowStage.SHOW, ShowStage.LANDING, ShowStage.HOLD)  # HOLD: paused (no hold point)
 FRAME_TOLERANCES = {P.SHOW_ORIG_LAT: 1, P.SHOW_ORIG_LON: 1, P.SHOW_ORIG_ALT: 0.01, P.SHOW_HEADING: 0.01}
 """How far (degE7, degE7, m, deg) a written show-frame parameter may be from the file header's value."""
 
@@ -57,6 +63,11 @@ class ShowFirmware:
         self.gps_time_s = world.clock.true_gps_s()
         self._hold_point: np.ndarray | None = None
         self._show_start_s = 0.0  # GPS start time of the show being flown
+        self.show_clock = ShowClock()  # show time of the show being flown, under pauses
+        self.late_pauses = 0  # pause/continue commands applied after the elapsed time they named
+        self.pause_lateness_s = 0.0  # the latest of them (s)
+        self.fallback_pauses = 0  # pauses this drone began on its own (RTK loss, no pause from the station)
+        self._rtk_lost_at_s: float | None = None  # GPS time it began flying the show without RTK fixed
         self.back_at_s = 0.0  # loop time at which a reboot ends (the drone is silent until then)
         self._fault_reboot_done_at_s: float | None = None  # the fault plan's reboot_at_s, once done
 
@@ -159,13 +170,42 @@ class ShowFirmware:
         return MavResult.ACCEPTED
 
     def request_hold(self) -> MavResult:
-        """DO_SET_MODE HOLD: hold in place if airborne, or cancel a wait for the start."""
+        """DO_SET_MODE HOLD: this drone alone holds in place at once if airborne (off its path, unlike a
+        pause), or cancels a wait for the start."""
         if self.airborne:
             self._hold_at(self.position.copy())
             self.stage = ShowStage.HOLD
         elif self.stage == ShowStage.WAITING:
             self._cancel_wait()
         return MavResult.ACCEPTED
+
+    def request_pause(self, resume: bool, at_s: float) -> tuple[MavResult, int]:
+        """DO_PAUSE_CONTINUE: ramp the show's time to rest (or back to rate 1) from elapsed time ``at_s``
+        since the start (NaN or past: at once). Returns the result and how late it was applied (ms).
+
+        Only while flying the show's trajectory (not held in place, landing on command, RTL or on the
+        ground): DENIED otherwise. A repeated or stale copy changes nothing and is ACCEPTED.
+        """
+        if not self._flying_show():
+            return MavResult.DENIED, 0
+        now_s = self.gnss.gps_time(self.world.clock.true_gps_s()) - self._show_start_s
+        start_s = max(at_s, now_s) if math.isfinite(at_s) else now_s
+        if not self.show_clock.change_rate(start_s, 1.0 if resume else 0.0):
+            return MavResult.ACCEPTED, 0
+        self._rtk_lost_at_s = None  # the station decided: a new fallback period from now
+        late_s = now_s - at_s if math.isfinite(at_s) and at_s > 0 else 0.0
+        if late_s > 0:
+            self.late_pauses += 1
+            self.pause_lateness_s = late_s
+            log.warning("drone %d %s: %s applied %.0f ms late", self.number, self.stage.name, "continue" if resume else "pause", 1000 * late_s)
+        return MavResult.ACCEPTED, max(0, round(1000 * late_s))
+
+    def _flying_show(self) -> bool:
+        """Flying the show's trajectory (paused or not): what a pause can act on."""
+        return (
+            self.stage in _SHOW_STAGES and self._hold_point is None and self.program is not None
+            and int(self.world.physics.mode[self.index]) == FlightMode.TRACK
+        )  # fmt: skip
 
     def _cancel_wait(self) -> None:
         """An abort before the start: disarm and withdraw the start authorisation, so that the drone
@@ -305,13 +345,18 @@ class ShowFirmware:
             self.params.put(P.SHOW_T0_MS, t0_ms % 1000)
             self._hold_point = None
             self._show_start_s = start  # later writes of SHOW_START_* do not move a running show
+            self.show_clock = ShowClock()
+            self._rtk_lost_at_s = None
             self.world.physics.mode[self.index] = FlightMode.TRACK
             self.stage = ShowStage.TAKEOFF
             self._fly_show()
 
     def _fly_show(self) -> None:
+        """Setpoints of the trajectory at the show clock's time (position, velocity and acceleration
+        scaled by its rate: a = p'' rate^2 + p' d(rate)/dt)."""
         program = self.program
-        t = self.gps_time_s - self._show_start_s
+        elapsed_s = self.gps_time_s - self._show_start_s
+        t = float(self.show_clock.show_time(elapsed_s))
         physics = self.world.physics
         k = self.index
         if physics.mode[k] == FlightMode.LAND:
@@ -320,10 +365,7 @@ class ShowFirmware:
             log.warning("drone %d %s: failsafe, landing (battery %.0f %%)", self.number, self.stage.name, self.battery_pct)
             self.land()
             return
-        if self.params[P.SHOW_RTK_LOSS] == 1 and self.fix_type != FixType.RTK_FIXED and self.stage == ShowStage.SHOW:
-            self._hold_at(self.position.copy())
-            self.stage = ShowStage.HOLD
-            return
+        self._pause_on_rtk_loss(elapsed_s)
         if t >= program.duration_s:
             on_ground = self.position[2] - physics.ground_z[k] < GROUND_TOLERANCE_M
             if on_ground and program.last_point[2] - physics.ground_z[k] < GROUND_TOLERANCE_M:
@@ -333,8 +375,25 @@ class ShowFirmware:
             else:
                 self.land()
             return
-        physics.setpoint_pos[k], physics.setpoint_vel[k], physics.setpoint_acc[k] = program.setpoint(t)
-        self.stage = program.stage_at(t)
+        position, velocity, acceleration = program.setpoint(t)
+        rate, rate_change = self.show_clock.rate(elapsed_s)
+        physics.setpoint_pos[k] = position
+        physics.setpoint_vel[k] = velocity * rate
+        physics.setpoint_acc[k] = acceleration * rate**2 + velocity * rate_change
+        self.stage = ShowStage.HOLD if self.show_clock.paused(elapsed_s) else program.stage_at(t)
+
+    def _pause_on_rtk_loss(self, elapsed_s: float) -> None:
+        """``SHOW_RTK_LOSS = 1``: fly on without RTK fixed (the station pauses the whole show in step),
+        but pause on its own after RTK_LOSS_PAUSE_FALLBACK_S without a pause."""
+        if self.params[P.SHOW_RTK_LOSS] != 1 or self.stage != ShowStage.SHOW or self.fix_type == FixType.RTK_FIXED:
+            self._rtk_lost_at_s = None
+            return
+        if self._rtk_lost_at_s is None:
+            self._rtk_lost_at_s = self.gps_time_s
+        elif self.gps_time_s - self._rtk_lost_at_s >= RTK_LOSS_PAUSE_FALLBACK_S and self.show_clock.change_rate(elapsed_s, 0.0):
+            self.fallback_pauses += 1
+            log.warning("drone %d %s: no RTK fixed for %.0f s and no pause from the station: paused on its own",
+                        self.number, self.stage.name, RTK_LOSS_PAUSE_FALLBACK_S)
 
     def _return_home(self) -> None:
         physics = self.world.physics

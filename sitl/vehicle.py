@@ -205,14 +205,17 @@ class SimVehicle(ShowFirmware, asyncio.DatagramProtocol):
             MavCmd.NAV_LAND: lambda p: (self.request_land(), None),
             MavCmd.NAV_RETURN_TO_LAUNCH: lambda p: (self.request_rtl(), None),
             MavCmd.DO_SET_MODE: self._cmd_set_mode,
+            MavCmd.DO_PAUSE_CONTINUE: self._cmd_pause,
             MavCmd.SET_MESSAGE_INTERVAL: self._cmd_message_interval,
             MavCmd.GET_MESSAGE_INTERVAL: lambda p: self._answer_interval(p[0]),
             MavCmd.REQUEST_MESSAGE: self._cmd_request_message,
             MavCmd.REQUEST_AUTOPILOT_CAPABILITIES: self._cmd_request_capabilities,
             mavlink2.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN: self._cmd_reboot,
         }.get(request.command)
-        result, after = (MavResult.UNSUPPORTED, None) if handler is None else handler(request.params)
-        self.send(command_ack(request, result, requester_system=m.get_srcSystem(), requester_component=m.get_srcComponent()), addr)
+        result, after, *detail = (MavResult.UNSUPPORTED, None) if handler is None else handler(request.params)
+        ack = command_ack(request, result, requester_system=m.get_srcSystem(), requester_component=m.get_srcComponent(),
+                          result_param2=detail[0] if detail else 0)  # a handler may add the ack's result_param2
+        self.send(ack, addr)
         if after is not None:
             after(addr)
 
@@ -227,6 +230,15 @@ class SimVehicle(ShowFirmware, asyncio.DatagramProtocol):
         if _whole(p[1]) != ShowStage.HOLD:
             return MavResult.UNSUPPORTED, None
         return self.request_hold(), None
+
+    def _cmd_pause(self, p):
+        """DO_PAUSE_CONTINUE: param1 0 pauses, 1 continues the show's time from elapsed param2 (s);
+        the ack's result_param2 is how late the drone applied it (ms)."""
+        resume = _whole(p[0])
+        if resume not in (0, 1):
+            return MavResult.DENIED, None
+        result, late_ms = self.request_pause(resume == 1, p[1])
+        return result, None, late_ms
 
     def _cmd_reboot(self, p):
         """param1 = 1 reboots the autopilot, after the ack; refused while armed or in the air."""

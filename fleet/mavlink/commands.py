@@ -18,6 +18,7 @@ class MavCmd(IntEnum):
     NAV_RETURN_TO_LAUNCH = mavlink2.MAV_CMD_NAV_RETURN_TO_LAUNCH  # 20
     NAV_LAND = mavlink2.MAV_CMD_NAV_LAND  # 21
     NAV_TAKEOFF = mavlink2.MAV_CMD_NAV_TAKEOFF  # 22
+    DO_PAUSE_CONTINUE = mavlink2.MAV_CMD_DO_PAUSE_CONTINUE  # 193
     DO_SET_MODE = mavlink2.MAV_CMD_DO_SET_MODE  # 176
     COMPONENT_ARM_DISARM = mavlink2.MAV_CMD_COMPONENT_ARM_DISARM  # 400
     GET_MESSAGE_INTERVAL = mavlink2.MAV_CMD_GET_MESSAGE_INTERVAL  # 510 (deprecated for REQUEST_MESSAGE(244, id))
@@ -113,9 +114,15 @@ def command_int(
     return mavlink2.MAVLink_command_int_message(target_system, target_component, frame, command, 0, 0, *params, x, y, z)
 
 
-def command_ack(request: CommandRequest, result: int, *, requester_system: int, requester_component: int, progress: int = 0) -> MAVLinkMessage:
-    """The COMMAND_ACK that answers ``request`` with ``result``, addressed to the requester."""
-    return mavlink2.MAVLink_command_ack_message(request.command, int(result), progress, 0, requester_system, requester_component)
+def command_ack(
+    request: CommandRequest, result: int, *, requester_system: int, requester_component: int, progress: int = 0, result_param2: int = 0
+) -> MAVLinkMessage:
+    """The COMMAND_ACK that answers ``request`` with ``result``, addressed to the requester.
+
+    ``result_param2`` is command-specific (DO_PAUSE_CONTINUE: how late the drone applied it, ms)."""
+    return mavlink2.MAVLink_command_ack_message(
+        request.command, int(result), progress, int(result_param2), requester_system, requester_component
+    )
 
 
 def raise_for_ack(ack: MAVLinkMessage) -> None:
@@ -130,8 +137,17 @@ def arm_disarm(target_system: int, target_component: int, arm: bool, *, force: b
 
 
 def set_stage(target_system: int, target_component: int, stage: ShowStage) -> MAVLinkMessage:
-    """DO_SET_MODE (176) with the custom-mode flag and ``param2 = stage`` (HOLD holds in place)."""
+    """DO_SET_MODE (176) with the custom-mode flag and ``param2 = stage`` (HOLD holds this one drone in place, at once)."""
     return command_long(target_system, target_component, MavCmd.DO_SET_MODE, float(mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(stage))
+
+
+def pause_continue(target_system: int, target_component: int, resume: bool, at_s: float) -> MAVLinkMessage:
+    """DO_PAUSE_CONTINUE (193): param1 0 pauses the show's time, 1 continues it (``fleet.show_clock``).
+
+    param2, reserved in common.xml, is droneshow's: the elapsed time since the GPS start time (s,
+    float32: under 0.25 ms steps for shows under an hour) at which the ramp begins on every drone.
+    0 or NaN, as a standard peer sends it, means at once."""
+    return command_long(target_system, target_component, MavCmd.DO_PAUSE_CONTINUE, 1.0 if resume else 0.0, at_s)
 
 
 def request_message(target_system: int, target_component: int, message_id: int, *params: float) -> MAVLinkMessage:

@@ -209,17 +209,3 @@ async def test_a_show_file_written_while_armed_is_ignored(peer):
         await FtpPeer(peer, drone).upload(SHOW_PATH, other)
         assert bytes(vehicle.ftp.files[SHOW_PATH]) == other
         assert vehicle.program is loaded  # still the 4 m hop it was armed with
-
-
-async def test_rtk_loss_policy_hold_stops_the_show_in_place(peer):
-    async with SimFleet(1, gcs=peer.address) as fleet:
-        drone = fleet.endpoints[0]
-        await prepared_drone(peer, fleet, start_in_s=0.3)
-        await set_param(peer, drone, P.SHOW_RTK_LOSS, 1)  # the drone never has RTK here
-        assert (await command(peer, drone, arm_disarm(1, 1, True))).result == MavResult.ACCEPTED
-        await stage_of(peer, drone, ShowStage.HOLD, 6.0)
-        await fleet.wait_until(lambda f: np.linalg.norm(f.world.physics.velocity[0]) < 0.05, 4.0)
-        held_at = fleet.vehicles[0].position.copy()
-        await stage_of(peer, drone, ShowStage.HOLD, 2.0)  # still holding a moment later
-        assert np.linalg.norm(fleet.vehicles[0].position - held_at) < 0.1
-        assert held_at[2] > 1.5  # in the air where the show stage began, not landed
