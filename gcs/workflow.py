@@ -646,6 +646,11 @@ class ShowWorkflow:
     async def run(self) -> WorkflowResult:
         """Every step in order; a no-go stops before arming."""
         mapping = await self.discover()
+        if not mapping.slots:
+            bad_signatures = self.link.rejected["bad_signature"]
+            hint = f" ({bad_signatures} frames with a bad signature: do the drones hold this signing key?)" if bad_signatures else ""
+            self.say(f"NO-GO: no drone to fly{hint}")
+            return self.result
         upload = await self.upload(mapping)
         ready = await self.set_show_params(upload.verified)
         start_gps_s = await self.set_start_time(ready)
