@@ -9,6 +9,7 @@ another version with a :class:`ShowFileError` that says what is wrong.
 from __future__ import annotations
 
 import bisect
+import functools
 import math
 import struct
 import zlib
@@ -201,6 +202,20 @@ class _Target:
         return cls(positions, velocities, max_error_m, max_speed_error_mps * dt)
 
 
+@functools.lru_cache(maxsize=4096)
+def _segment_bases(count: int) -> tuple[np.ndarray, np.ndarray]:
+    """(position basis (count+1, 6), velocity basis in metres per sample (count+1, 6)) of a segment of ``count`` steps.
+
+    They depend only on the length, and the fit tries the same lengths for every drone: cached,
+    a show's files encode about a third faster.
+    """
+    tau = np.arange(count + 1) / count
+    position_basis = _bernstein(tau, DEGREE)
+    velocity_basis = _bernstein(tau, DEGREE - 1) @ np.diff(np.eye(DEGREE + 1), axis=0) * (DEGREE / count)
+    position_basis.flags.writeable = velocity_basis.flags.writeable = False
+    return position_basis, velocity_basis
+
+
 def _fit_segment(target: _Target, i: int, count: int, p0: np.ndarray, previous):
     """Control points (6, 3) covering samples i..i+count from ``p0``, or None if one misses the bounds.
 
@@ -212,10 +227,7 @@ def _fit_segment(target: _Target, i: int, count: int, p0: np.ndarray, previous):
     """
     samples = target.positions[i : i + count + 1]
     velocities = target.velocities[i : i + count + 1]
-    tau = np.arange(count + 1) / count
-    position_basis = _bernstein(tau, DEGREE)
-    # velocity in metres per sample as a linear map of the control points
-    velocity_basis = _bernstein(tau, DEGREE - 1) @ np.diff(np.eye(DEGREE + 1), axis=0) * (DEGREE / count)
+    position_basis, velocity_basis = _segment_bases(count)
     known = ~np.isnan(velocities[:, 0])
     basis = np.vstack([position_basis / target.max_position_m, velocity_basis[known] / target.max_velocity])
     values = np.vstack([samples / target.max_position_m, velocities[known] / target.max_velocity])
