@@ -35,7 +35,6 @@ from dataclasses import dataclass, field
 from fleet.mavlink.admission import Admission, ChallengePolicy
 from fleet.mavlink.codec import STATION_COMPONENT_ID, STATION_SYSTEM_ID, MavCodec, MAVLinkMessage, RejectReason, mavlink2
 from fleet.mavlink.signing import TimestampStore, enable_signing, is_signed, timestamp_now
-from fleet.mavlink.timesync import Timesync
 from fleet.mavlink.telemetry import TelemetryDecoder
 from fleet.state import DroneId, FleetState
 

@@ -84,7 +84,7 @@ async def test_fly_with_a_wrong_signing_key_is_a_clear_no_go_and_nothing_reaches
     assert "Traceback" not in out
     no_go = [line for line in out.splitlines() if "NO-GO: no drone to fly" in line]
     assert len(no_go) == 1 and "bad signature" in no_go[0] and "signing key" in no_go[0]
-    assert f"fly: 0/0 landed, go=False" in out
+    assert "fly: 0/0 landed, go=False" in out
     for vehicle in sim.vehicles:
         assert vehicle.codec.received == 0 and vehicle.codec.rejected == 0  # not one datagram reached it
         assert vehicle.params[P.SHOW_CRC] == 0 and not vehicle.armed and not vehicle.ftp.files
