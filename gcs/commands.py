@@ -24,6 +24,8 @@ class FleetCommandResult:
     accepted: list[DroneId] = field(default_factory=list)
     refused: dict[DroneId, int] = field(default_factory=dict)
     silent: list[DroneId] = field(default_factory=list)
+    ack_detail: dict[DroneId, int] = field(default_factory=dict)
+    """Each answer's COMMAND_ACK.result_param2 (command-specific; DO_PAUSE_CONTINUE: how late it was applied, ms)."""
 
     @property
     def ok(self) -> bool:
@@ -55,20 +57,21 @@ class CommandClient:
                 command_long(drone.sysid, AUTOPILOT_COMPONENT_ID, command, *params, confirmation=min(attempt, 255))
             )
 
-        def read_reply(drone: DroneId, ack: MAVLinkMessage) -> int | None:
+        def read_reply(drone: DroneId, ack: MAVLinkMessage) -> MAVLinkMessage | None:
             if ack.command != command or ack.result == MavResult.IN_PROGRESS:
                 return None
-            return ack.result
+            return ack
 
         results, silent = await request_fleet(
             self.link, drones, make_request, {"COMMAND_ACK"}, read_reply, self.backoff
         )
         outcome = FleetCommandResult(command, silent=silent)
-        for drone, result in results.items():
-            if result == MavResult.ACCEPTED:
+        for drone, ack in results.items():
+            if ack.result == MavResult.ACCEPTED:
                 outcome.accepted.append(drone)
             else:
-                outcome.refused[drone] = result
+                outcome.refused[drone] = ack.result
+            outcome.ack_detail[drone] = getattr(ack, "result_param2", 0)  # a MAVLink 1 ack has none
         return outcome
 
     async def command(self, drone: DroneId, command: int, params: Sequence[float] = ()) -> None:

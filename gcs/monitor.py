@@ -14,6 +14,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from fleet.mavlink.codec import mavlink2
+from fleet.show_clock import ShowClock
 from fleet.stage import ShowStage
 from fleet.state import DroneId, FleetState
 from gcs.flown import plan_at
@@ -42,7 +43,8 @@ class MonitorLimits:
 
 @dataclass
 class MonitorSample:
-    """The fleet at one instant of show time ``t_s`` (per-drone arrays follow ``ShowMonitor.drones``)."""
+    """The fleet at one instant, ``t_s`` seconds after the GPS start time (per-drone arrays follow
+    ``ShowMonitor.drones``); ``show_time_s`` is where the show's clock is then (behind ``t_s`` after a pause)."""
 
     t_s: float
     stage: np.ndarray
@@ -52,6 +54,7 @@ class MonitorSample:
     rtk_fixed: np.ndarray
     battery_pct: np.ndarray
     link_age_s: np.ndarray
+    show_time_s: float = 0.0
 
     @property
     def done(self) -> np.ndarray:
@@ -71,7 +74,8 @@ class MonitorSample:
 class ShowMonitor:
     """Compares the fleet record with the plan. ``slots[i]`` is the show slot of ``drones[i]``.
 
-    positions: (steps, n_slots, 3) planned show-frame ENU metres, ``dt`` seconds apart.
+    positions: (steps, n_slots, 3) planned show-frame ENU metres, ``dt`` seconds apart, compared at
+    the show time ``clock`` gives (the station's copy of the pauses it commanded).
     """
 
     fleet: FleetState
@@ -81,6 +85,7 @@ class ShowMonitor:
     dt: float
     to_show_frame: ToShowFrame
     limits: MonitorLimits = MonitorLimits()
+    clock: ShowClock = field(default_factory=ShowClock)
     alerts: list[str] = field(default_factory=list)
     rtk_samples: int = 0
     rtk_fixed_samples: int = 0
@@ -93,7 +98,7 @@ class ShowMonitor:
         self.rtk_not_fixed_s = np.zeros(len(self.drones))
 
     def sample(self, t_s: float, now_s: float) -> MonitorSample:
-        """The fleet at show time ``t_s`` (station monotonic ``now_s``); raises alerts on changes."""
+        """The fleet ``t_s`` seconds after the GPS start (station monotonic ``now_s``); raises alerts on changes."""
         states = [self.fleet[d] for d in self.drones]
         lat = np.fromiter((s.lat_deg for s in states), float, len(states))
         lon = np.fromiter((s.lon_deg for s in states), float, len(states))
@@ -102,12 +107,13 @@ class ShowMonitor:
         stage = np.fromiter((s.stage for s in states), np.int64, len(states))
         # Each position is as old as its last GLOBAL_POSITION_INT (hundreds of ms for a large fleet):
         # it is compared with the plan at the time it was measured, and moved along the plan to now
-        # for the separation while the drone flies the show, so that stale telemetry raises no alert.
+        # for the separation while the drone flies the show (paused or not), so that stale telemetry raises no alert.
         age_s = np.clip(now_s - np.fromiter((s.position_received_s for s in states), float, len(states)),
                         0.0, self.limits.max_position_age_s)
-        planned_then = plan_at(self.positions, self.dt, t_s - age_s, self.slots)
-        planned_now = plan_at(self.positions, self.dt, np.full(len(states), t_s), self.slots)
-        following = (stage == ShowStage.SHOW)[:, None]
+        show_time_s = float(self.clock.show_time(t_s))
+        planned_then = plan_at(self.positions, self.dt, self.clock.show_time(t_s - age_s), self.slots)
+        planned_now = plan_at(self.positions, self.dt, np.full(len(states), show_time_s), self.slots)
+        following = np.isin(stage, (ShowStage.SHOW, ShowStage.HOLD))[:, None]
         estimated_now = actual + np.where(following, planned_now - planned_then, 0.0)
         sample = MonitorSample(
             t_s=t_s,
@@ -118,6 +124,7 @@ class ShowMonitor:
             rtk_fixed=np.fromiter((s.fix_type == RTK_FIXED for s in states), bool, len(states)),
             battery_pct=np.fromiter((s.battery_pct for s in states), float, len(states)),
             link_age_s=np.fromiter((now_s - s.last_seen_s for s in states), float, len(states)),
+            show_time_s=show_time_s,
         )
         self.rtk_samples += sample.rtk_fixed.size
         self.rtk_fixed_samples += int(sample.rtk_fixed.sum())
@@ -163,9 +170,9 @@ class ShowMonitor:
 
 
 def holding_on_rtk_loss(sample: MonitorSample) -> np.ndarray:
-    """(n,) bool: drones that hold, or are about to, on their own under ``rtk_loss: hold``: in HOLD,
-    or flying the show without RTK fixed (the drone holds at its next step; the fix often arrives first)."""
-    return (sample.stage == ShowStage.HOLD) | ((sample.stage == ShowStage.SHOW) & ~sample.rtk_fixed)
+    """(n,) bool: drones that make the whole show pause under ``rtk_loss: hold``: flying the show (or
+    paused) without RTK fixed. Such a drone flies on, and pauses on its own only if no pause comes."""
+    return np.isin(sample.stage, (ShowStage.SHOW, ShowStage.HOLD)) & ~sample.rtk_fixed
 
 
 def _min_separation_m(positions: np.ndarray) -> float:

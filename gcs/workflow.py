@@ -20,9 +20,10 @@ import numpy as np
 
 from fleet.mavlink import params as P
 from fleet.mavlink.codec import AUTOPILOT_COMPONENT_ID, mavlink2
-from fleet.mavlink.commands import MavCmd, command_long
+from fleet.mavlink.commands import MavCmd, MavResult, pause_continue
 from fleet.mavlink.ftp import FtpError, mavftp_crc32
 from fleet.mavlink.link import MavlinkLink
+from fleet.show_clock import ShowClock
 from fleet.stage import ShowStage
 from fleet.state import DroneId
 from gcs.commands import CommandClient
@@ -56,9 +57,14 @@ REARM_MARGIN_S = 1.0
 """A drone that rebooted during the countdown is armed again only if at least this long remains before the start."""
 START_RESETS = 3
 """How many times a start time that ran out during preflight is set anew before it is a no-go."""
-SHOW_HOLD_EXTRA_COPIES = 2
-"""Unacknowledged HOLDs sent to every drone before the acknowledged one when the show holds on RTK loss:
-at 20 % uplink loss, 0.8 % instead of 20 % of the drones then wait for a retry (0.3 s) to stop."""
+PAUSE_LEAD_S = 1.0
+"""A pause (or continue) begins this long after the station sends it, on every drone at once. It covers
+the copies and retries below: at 20 % uplink loss a drone misses all 3 copies and the 4 attempts of
+the first 0.75 s with p = 0.2**7 < 2e-5 (a drone that gets it late applies it at once, and is reported)."""
+PAUSE_EXTRA_COPIES = 2
+"""Unacknowledged DO_PAUSE_CONTINUEs sent to every drone before the acknowledged one (repeats are harmless)."""
+PAUSE_BACKOFF = Backoff(max_retries=12, base_timeout_s=0.25, factor=1.0, max_timeout_s=0.25)
+"""Pause retries: every 0.25 s for 3.25 s, so that several fall within the lead."""
 OPERATOR_BACKOFF = Backoff(max_retries=12, base_timeout_s=0.3, factor=1.5, max_timeout_s=2.0)
 """Operator commands (abort, land, return) are repeated this long until acknowledged."""
 
@@ -135,6 +141,8 @@ class WorkflowResult:
     landed: list[DroneId] = field(default_factory=list)
     failures: dict[str, str] = field(default_factory=dict)
     alerts: list[str] = field(default_factory=list)
+    pause_late_ms: dict[str, int] = field(default_factory=dict)
+    """Per drone that applied a pause or continue after the instant the station named: how late (ms, the last time)."""
     rtk_fixed_fraction: float = 0.0
     rtk_not_fixed_s: dict[str, float] = field(default_factory=dict)
     """Per monitored drone, seconds of show time (from time 0) without RTK fixed, from the station's record."""
@@ -152,7 +160,7 @@ class WorkflowResult:
 
 class ShowWorkflow:
     """Runs one show over ``link``. ``operator`` delivers operator commands as text lines:
-    ``abort``, ``hold``, ``land SLOT``, ``return``. ``to_show_frame`` converts WGS84 to the show frame;
+    ``abort``, ``hold``, ``continue``, ``land SLOT``, ``return``. ``to_show_frame`` converts WGS84 to the show frame;
     ``unix_to_gps`` converts UNIX seconds to GPS seconds. ``agree_start`` (several stations) turns this
     station's proposed start time into the one the whole show agreed on."""
 
@@ -185,7 +193,10 @@ class ShowWorkflow:
         """Each verified drone's boot instant (station monotonic s) when its upload was verified: a later
         change means it rebooted, losing its start time and authorisation."""
         self.show_held = False
-        """Whether the whole show was commanded to HOLD (by the operator, or on a drone's RTK loss)."""
+        """Whether the whole show was paused (by the operator, or on a drone's RTK loss) and not continued since."""
+        self.show_clock = ShowClock()
+        """The pauses and continues this station commanded, as every drone applies them (``fleet.show_clock``)."""
+        self._show_monitor: ShowMonitor | None = None
         self.monitored: list[DroneId] = []
         """The drones the monitor watches (in :attr:`last_sample`'s order), once the show is flying."""
         self.last_sample: MonitorSample | None = None
@@ -402,9 +413,10 @@ class ShowWorkflow:
         At ``landing_timeout_s`` after the planned end the drones still up are sent NAV_LAND, and the
         monitor keeps watching (at most ``down_timeout_s`` more) until every drone still heard is down."""
         self.phase = "show"
-        monitor = ShowMonitor(
+        self.show_clock = ShowClock()
+        monitor = self._show_monitor = ShowMonitor(
             self.link.fleet, drones, np.array([mapping.slots[d] for d in drones]), self.assets.positions,
-            self.assets.dt, self.to_show_frame, self.options.monitor,
+            self.assets.dt, self.to_show_frame, self.options.monitor, self.show_clock,
         )
         period_s = 1.0 / self.options.monitor_rate_hz
         deadline_gps_s = start_gps_s + self.assets.duration_s + self.options.landing_timeout_s
@@ -426,7 +438,7 @@ class ShowWorkflow:
             silent = sample.link_age_s > self.options.monitor.link_timeout_s
             if landing_sent and ((sample.done | silent).all() or now_gps_s > deadline_gps_s):
                 break
-            if now_gps_s > deadline_gps_s and not landing_sent:
+            if now_gps_s > deadline_gps_s + self.show_clock.delay_s() and not landing_sent:  # continued pauses delay the end
                 up = [d for d, done, lost in zip(drones, sample.done, silent) if not done and not lost]
                 self.say(f"landing timeout: landing the {len(up)} drones still up and heard")
                 await self.commands.command_fleet(up, MavCmd.NAV_LAND)
@@ -453,28 +465,49 @@ class ShowWorkflow:
         self._report_outcome(drones, sample, monitor)
 
     def _show_hold_due(self, sample: MonitorSample) -> bool:
-        """Under ``rtk_loss: hold``, whether a drone holds on its own (not by command) in the flying show:
-        then the whole show must hold, or the others fly on into the one standing still."""
+        """Under ``rtk_loss: hold``, whether a drone flies the show without RTK fixed (or is in HOLD on its
+        own): then the whole show pauses, in step, before that drone's fallback pauses it alone."""
         if self.assets.policy.rtk_loss != "hold" or self.show_held or self.result.aborted or sample.t_s < 0:
             return False
         return bool(holding_on_rtk_loss(sample).any())
 
     async def _hold_show(self, drones: list[DroneId], sample: MonitorSample, monitor: ShowMonitor) -> None:
-        """Command HOLD to every flying drone at once (acknowledged, bounded retries); the operator then lands."""
+        """Pause the whole show in step (:meth:`pause_show`) because a drone lost RTK fixed; the operator then lands or continues."""
         held = [f"{drones[i]} slot {monitor.slots[i]}" for i in np.flatnonzero(holding_on_rtk_loss(sample))]
         named = ", ".join(held[:3]) + (f" and {len(held) - 3} more" if len(held) > 3 else "")
         monitor.alert(
-            f"fleet: {named} held on RTK loss at show time {sample.t_s:.1f} s: holding the whole show "
+            f"fleet: {named} without RTK fixed at show time {sample.show_time_s:.1f} s: pausing the whole show "
             "(rtk_loss: hold); land it with 'land'"
         )
+        await self.pause_show(drones, sample, resume=False)
+
+    async def pause_show(self, drones: list[DroneId], sample: MonitorSample, resume: bool) -> None:
+        """Pause (or continue) the show's time on every flying drone in step: DO_PAUSE_CONTINUE naming the
+        instant PAUSE_LEAD_S from now, PAUSE_EXTRA_COPIES unacknowledged copies, then acknowledged with
+        PAUSE_BACKOFF. A drone that applied it late is reported (an alert and ``result.pause_late_ms``)."""
+        verb = "continue" if resume else "pause"
+        at_s = float(np.float32(self.fleet_gps_now_s(drones) - self.result.start_gps_s + PAUSE_LEAD_S))  # as the drones read it
+        if not self.show_clock.change_rate(at_s, float(resume)):
+            self.say(f"{verb}: the show is {'not paused' if resume else 'already paused'}")
+            return
+        self.show_held = not resume
         flying = [d for d, armed, done in zip(drones, sample.armed, sample.done) if armed and not done]
-        for _ in range(SHOW_HOLD_EXTRA_COPIES):  # drones stopping one retry apart converge: get it to all at once
+        for _ in range(PAUSE_EXTRA_COPIES):
             for drone in flying:
-                self.link.send(drone, command_long(drone.sysid, AUTOPILOT_COMPONENT_ID, MavCmd.DO_SET_MODE, 0, ShowStage.HOLD))
-        outcome = await CommandClient(self.link, OPERATOR_BACKOFF).command_fleet(flying, MavCmd.DO_SET_MODE, (0, ShowStage.HOLD))
-        self.say(f"show hold: {len(outcome.accepted)}/{len(flying)} acknowledged")
-        for drone, reason in outcome.failures().items():
-            self.result.fail(drone, f"show hold not acknowledged: {reason}")
+                self.link.send(drone, pause_continue(drone.sysid, AUTOPILOT_COMPONENT_ID, resume, at_s))
+        outcome = await CommandClient(self.link, PAUSE_BACKOFF).command_fleet(flying, MavCmd.DO_PAUSE_CONTINUE, (float(resume), at_s))
+        late_ms = {d: ms for d, ms in outcome.ack_detail.items() if ms > 0}
+        self.say(
+            f"show {verb} at {at_s:.3f} s after the start: {len(outcome.accepted)}/{len(flying)} acknowledged, "
+            f"{len(late_ms)} applied it late"
+        )
+        for drone, ms in late_ms.items():
+            self.result.pause_late_ms[str(drone)] = ms
+            self._show_monitor.alert(f"drone {drone}: {verb} applied {ms} ms late, out of step with the show")
+        for drone, result in outcome.refused.items():  # e.g. already landing on 'land SLOT': not a failure
+            self.say(f"drone {drone}: {verb} refused ({MavResult(result).name}, stage {ShowStage(self.link.fleet[drone].stage).name})")
+        for drone in outcome.silent:
+            self.result.fail(drone, f"show {verb} not acknowledged")
 
     def _rebooted(self, drones: list[DroneId]) -> set[DroneId]:
         """The disarmed ``drones`` whose boot instant moved since their upload (they lost start time and arming)."""
@@ -540,11 +573,15 @@ class ShowWorkflow:
             self.say(f"ABORT by operator: all {verb}")
         commands = {
             "land": (MavCmd.NAV_LAND, ()),
-            "hold": (MavCmd.DO_SET_MODE, (0, ShowStage.HOLD)),
+            "hold": (MavCmd.DO_SET_MODE, (0, ShowStage.HOLD)),  # before the start: cancels the wait
             "return": (MavCmd.NAV_RETURN_TO_LAUNCH, ()),
         }
+        started = self.last_sample is not None and self.last_sample.t_s >= 0
+        if verb in ("hold", "continue") and started:  # the show's time pauses or continues, in step
+            await self.pause_show(drones, self.last_sample, resume=verb == "continue")
+            return
         if verb not in commands:
-            self.say(f"unknown operator command {line!r} (abort | hold | land [SLOT] | return)")
+            self.say(f"unknown operator command {line!r} (abort | hold | continue | land [SLOT] | return)")
             return
         targets = drones
         if asked == "land" and len(words) > 1:
@@ -554,7 +591,6 @@ class ShowWorkflow:
                 self.say(f"land: no drone flies slot {words[1]!r}")
                 return
         command, params = commands[verb]
-        self.show_held |= verb == "hold"  # the operator held the show: no automatic hold on top
         outcome = await CommandClient(self.link, OPERATOR_BACKOFF).command_fleet(targets, command, params)
         self.say(f"{verb}: {len(outcome.accepted)}/{len(targets)} acknowledged")
         for drone, reason in outcome.failures().items():

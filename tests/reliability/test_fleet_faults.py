@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from fleet.mavlink.codec import mavlink2
+from fleet.show_clock import PAUSE_RAMP_S
 from fleet.stage import ShowStage
 from reliability_kit import RUN_TIMEOUT_S, die_in, rtk_outage_in, station, when_all_in_stage, workflow
 
@@ -67,6 +68,14 @@ async def test_a_dead_drone_is_reported_with_its_last_known_position():
         assert died_at[2] > 1.0 and len(result.landed) == n - 1
 
 
+async def rtk_lost_in_the_show(sim, flow, duration_s: float) -> None:
+    """Once the fleet waits for the start, an RTK outage of ``duration_s`` timed so that the receivers lose
+    the fix (``silence_s`` after the last correction) about 3 s into the show, while it flies (2.6-8.2 s)."""
+    await when_all_in_stage(sim, ShowStage.WAITING, timeout_s=RUN_TIMEOUT_S)
+    to_start_s = flow.result.start_gps_s - sim.vehicles[0].gps_time_s
+    rtk_outage_in(sim, to_start_s + 3.0 - sim.vehicles[0].gnss.config.silence_s, duration_s)
+
+
 @contextlib.asynccontextmanager
 async def counting_rtk_loss(sim):
     seconds: dict = {}
@@ -100,19 +109,20 @@ async def test_rtk_outage_of_10_s_alerts_and_with_continue_the_show_flies_on_and
             assert abs(result.rtk_not_fixed_s[str(drone)] - not_fixed[drone.port]) < 1.5, (drone, result.rtk_not_fixed_s)
 
 
-async def test_rtk_outage_with_hold_policy_holds_in_place_and_lands_on_the_operator_command():
+async def test_rtk_outage_with_hold_policy_pauses_the_show_to_rest_and_lands_on_the_operator_command():
     n = 6
     async with station(n, policy={"rtk_loss": "hold"}) as (link, sim, assets):
         operator: asyncio.Queue[str] = asyncio.Queue()
-        show = asyncio.create_task(workflow(link, assets, n, operator=operator).run())
-        await when_all_in_stage(sim, ShowStage.SHOW, timeout_s=RUN_TIMEOUT_S)
-        rtk_outage_in(sim, 0.0, OUTAGE_S)
-        await when_all_in_stage(sim, ShowStage.HOLD, timeout_s=10.0)
+        flow = workflow(link, assets, n, operator=operator)
+        show = asyncio.create_task(flow.run())
+        await rtk_lost_in_the_show(sim, flow, OUTAGE_S)
+        await when_all_in_stage(sim, ShowStage.HOLD, timeout_s=RUN_TIMEOUT_S)
+        await sim.wait_until(lambda s: np.linalg.norm(s.world.physics.velocity, axis=1).max() < 0.05, PAUSE_RAMP_S + 1.0)
         held = np.array([v.position for v in sim.vehicles])
         held_at_s = sim.world.sim_time_s()
         await sim.wait_until(lambda s: s.world.sim_time_s() > held_at_s + 2.0, 5.0)
         assert np.all(held[:, 2] > 1.0)
-        assert np.abs(np.array([v.position for v in sim.vehicles]) - held).max() < 0.3  # in place, not flying on
+        assert np.abs(np.array([v.position for v in sim.vehicles]) - held).max() < 0.1  # at rest, not flying on
         operator.put_nowait("land")
         result = await asyncio.wait_for(show, RUN_TIMEOUT_S)
         assert len(result.landed) == n
@@ -122,10 +132,10 @@ async def test_rtk_outage_with_hold_policy_holds_in_place_and_lands_on_the_opera
 async def test_rtk_outage_with_hold_and_no_operator_ends_with_every_drone_landed_not_held():
     n = 4
     async with station(n, policy={"rtk_loss": "hold"}) as (link, sim, assets):
-        show = asyncio.create_task(workflow(link, assets, n, landing_timeout_s=2.0).run())
-        await when_all_in_stage(sim, ShowStage.SHOW, timeout_s=RUN_TIMEOUT_S)
-        rtk_outage_in(sim, 0.0, 3 * OUTAGE_S)  # outlasts the show and the landing timeout
-        await when_all_in_stage(sim, ShowStage.HOLD, timeout_s=10.0)
+        flow = workflow(link, assets, n, landing_timeout_s=2.0)
+        show = asyncio.create_task(flow.run())
+        await rtk_lost_in_the_show(sim, flow, 3 * OUTAGE_S)  # outlasts the show and the landing timeout
+        await when_all_in_stage(sim, ShowStage.HOLD, timeout_s=RUN_TIMEOUT_S)
         result = await asyncio.wait_for(show, RUN_TIMEOUT_S)
         assert sorted(result.landed) == sorted(result.flying) and len(result.landed) == n, result.failures
         assert result.failures == {}
