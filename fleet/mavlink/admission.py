@@ -26,7 +26,7 @@ from fleet.mavlink.codec import MAVLinkMessage
 from fleet.mavlink.timesync import Timesync
 from fleet.state import DroneId
 
-log = logging.getLogger(__name__)
+log = logging.getLogger("droneshow.link")  # the station's loggers feed the dashboard's events and the flight log
 
 HELD_MESSAGES = 64
 """Messages held per unproven sender; later ones are dropped (and counted) until it answers."""

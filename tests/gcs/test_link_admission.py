@@ -84,7 +84,7 @@ async def answer_to_another_request(drone: tuple[str, int], sysid: int, nonce: i
 
 
 async def test_a_signed_frame_replayed_from_a_new_endpoint_makes_no_drone_record_and_is_counted(caplog):
-    caplog.set_level(logging.WARNING, logger="fleet.mavlink.admission")
+    caplog.set_level(logging.WARNING, logger="droneshow.link")
     n, target = 3, 1
     policy = ChallengePolicy(attempts=3, timeout_s=0.0)  # re-challenge on every frame: the bound shows at once
     async with MavlinkLink(bind=("127.0.0.1", 0), signing=KEY, challenges=policy) as link:
