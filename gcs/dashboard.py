@@ -4,9 +4,9 @@ What the dashboard (and the MQTT bridge, and the flight recorder) look at is a :
 the fleet record, callables for the show phase and the GPS start time, and a stream of
 :class:`Event` s (alerts, workflow lines, operator commands) fed by :class:`EventTap` from the
 ``droneshow`` loggers. What they may do is an :class:`OperatorActions`: abort, land all, return all,
-hold all, land one slot.
+hold all (a synchronised pause of the show), continue all, land one slot.
 
-Keys: ``a`` abort, ``l`` land all, ``r`` return all, ``h`` hold all, ``s`` land one drone (type its
+Keys: ``a`` abort, ``l`` land all, ``r`` return all, ``h`` hold all, ``c`` continue all, ``s`` land one drone (type its
 show slot, then Enter); each is confirmed with ``y`` (any other key, or 5 s without one, cancels).
 """
 
@@ -123,30 +123,34 @@ class OperatorActions:
     return_all: Callable[[], object]
     hold_all: Callable[[], object] | None = None
     land_slot: Callable[[int], object] | None = None
+    continue_all: Callable[[], object] | None = None
 
     @classmethod
     def to_queue(cls, operator: asyncio.Queue[str]) -> OperatorActions:
         """Actions that put the workflow's operator lines (``abort``, ``land``, ``return``, ``hold``,
-        ``land SLOT``) on its queue."""
+        ``continue``, ``land SLOT``) on its queue."""
         return cls(
             abort=lambda: operator.put_nowait("abort"),
             land_all=lambda: operator.put_nowait("land"),
             return_all=lambda: operator.put_nowait("return"),
             hold_all=lambda: operator.put_nowait("hold"),
             land_slot=lambda slot: operator.put_nowait(f"land {slot}"),
+            continue_all=lambda: operator.put_nowait("continue"),
         )
 
     def available(self, name: str) -> bool:
         """Whether the action called ``name`` (as for :meth:`invoke`) is offered."""
-        return {"hold": self.hold_all, "land slot": self.land_slot}.get(name, True) is not None
+        return {"hold": self.hold_all, "continue": self.continue_all, "land slot": self.land_slot}.get(name, True) is not None
 
     def invoke(self, name: str, slot: int | None = None) -> None:
-        """Run the action called ``name`` (``abort``, ``land``, ``return``, ``hold``, or ``land slot``
-        with ``slot``); awaitables become tasks."""
+        """Run the action called ``name`` (``abort``, ``land``, ``return``, ``hold``, ``continue``, or
+        ``land slot`` with ``slot``); awaitables become tasks."""
         if name == "land slot":
             outcome = self.land_slot(slot)
         else:
-            outcome = {"abort": self.abort, "land": self.land_all, "return": self.return_all, "hold": self.hold_all}[name]()
+            whole_fleet = {"abort": self.abort, "land": self.land_all, "return": self.return_all, "hold": self.hold_all,
+                           "continue": self.continue_all}
+            outcome = whole_fleet[name]()
         if isinstance(outcome, Awaitable):
             asyncio.ensure_future(outcome)
 
@@ -226,7 +230,7 @@ class Dashboard:
     :meth:`press` are the same logic without a terminal (tests, replay, benchmarks).
     """
 
-    KEYS = {"a": "abort", "l": "land", "r": "return", "h": "hold"}
+    KEYS = {"a": "abort", "l": "land", "r": "return", "h": "hold", "c": "continue"}
     SLOT_KEY = "s"
     CONFIRM_TIMEOUT_S = 5.0
     """How long a confirmation (or a slot being typed) waits for the operator's next key."""
@@ -256,7 +260,7 @@ class Dashboard:
     # -- keys ------------------------------------------------------------------------------------
 
     def press(self, key: str) -> None:
-        """One key from the operator: ``a``/``l``/``r``/``h`` ask to confirm; ``s`` asks for a slot (digits,
+        """One key from the operator: ``a``/``l``/``r``/``h``/``c`` ask to confirm; ``s`` asks for a slot (digits,
         Backspace, Enter), then to confirm; ``y`` confirms; anything else cancels."""
         now = time.monotonic()
         if self.pending is not None and now - self.pending_since_s > self.CONFIRM_TIMEOUT_S:
@@ -377,7 +381,7 @@ class Dashboard:
         return Panel(body, title=f"alerts ({len(self.view.alerts)})", title_align="left")
 
     def _footer(self) -> Text:
-        keys = Text("[a] abort  [l] land all  [r] return all  [h] hold all  [s] land one slot  [q] close the view",
+        keys = Text("[a] abort  [l] land all  [r] return all  [h] hold all  [c] continue  [s] land one slot  [q] close the view",
                     style="bold")
         return Text.assemble(keys, "   ", self.status)
 
