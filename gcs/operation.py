@@ -22,6 +22,7 @@ from gcs.console import operator_commands, upload_progress
 from gcs.dashboard import Dashboard, EventTap, OperatorActions, StationView
 from gcs.flightlog import FlightLog, FlightRecorder
 from gcs.mqtt import BrokerConfig, MqttBridge
+from gcs.reattach import reattach
 from gcs.rtk import RtkForwarder, open_source
 from gcs.stations import BrokerStartAgreement, SlotRange, StationAgreementError
 from gcs.workflow import ShowAssets, ShowWorkflow, WorkflowOptions, WorkflowResult
@@ -170,7 +171,7 @@ async def run_show(
                     tasks["mqtt"] = asyncio.create_task(bridge.run(stop))
                 relays = _operator_relays(local_operator, remote_operator, workflow.operator, share, agreement, bridge)
                 try:
-                    return await (workflow.reattach() if resume else workflow.run())
+                    return await (reattach(workflow) if resume else workflow.run())
                 except StationAgreementError as exc:
                     if bridge is not None and not assets.policy.allow_exclude:
                         await _abort_every_station(bridge, exc)

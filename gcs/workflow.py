@@ -12,7 +12,6 @@ from __future__ import annotations
 import asyncio
 import logging
 import time
-from collections import Counter
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
 
@@ -27,8 +26,7 @@ from fleet.show_clock import ShowClock
 from fleet.stage import ShowStage
 from fleet.state import DroneId
 from gcs.commands import CommandClient
-from gcs.flown import plan_at
-from gcs.mapping import SlotMapping, fill_by_position, map_by_crc, map_by_id, map_by_position
+from gcs.mapping import SlotMapping, map_by_id, map_by_position
 from gcs.monitor import MonitorLimits, MonitorSample, ShowMonitor, ToShowFrame, holding_on_rtk_loss
 from gcs.params import ParamClient
 from gcs.policy import ShowPolicy
@@ -51,8 +49,6 @@ StartAgreement = Callable[[float], Awaitable[float]]
 """Several stations, one show: takes this station's proposed GPS start time (s) and returns the start
 time that every station of the show sets on its drones."""
 
-REATTACH_LISTEN_S = 5.0
-"""How long a reattaching station listens for the fleet's heartbeats (1 Hz) before it takes over."""
 REARM_MARGIN_S = 1.0
 """A drone that rebooted during the countdown is armed again only if at least this long remains before the start."""
 START_RESETS = 3
@@ -218,7 +214,7 @@ class ShowWorkflow:
         self.phase = "discover"
         drones = await self.link.wait_for_drones(self.options.expected_drones, self.options.discover_timeout_s)
         self.say(f"{len(drones)} drones heard, {self.options.expected_drones} expected")
-        await self._await_telemetry(drones, self.assets.policy.rtk_required or self.options.configured is None)
+        await self.await_telemetry(drones, self.assets.policy.rtk_required or self.options.configured is None)
         n_slots = len(self.assets.files)
         if self.options.configured is not None:
             mapping = map_by_id(drones, self.options.configured, n_slots)
@@ -235,7 +231,7 @@ class ShowWorkflow:
         self.result.mapping = mapping
         return mapping
 
-    async def _await_telemetry(self, drones: list[DroneId], need_rtk: bool) -> None:
+    async def await_telemetry(self, drones: list[DroneId], need_rtk: bool) -> None:
         """Ask for positions at the monitoring rate; wait (bounded) for every drone's position and GNSS
         time, and for RTK fixed if ``need_rtk`` (the show requires it, or drones are mapped by takeoff
         position, which needs RTK accuracy on a 3 m grid)."""
@@ -608,76 +604,6 @@ class ShowWorkflow:
         return any(line.split()[:1] == ["abort"] for line in lines)
 
     # -- the whole show --------------------------------------------------------------------------
-
-    async def reattach(self) -> WorkflowResult:
-        """Take over a fleet already flying this show (after a station restart), without re-uploading:
-        learn the drones from telemetry, read back their show CRCs and start time, map them to slots
-        (configured ids, else show CRCs, else positions against the plan now), and monitor to the end."""
-        self.phase = "reattach"
-        # the show flies on unmonitored meanwhile: listen a few heartbeats long, not for drones that died
-        listen_s = min(self.options.discover_timeout_s, REATTACH_LISTEN_S)
-        heard = await self.link.wait_for_drones(self.options.expected_drones, listen_s)
-        now_s = time.monotonic()
-        drones = [d for d in heard if self.link.fleet[d].link_age_s(now_s) <= self.options.preflight.link_timeout_s]
-        self.say(f"{len(drones)} drones heard, {self.options.expected_drones} expected")
-        await self._await_telemetry(drones, need_rtk=False)
-        for name in (P.SHOW_CRC, P.SHOW_START_S, P.SHOW_START_MS):
-            _, silent = await self.params.get_fleet(drones, name)
-            for drone in silent:
-                self.result.fail(drone, f"{name} not read back")
-        start_gps_s = self._agreed_start_gps_s(drones)
-        if start_gps_s is None:
-            self.say("no drone reports a start time: nothing to reattach to")
-            return self.result
-        self.result.start_gps_s = start_gps_s
-        mapping = self.reattach_mapping(drones, self.fleet_gps_now_s(drones) - start_gps_s)
-        for line in mapping.lines():
-            self.say(line)
-        for slot in mapping.missing:
-            self.result.fail(f"slot {slot}", "no drone of it heard when reattaching")
-        self.result.mapping = mapping
-        flying = [d for d in mapping.slots if self.link.fleet[d].armed or self.link.fleet[d].stage != ShowStage.IDLE]
-        self.say(f"reattached at show time {self.fleet_gps_now_s(drones) - start_gps_s:.1f} s "
-                 f"(GPS start {start_gps_s:.3f} s): {len(flying)} drones in the show")
-        self.result.go = True
-        self.result.flying = flying
-        if flying:
-            await self.monitor(flying, mapping, start_gps_s)
-        return self.result
-
-    def _agreed_start_gps_s(self, drones: list[DroneId]) -> float | None:
-        """The GPS start time (s) most drones hold (SHOW_START_S/MS); None when none holds one."""
-        starts = Counter()
-        for drone in drones:
-            params = self.link.fleet[drone].params
-            try:
-                starts[P.params_to_gps_start(int(params.get(P.SHOW_START_S, 0)), int(params.get(P.SHOW_START_MS, 0)))] += 1
-            except ValueError:
-                continue
-        if not starts:
-            return None
-        (start_gps_s, holders), *others = starts.most_common()
-        if others:
-            self.say(f"drones disagree on the start time: {holders}/{len(drones)} hold {start_gps_s:.3f} s, taking it")
-        return start_gps_s
-
-    def reattach_mapping(self, drones: list[DroneId], show_time_s: float) -> SlotMapping:
-        """Drones → slots without an upload: by configured id, else by the show file each holds (SHOW_CRC),
-        then the rest by position against where each slot should be at ``show_time_s``."""
-        n_slots = len(self.assets.files)
-        if self.options.configured is not None:
-            mapping = map_by_id(drones, self.options.configured, n_slots)
-        else:
-            slot_crcs = [mavftp_crc32(data) for data in self.assets.files]
-            mapping = map_by_crc(drones, {d: self.link.fleet[d].show_crc for d in drones}, slot_crcs)
-        known = len(mapping.slots)
-        if mapping.leftover and mapping.missing:
-            planned = plan_at(self.assets.positions, self.assets.dt, np.full(n_slots, show_time_s), np.arange(n_slots))
-            positions = dict(zip(mapping.leftover, self.positions_of(mapping.leftover)))
-            mapping = fill_by_position(mapping, positions, planned, self.options.max_mapping_distance_m)
-        by = "configured id" if self.options.configured is not None else "the show file it holds"
-        self.say(f"{known} drones mapped by {by}, {len(mapping.slots) - known} by position at show time {show_time_s:.1f} s")
-        return mapping
 
     async def run(self) -> WorkflowResult:
         """Every step in order; a no-go stops before arming."""

@@ -17,6 +17,7 @@ from fleet.mavlink.link import MavlinkLink
 from fleet.stage import ShowStage
 from gcs.commands import CommandClient
 from gcs.preflight import RTK_FIXED, boot_instant_s
+from gcs.reattach import reattach
 from gcs.upload import upload_file
 from reliability_kit import RUN_TIMEOUT_S, die_in, forwarding_rtk, reboot_in, station, when_all_in_stage, workflow
 
@@ -68,7 +69,7 @@ async def test_a_restarted_station_resumes_the_show_workflow_without_reupload():
     async with killed_mid_show(n) as (link, sim, assets, mapping):
         crcs = [v.params[P.SHOW_CRC] for v in sim.vehicles]
         flow = workflow(link, assets, n)
-        result = await asyncio.wait_for(flow.reattach(), RUN_TIMEOUT_S)
+        result = await asyncio.wait_for(reattach(flow), RUN_TIMEOUT_S)
         assert result.mapping.slots == mapping.slots and result.upload is None
         assert result.start_gps_s == pytest.approx(flow_start_s(sim), abs=1e-3)  # read back from the drones
         assert len(result.landed) == n and result.failures == {}
@@ -87,7 +88,7 @@ async def test_reattach_maps_a_drone_with_an_unknown_file_by_position_and_names_
         async with forwarding_rtk(link):  # mapping by position needs RTK accuracy again (a 3D fix is metres off)
             alive = [d for d in mapping.slots if d != dead]
             await asyncio.wait_for(_until(lambda: all(link.fleet.get(d) and link.fleet[d].fix_type == RTK_FIXED for d in alive)), 15.0)
-            result = await asyncio.wait_for(workflow(link, dataclasses.replace(assets, files=files), n).reattach(), RUN_TIMEOUT_S)
+            result = await asyncio.wait_for(reattach(workflow(link, dataclasses.replace(assets, files=files), n)), RUN_TIMEOUT_S)
         # four by the show files they hold, the one with the unknown file by where it flies at the show time
         assert result.mapping.slots == {d: slot for d, slot in mapping.slots.items() if d != dead}
         assert list(result.failures) == [f"slot {mapping.slots[dead]}"]
