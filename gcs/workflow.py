@@ -57,6 +57,10 @@ PAUSE_LEAD_S = 1.0
 """A pause (or continue) begins this long after the station sends it, on every drone at once. It covers
 the copies and retries below: at 20 % uplink loss a drone misses all 3 copies and the 4 attempts of
 the first 0.75 s with p = 0.2**7 < 2e-5 (a drone that gets it late applies it at once, and is reported)."""
+RTK_RESUME_AFTER_S = 5.0
+"""Under ``rtk_loss: hold``, a show paused because a drone lost RTK fixed continues by itself once every
+drone has been RTK fixed again for this long: its own planned ending lands it collision-free, which a
+vertical landing from a 3D formation (``land``, or the landing timeout) is not."""
 PAUSE_EXTRA_COPIES = 2
 """Unacknowledged DO_PAUSE_CONTINUEs sent to every drone before the acknowledged one (repeats are harmless)."""
 PAUSE_BACKOFF = Backoff(max_retries=12, base_timeout_s=0.25, factor=1.0, max_timeout_s=0.25)
@@ -192,6 +196,10 @@ class ShowWorkflow:
         """Whether the whole show was paused (by the operator, or on a drone's RTK loss) and not continued since."""
         self.show_clock = ShowClock()
         """The pauses and continues this station commanded, as every drone applies them (``fleet.show_clock``)."""
+        self.paused_on_rtk_loss = False
+        """The show is paused because a drone lost RTK fixed, and no operator command came since: it
+        continues by itself once RTK fixed is back everywhere (RTK_RESUME_AFTER_S)."""
+        self._rtk_back_since_s: float | None = None
         self._show_monitor: ShowMonitor | None = None
         self.monitored: list[DroneId] = []
         """The drones the monitor watches (in :attr:`last_sample`'s order), once the show is flying."""
@@ -442,8 +450,12 @@ class ShowWorkflow:
                 continue
             work = [self.operator_command(self.operator.get_nowait(), drones, mapping) for _ in range(self.operator.qsize())]
             if self._show_hold_due(sample):
-                self.show_held = True
+                self.show_held = self.paused_on_rtk_loss = True
                 work.append(self._hold_show(drones, sample, monitor))
+            elif self._rtk_resume_due(sample):
+                self.paused_on_rtk_loss = False
+                monitor.alert(f"fleet: RTK fixed again on every drone for {RTK_RESUME_AFTER_S:.0f} s: continuing the show")
+                work.append(self.pause_show(drones, sample, resume=True))
             if now_gps_s < start_gps_s - REARM_MARGIN_S and not self.result.aborted:
                 rebooted = self._rebooted(drones) - rearming
                 rearming |= rebooted
@@ -467,13 +479,24 @@ class ShowWorkflow:
             return False
         return bool(holding_on_rtk_loss(sample).any())
 
+    def _rtk_resume_due(self, sample: MonitorSample) -> bool:
+        """Whether a show paused on RTK loss (and not since commanded by the operator) should continue:
+        no drone has been without RTK fixed for RTK_RESUME_AFTER_S."""
+        if not self.paused_on_rtk_loss or self.result.aborted or holding_on_rtk_loss(sample).any():
+            self._rtk_back_since_s = None
+            return False
+        now_s = time.monotonic()
+        if self._rtk_back_since_s is None:
+            self._rtk_back_since_s = now_s
+        return now_s - self._rtk_back_since_s >= RTK_RESUME_AFTER_S
+
     async def _hold_show(self, drones: list[DroneId], sample: MonitorSample, monitor: ShowMonitor) -> None:
         """Pause the whole show in step (:meth:`pause_show`) because a drone lost RTK fixed; the operator then lands or continues."""
         held = [f"{drones[i]} slot {monitor.slots[i]}" for i in np.flatnonzero(holding_on_rtk_loss(sample))]
         named = ", ".join(held[:3]) + (f" and {len(held) - 3} more" if len(held) > 3 else "")
         monitor.alert(
             f"fleet: {named} without RTK fixed at show time {sample.show_time_s:.1f} s: pausing the whole show "
-            "(rtk_loss: hold); land it with 'land'"
+            f"(rtk_loss: hold); it continues once RTK fixed is back for {RTK_RESUME_AFTER_S:.0f} s, or 'continue' / 'land'"
         )
         await self.pause_show(drones, sample, resume=False)
 
@@ -561,6 +584,7 @@ class ShowWorkflow:
         words = line.split()
         if not words:
             return
+        self.paused_on_rtk_loss = False  # the operator decides from now on
         verb = asked = words[0].lower()
         by_slot = {slot: drone for drone, slot in mapping.slots.items()}
         if verb == "abort":

@@ -140,3 +140,29 @@ async def test_the_operators_hold_pauses_the_show_in_step_within_the_acceleratio
     delay_s = flow.show_clock.delay_s()
     landed_s = record["gps_time_s"][np.argmax(np.all(record["stages"] == ShowStage.LANDED, axis=1))] - flow.result.start_gps_s
     assert delay_s > PAUSE_RAMP_S and abs(landed_s - (assets.duration_s + delay_s)) < 1.0, (landed_s, delay_s)
+
+
+async def test_a_show_paused_on_rtk_loss_continues_by_itself_once_rtk_is_back_and_lands_on_its_plan():
+    # without the continue the pause lasts until the landing timeout, which lands every drone
+    # vertically where it rests: here metres east of the plan's landing spots
+    n, losing, outage_s = 3, 1, 3.0
+    assets = assets_from_plan(column_plan(n, cruise_to_s=8.0))
+    async with MavlinkLink(bind=("127.0.0.1", 0)) as link:
+        async with SimFleet(n, gcs=link.local_address, takeoff=assets.takeoff, origin=assets.origin, gnss=FAST_RTK_LOSS,
+                            airframe=QUICK_LANDING) as sim:  # fmt: skip
+            async with forwarding_rtk(link):
+                flow = workflow(link, assets, n, operator=asyncio.Queue())
+                show = asyncio.create_task(flow.run())
+                await sim.wait_until(lambda s: all(v.stage == ShowStage.SHOW for v in s.vehicles) and
+                                     s.vehicles[0].gps_time_s - flow.result.start_gps_s > CRUISE_FROM_S + 0.5, RUN_TIMEOUT_S)
+                vehicle = sim.vehicles[losing]
+                vehicle.faults = dataclasses.replace(vehicle.faults, rtk_outages=(RtkOutage(sim.world.sim_time_s(), outage_s),))
+                await when_all_in_stage(sim, ShowStage.HOLD, timeout_s=FAST_RTK_LOSS.silence_s + 5.0)
+                result = await asyncio.wait_for(show, RUN_TIMEOUT_S)
+                final = sim.world.physics.position.copy()
+    assert len(result.landed) == n and result.failures == {}
+    assert any("continuing the show" in alert for alert in result.alerts), result.alerts
+    assert [ramp.to_rate for ramp in flow.show_clock.ramps] == [0.0, 1.0]
+    slots = sim_columns(result, sim)
+    planned_end = assets.positions[-1, slots]
+    assert np.linalg.norm(final[:, :2] - planned_end[:, :2], axis=1).max() < 0.3  # landed where the plan lands
