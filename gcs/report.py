@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from fleet.show_clock import ShowClock
 from gcs.flown import max_deviation_m, min_separation_m, simulator_timing, start_shifts_s, truth_by_slot
 
 
@@ -77,19 +78,23 @@ def show_report(
     truth: dict[str, np.ndarray],
     rtk_not_fixed_s: dict[str, float] | None = None,
     last_known_m: dict[str, list[float]] | None = None,
+    show_clock: ShowClock | None = None,
 ) -> ShowReport:
     """The report of a rehearsal, with figures measured from the simulator's ground-truth ``truth``
     (``sitl.recorder`` npz: positions (k, n, 3) world ENU around the show origin, gps_time_s (k,)).
 
     planned: (steps, n_slots, 3) show frame; ``takeoff`` (n_slots, 3). ``flown_slots`` are the slots
     whose drones were armed. ``rtk_not_fixed_s`` and ``last_known_m`` come from the station's record
-    (:class:`gcs.workflow.WorkflowResult`).
+    (:class:`gcs.workflow.WorkflowResult`), as does ``show_clock``: the flown positions are compared
+    with the plan at the show time it gives (pauses included), not at the elapsed time.
     """
     flown_by_slot = truth_by_slot(truth, takeoff, heading_deg)
     figures = {"start_spread_ms": float("nan"), "max_deviation_m": float("nan")}
     slots = np.array(sorted(flown_slots), dtype=np.int64)
     if start_gps_s is not None and slots.size:
         t_s = np.asarray(truth["gps_time_s"], dtype=np.float64) - start_gps_s
+        if show_clock is not None:
+            t_s = show_clock.show_time(t_s)
         shifts = start_shifts_s(planned[:, slots], dt, t_s, flown_by_slot[:, slots])
         figures["start_spread_ms"] = float(1000 * (shifts.max() - shifts.min()))
         figures["max_deviation_m"] = max_deviation_m(planned[:, slots], dt, t_s, flown_by_slot[:, slots])

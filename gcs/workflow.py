@@ -150,6 +150,8 @@ class WorkflowResult:
     """Per drone that did not come down: its last reported position (show frame, m)."""
     monitor_cpu_fraction: float = 0.0
     """Station process CPU seconds per wall second while monitoring (1.0 = one core)."""
+    show_clock: ShowClock = field(default_factory=ShowClock)
+    """Show time against elapsed time since the start, with the pauses and continues the station commanded."""
     aborted: bool = False
     go: bool = False
 
@@ -417,7 +419,7 @@ class ShowWorkflow:
         At ``landing_timeout_s`` after the planned end the drones still up are sent NAV_LAND, and the
         monitor keeps watching (at most ``down_timeout_s`` more) until every drone still heard is down."""
         self.phase = "show"
-        self.show_clock = ShowClock()
+        self.show_clock = self.result.show_clock = ShowClock()
         monitor = self._show_monitor = ShowMonitor(
             self.link.fleet, drones, np.array([mapping.slots[d] for d in drones]), self.assets.positions,
             self.assets.dt, self.to_show_frame, self.options.monitor, self.show_clock,
