@@ -196,8 +196,6 @@ class ShowWorkflow:
         change means it rebooted, losing its start time and authorisation."""
         self.show_held = False
         """Whether the whole show was paused (by the operator, or on a drone's RTK loss) and not continued since."""
-        self.show_clock = ShowClock()
-        """The pauses and continues this station commanded, as every drone applies them (``fleet.show_clock``)."""
         self.paused_on_rtk_loss = False
         """The show is paused because a drone lost RTK fixed, and no operator command came since: it
         continues by itself once RTK fixed is back everywhere (RTK_RESUME_AFTER_S)."""
@@ -206,6 +204,11 @@ class ShowWorkflow:
         self.monitored: list[DroneId] = []
         """The drones the monitor watches (in :attr:`last_sample`'s order), once the show is flying."""
         self.last_sample: MonitorSample | None = None
+
+    @property
+    def show_clock(self) -> ShowClock:
+        """The pauses and continues this station commanded, as every drone applies them (``fleet.show_clock``)."""
+        return self.result.show_clock
 
     def say(self, text: str) -> None:
         log.info("[%s] %s", self.phase, text)
@@ -419,7 +422,6 @@ class ShowWorkflow:
         At ``landing_timeout_s`` after the planned end the drones still up are sent NAV_LAND, and the
         monitor keeps watching (at most ``down_timeout_s`` more) until every drone still heard is down."""
         self.phase = "show"
-        self.show_clock = self.result.show_clock = ShowClock()
         monitor = self._show_monitor = ShowMonitor(
             self.link.fleet, drones, np.array([mapping.slots[d] for d in drones]), self.assets.positions,
             self.assets.dt, self.to_show_frame, self.options.monitor, self.show_clock,

@@ -22,19 +22,25 @@ NEAREST_TARGETS = 40  # candidate targets per drone for the sparse solver (plus 
 COST_SCALE = 1e9
 
 
-def _min_cost_matching(n: int, rows: np.ndarray, cols: np.ndarray, cost: np.ndarray) -> np.ndarray | None:
-    """Exact minimum-cost perfect matching over the arcs rows[k] -> cols[k] of cost[k] (>= 0, order 1).
+def _allowed(distances: np.ndarray, cap_m: float, capped: bool) -> np.ndarray:
+    """(n, n) bool: the legs within cap_m (every leg, if not capped)."""
+    return distances <= cap_m * (1 + 1e-12) if capped else np.ones(distances.shape, dtype=bool)
+
+
+def _min_cost_matching(distances: np.ndarray, rows: np.ndarray, cols: np.ndarray, cap_m: float, exponent: float) -> np.ndarray | None:
+    """Exact minimum of sum (L / cap_m)^p over the perfect matchings that use only the arcs rows[k] -> cols[k].
 
     Returns (n,) column per row, or None if the arcs hold no perfect matching. OR-Tools'
     cost-scaling assignment (Goldberg-Kennedy) solves it on integer costs. It replaced scipy's
-    dense linear_sum_assignment, which gives the same assignments but took 38 s on the
-    5,000-drone torus where this takes 3 s (sphere 26 -> 2 s, helix and lattice 7-9 -> 1.3 s).
+    dense linear_sum_assignment, which gives the same assignments but took 47 s on the
+    5,000-drone torus where this takes 3.5 s (benchmarks/assignment.py: 4.9-13.5x at 5,000 drones).
     """
+    cost = (distances[rows, cols] / max(cap_m, 1e-9)) ** exponent
     solver = SimpleLinearSumAssignment()
     solver.add_arcs_with_cost(rows, cols, np.rint(cost * COST_SCALE).astype(np.int64))
     if solver.solve() != SimpleLinearSumAssignment.Status.OPTIMAL:
         return None
-    return np.array([solver.right_mate(row) for row in range(n)], dtype=np.intp)
+    return np.array([solver.right_mate(row) for row in range(len(distances))], dtype=np.intp)
 
 
 def _capped_optimum(distances: np.ndarray, cap_m: float, exponent: float, capped: bool) -> np.ndarray | None:
@@ -42,9 +48,8 @@ def _capped_optimum(distances: np.ndarray, cap_m: float, exponent: float, capped
 
     Returns (n,) target per drone, or None if no assignment keeps every leg within cap_m.
     """
-    allowed = distances <= cap_m * (1 + 1e-12) if capped else np.ones(distances.shape, dtype=bool)
-    rows, cols = np.nonzero(allowed)
-    return _min_cost_matching(len(distances), rows, cols, (distances[rows, cols] / max(cap_m, 1e-9)) ** exponent)
+    rows, cols = np.nonzero(_allowed(distances, cap_m, capped))
+    return _min_cost_matching(distances, rows, cols, cap_m, exponent)
 
 
 def capped_assignment(start: np.ndarray, end: np.ndarray, exponent: float, capped: bool = True, exact: bool = True):
@@ -69,7 +74,7 @@ def capped_assignment(start: np.ndarray, end: np.ndarray, exponent: float, cappe
     bottleneck, cap_m = bottleneck_matching(distances)
     if dense:
         return _capped_optimum(distances, cap_m, exponent, capped), cap_m
-    allowed = distances <= cap_m * (1 + 1e-12) if capped else np.ones_like(distances, dtype=bool)
+    allowed = _allowed(distances, cap_m, capped)
     k = min(NEAREST_TARGETS, n)
     nearest = np.argpartition(np.where(allowed, distances, np.inf), k - 1, axis=1)[:, :k]
     rows = np.concatenate([np.repeat(rows, k), rows])
@@ -79,7 +84,7 @@ def capped_assignment(start: np.ndarray, end: np.ndarray, exponent: float, cappe
     pairs = np.unique(rows * n + cols)
     rows, cols = pairs // n, pairs % n
     # the bottleneck matching's legs are among the arcs, so a perfect matching exists
-    assignment = _min_cost_matching(n, rows, cols, (distances[rows, cols] / max(cap_m, 1e-9)) ** exponent)
+    assignment = _min_cost_matching(distances, rows, cols, cap_m, exponent)
     # the sparse graph misses some optimal edges; make the result stable against pairwise swaps
     return improve_by_swaps(start, end, assignment, exponent, cap_m if capped else np.inf), cap_m
 
