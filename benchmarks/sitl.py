@@ -27,7 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from fleet.mavlink.codec import make_mavlink, mavlink2  # noqa: E402
 from sitl.fleet import SimFleet  # noqa: E402
 from sitl.shards import shard_slice  # noqa: E402
-from sitl.streams import DEFAULT_RATES_HZ  # noqa: E402
+from fleet.drone.streams import DEFAULT_RATES_HZ  # noqa: E402
 
 WARMUP_S = 3.0
 FAST_STREAMS = ("GLOBAL_POSITION_INT", "LOCAL_POSITION_NED", "GPS_RAW_INT", "SYS_STATUS")

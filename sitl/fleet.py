@@ -43,7 +43,7 @@ def grid_takeoff(n: int, spacing_m: float) -> np.ndarray:
 class SimFleet:
     """N simulated drones sharing one physics step, one telemetry scheduler and one recorder.
 
-    ``stream_rates_hz`` overrides the default telemetry rates by message id (``sitl.streams``).
+    ``stream_rates_hz`` overrides the default telemetry rates by message id (``fleet.drone.streams``).
     ``record=False`` keeps no ground truth (``recorder`` is None), for long runs without ``--record``.
     ``lag_samples_s`` holds how late each of the last ten minutes of physics ticks ran.
     The physics keeps real time whatever the step rate: each step advances it to the true GPS
@@ -175,7 +175,7 @@ class SimFleet:
             self.recorder.sample(true_gps, world.physics.position, stages)
         sim_time = world.sim_time_s()
         for vehicle in self.vehicles:
-            vehicle.tick(true_gps, sim_time, elapsed_s)
+            vehicle.advance(true_gps, sim_time, elapsed_s)
         self._alive = np.fromiter((v.alive for v in self.vehicles), dtype=bool, count=self.n)
 
     def send_due_telemetry(self) -> None:

@@ -3,17 +3,10 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from enum import IntEnum
 
 import numpy as np
 
-
-class FixType(IntEnum):
-    """MAVLink GPS_FIX_TYPE values the receiver reports."""
-
-    FIX_3D = 3
-    RTK_FLOAT = 5
-    RTK_FIXED = 6
+from fleet.drone.autopilot import FixType
 
 
 @dataclass(frozen=True)

@@ -14,8 +14,8 @@ import numpy as np
 from fleet import geo, gpstime
 from sitl.gnss import GnssConfig, PositionNoise
 from sitl.physics import FleetPhysics
-from sitl.show_program import FrameTransform
-from sitl.streams import StreamScheduler
+from fleet.drone.show_program import FrameTransform
+from fleet.drone.streams import StreamScheduler
 
 
 class SimClock:

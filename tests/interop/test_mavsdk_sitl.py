@@ -29,7 +29,7 @@ from fleet.mavlink.ftp import mavftp_crc32  # noqa: E402
 from fleet.mavlink.rtcm import RtcmStreamParser  # noqa: E402
 from sitl.fleet import SimFleet  # noqa: E402
 from sitl.gnss import GnssConfig  # noqa: E402
-from sitl.show_loader import SHOW_PATH  # noqa: E402
+from fleet.drone.show_loader import SHOW_PATH  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "sitl"))
 from sitl_helpers import hop_positions, show_file_bytes  # noqa: E402

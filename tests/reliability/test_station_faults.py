@@ -124,11 +124,13 @@ async def test_a_drone_rebooted_by_a_fault_after_its_start_time_was_set_is_reche
         flow = workflow(link, assets, n)
         set_start_time = flow.set_start_time
 
-        async def set_start_time_then_reboot(drones):
-            """The station's step, then drone k's ``reboot`` fault fires (before preflight, long before the start)."""
-            start_gps_s = await set_start_time(drones)
-            reboot_in(sim, k, 0.0)
-            await sim.wait_until(lambda s: s.vehicles[k].params.start_time_gps_s() is None, timeout_s=5.0)
+        async def set_start_time_then_reboot(drones, **options):
+            """The station's step, then (the first time) drone k's ``reboot`` fault fires (before preflight, long
+            before the start). A loaded machine may make the station set the start once more, with options."""
+            start_gps_s = await set_start_time(drones, **options)
+            if not options:
+                reboot_in(sim, k, 0.0)
+                await sim.wait_until(lambda s: s.vehicles[k].params.start_time_gps_s() is None, timeout_s=5.0)
             return start_gps_s
 
         flow.set_start_time = set_start_time_then_reboot

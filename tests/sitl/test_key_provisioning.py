@@ -7,7 +7,7 @@ from fleet.mavlink.commands import MavResult, arm_disarm, request_message
 from fleet.mavlink.signing import enable_signing, is_signed, timestamp_now
 from fleet.stage import ShowStage
 from sitl.fleet import SimFleet
-from sitl.show_loader import SHOW_PATH
+from fleet.drone.show_loader import SHOW_PATH
 from sitl_helpers import FtpPeer, command, hop_positions, show_file_bytes
 
 KEY = bytes(range(32))

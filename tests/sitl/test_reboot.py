@@ -17,7 +17,7 @@ from fleet.stage import ShowStage
 from planner.errors import InputError
 from sitl.faults import FaultPlan, faults_from_dict, load_faults
 from sitl.fleet import DEFAULT_ORIGIN, SimFleet
-from sitl.show_loader import SHOW_PATH
+from fleet.drone.show_loader import SHOW_PATH
 from sitl_helpers import FtpPeer, command, get_param, hop_positions, set_param, show_file_bytes
 
 KEY = bytes(range(32))

@@ -14,7 +14,7 @@ from fleet.stage import ShowStage
 from sitl.faults import FaultPlan, LinkFaults
 from sitl.fleet import SimFleet
 from sitl.physics import Airframe
-from sitl.show_loader import SHOW_PATH
+from fleet.drone.show_loader import SHOW_PATH
 from sitl_helpers import FtpPeer, command, get_param, hop_positions, set_param, show_file_bytes
 
 DT = 0.04

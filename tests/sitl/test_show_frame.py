@@ -7,7 +7,7 @@ from fleet.mavlink import params as P
 from fleet.mavlink.commands import MavResult, arm_disarm
 from fleet.stage import ShowStage
 from sitl.fleet import DEFAULT_ORIGIN, SimFleet
-from sitl.show_loader import SHOW_PATH
+from fleet.drone.show_loader import SHOW_PATH
 from sitl_helpers import FtpPeer, command, get_param, hop_positions, set_param, show_file_bytes
 
 HEADING_DEG = 30.0

@@ -11,7 +11,7 @@ from fleet.mavlink import params as P
 from fleet.mavlink.commands import MavResult, arm_disarm, pause_continue
 from fleet.show_clock import PAUSE_RAMP_S, ShowClock
 from fleet.stage import ShowStage
-from sitl.firmware import RTK_LOSS_PAUSE_FALLBACK_S
+from fleet.drone.core import RTK_LOSS_PAUSE_FALLBACK_S
 from sitl.fleet import SimFleet
 from sitl_helpers import command, set_param
 from test_show_flight import DT, prepared_drone

@@ -17,7 +17,7 @@ from fleet.mavlink.codec import mavlink2
 from fleet.mavlink.commands import MavResult, arm_disarm, set_message_interval
 from gcs.flown import max_deviation_m, simulator_timing, start_shifts_s
 from sitl.fleet import SimFleet
-from sitl.show_loader import SHOW_PATH
+from fleet.drone.show_loader import SHOW_PATH
 from sitl_helpers import FtpPeer, command, set_param, show_file_bytes
 
 DT = 0.04

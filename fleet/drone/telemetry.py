@@ -1,8 +1,8 @@
-"""The telemetry messages a simulated drone sends, built from its state.
+"""The telemetry messages a drone sends, built from the core's and the autopilot's state.
 
-Each builder takes the vehicle (``sitl.vehicle.SimVehicle``) and returns a pymavlink message.
-Positions come from the fleet's GNSS estimates (``world.estimate`` world ENU metres and
-``world.geodetic`` lat/lon/alt), velocities from the true state.
+Each builder takes the endpoint (``fleet.drone.endpoint.DroneEndpoint``) and returns a pymavlink
+message. Positions are the autopilot's GNSS estimates (``estimate`` local ENU metres, ``geodetic``
+lat/lon/alt), velocities its velocity.
 """
 
 from __future__ import annotations
@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 
+from fleet import gpstime
 from fleet.mavlink.codec import MAVLinkMessage, mavlink2
 from fleet.stage import ShowStage
 
@@ -55,7 +56,7 @@ def heartbeat(v) -> MAVLinkMessage:
 def sys_status(v) -> MAVLinkMessage:
     return mavlink2.MAVLink_sys_status_message(
         _SENSORS, _SENSORS, _SENSORS, 100, round(battery_voltage_v(v.battery_pct) * 1000),
-        round(v.current_a * 100), int(v.battery_pct), 0, min(v.rejected, UINT16_MAX), 0, 0, 0, 0,
+        round(v.autopilot.current_a * 100), int(v.battery_pct), 0, min(v.rejected, UINT16_MAX), 0, 0, 0, 0,
     )
 
 
@@ -63,29 +64,31 @@ def battery_status(v) -> MAVLinkMessage:
     voltages = [round(battery_voltage_v(v.battery_pct) * 1000)] + [UINT16_MAX] * 9
     return mavlink2.MAVLink_battery_status_message(
         0, mavlink2.MAV_BATTERY_FUNCTION_ALL, mavlink2.MAV_BATTERY_TYPE_LIPO, 0x7FFF, voltages,
-        round(v.current_a * 100), round(v.consumed_mah), -1, int(v.battery_pct),
+        round(v.autopilot.current_a * 100), round(v.autopilot.consumed_mah), -1, int(v.battery_pct),
     )
 
 
 def gps_raw_int(v) -> MAVLinkMessage:
-    fix = v.fix_type
-    h_acc, v_acc = v.gnss.accuracy_m(fix)
-    lat, lon, alt = v.world.geodetic[v.index].tolist()
-    ve, vn, _ = v.world.physics.velocity[v.index].tolist()
+    autopilot = v.autopilot
+    fix = autopilot.fix_type
+    h_acc, v_acc = autopilot.gnss_accuracy_m
+    lat, lon, alt = autopilot.geodetic.tolist()
+    ve, vn, _ = autopilot.velocity.tolist()
     ground_speed = math.hypot(ve, vn)
     cog = (math.degrees(math.atan2(ve, vn)) % 360.0) if ground_speed > 0.1 else 0.0
     return mavlink2.MAVLink_gps_raw_int_message(
         round(v.gps_time_s * 1e6) & 0xFFFFFFFFFFFFFFFF, int(fix), round(lat * 1e7), round(lon * 1e7), round(alt * 1000),
         max(1, round(h_acc * 100)), max(1, round(v_acc * 100)), round(ground_speed * 100), round(cog * 100),
-        v.gnss.satellites(fix), round(alt * 1000), round(h_acc * 1000), round(v_acc * 1000), 20, 0, 0,
+        autopilot.satellites, round(alt * 1000), round(h_acc * 1000), round(v_acc * 1000), 20, 0, 0,
     )
 
 
 def global_position_int(v) -> MAVLinkMessage:
-    lat, lon, alt = v.world.geodetic[v.index].tolist()
-    east, north, up = v.world.estimate[v.index].tolist()
-    ve, vn, vu = v.world.physics.velocity[v.index].tolist()
-    relative_alt = up - float(v.world.physics.ground_z[v.index])
+    autopilot = v.autopilot
+    lat, lon, alt = autopilot.geodetic.tolist()
+    east, north, up = autopilot.estimate.tolist()
+    ve, vn, vu = autopilot.velocity.tolist()
+    relative_alt = up - autopilot.ground_z
     return mavlink2.MAVLink_global_position_int_message(
         v.time_boot_ms, round(lat * 1e7), round(lon * 1e7), round(alt * 1000), round(relative_alt * 1000),
         round(vn * 100), round(ve * 100), round(-vu * 100), UINT16_MAX,
@@ -93,8 +96,8 @@ def global_position_int(v) -> MAVLinkMessage:
 
 
 def local_position_ned(v) -> MAVLinkMessage:
-    east, north, up = v.world.estimate[v.index].tolist()
-    ve, vn, vu = v.world.physics.velocity[v.index].tolist()
+    east, north, up = v.autopilot.estimate.tolist()
+    ve, vn, vu = v.autopilot.velocity.tolist()
     return mavlink2.MAVLink_local_position_ned_message(
         v.time_boot_ms, north, east, -up, vn, ve, -vu
     )
@@ -102,7 +105,7 @@ def local_position_ned(v) -> MAVLinkMessage:
 
 def system_time(v) -> MAVLinkMessage:
     # the receiver's clock read as the message leaves, not at the last physics step (a starved simulator steps late)
-    unix_s = v.world.clock.gps_to_unix(v.gnss.gps_time(v.world.clock.true_gps_s()))
+    unix_s = gpstime.gps_to_unix(v.autopilot.gps_time_s())
     return mavlink2.MAVLink_system_time_message(round(unix_s * 1e6), v.time_boot_ms & 0xFFFFFFFF)
 
 

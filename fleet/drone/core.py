@@ -1,7 +1,8 @@
-"""The show firmware of one simulated drone: stage machine, arming rules, failsafes, battery.
+"""The drone-side core of droneshow: stage machine, arming rules, show program and clock, failsafes.
 
-It has no network: ``sitl.vehicle.SimVehicle`` adds the MAVLink endpoint on top. The physics
-of the whole fleet lives in ``world.physics``; this drone is row ``index`` there.
+It flies whatever ``Autopilot`` is below it (``fleet.drone.autopilot``): the simulated one in
+``sitl/`` or a stock PX4/ArduPilot through MAVSDK on the onboard agent. It has no network:
+``fleet.drone.endpoint.DroneEndpoint`` adds the MAVLink endpoint on top.
 """
 
 from __future__ import annotations
@@ -11,27 +12,21 @@ import math
 
 import numpy as np
 
+from fleet.drone.autopilot import Activity, Autopilot, FixType
+from fleet.drone.param_table import ParamTable
+from fleet.drone.show_loader import LoadedShow, ShowLoadError, load_show_program
+from fleet.drone.show_program import ShowProgram
 from fleet.mavlink import params as P
 from fleet.mavlink.commands import MavResult
 from fleet.show_clock import ShowClock
 from fleet.stage import ShowStage
-from sitl.faults import DroneFaults
-from sitl.gnss import FixType, GnssReceiver
-from sitl.param_table import ParamTable
-from sitl.physics import FlightMode
-from sitl.show_loader import LoadedShow, ShowLoadError, load_show_program
-from sitl.show_program import ShowProgram
 
 log = logging.getLogger(__name__)
 
 ARM_TOLERANCE_M = 1.0  # horizontal distance to the show's first point
 GROUND_TOLERANCE_M = 0.3  # height above the ground that still counts as on the ground
 BATTERY_LOW_PCT = 20.0
-DRAIN_FLYING_PCT_PER_MIN = 4.0
-DRAIN_IDLE_PCT_PER_MIN = 0.1
-HOVER_CURRENT_A, IDLE_CURRENT_A = 12.0, 0.5
 TAKEOFF_DEFAULT_ALT_M = 2.5
-RTL_ARRIVED_M = 0.5
 RTK_LOSS_PAUSE_FALLBACK_S = 4.0
 """Under ``SHOW_RTK_LOSS = 1`` a drone flying the show without RTK fixed for this long, and not paused by the
 station, pauses the show on its own (at once, so not in step with the others): the station's
@@ -39,28 +34,22 @@ synchronised pause normally comes first (it sees the fix in GPS_RAW_INT at 1 Hz 
 _SHOW_STAGES = (ShowStage.TAKEOFF, ShowStage.SHOW, ShowStage.LANDING, ShowStage.HOLD)  # HOLD: paused (no hold point)
 FRAME_TOLERANCES = {P.SHOW_ORIG_LAT: 1, P.SHOW_ORIG_LON: 1, P.SHOW_ORIG_ALT: 0.01, P.SHOW_HEADING: 0.01}
 """How far (degE7, degE7, m, deg) a written show-frame parameter may be from the file header's value."""
+_NOT_SET = np.zeros(3)
 
 
-class ShowFirmware:
-    """Row ``index`` of a fleet whose shared state is ``world`` (``sitl.world.World``)."""
+class DroneCore:
+    """Drone ``number`` of a show, flying on ``autopilot``."""
 
-    def __init__(self, index: int, world, faults: DroneFaults = DroneFaults(), number: int | None = None) -> None:
-        self.index = index  # row in the fleet's arrays
-        self.number = index if number is None else number  # drone number in the show, for logs and ids
-        self.world = world
-        self.faults = faults
-        self.gnss = GnssReceiver(world.gnss_config, faults.clock_offset_s)
+    def __init__(self, autopilot: Autopilot, number: int = 0) -> None:
+        self.autopilot = autopilot
+        self.number = number  # drone number in the show, for logs and ids
         self.params = ParamTable()
         self.program: ShowProgram | None = None
         self.loaded: LoadedShow | None = None  # what the header of the flyable file says
         self.armed = False
-        self.alive = True
         self.motor_failed = False
         self.stage = ShowStage.IDLE
-        self.battery_pct = 100.0
-        self.consumed_mah = 0.0
-        self.fix_type = FixType.FIX_3D
-        self.gps_time_s = world.clock.true_gps_s()
+        self.gps_time_s = autopilot.gps_time_s()
         self._hold_point: np.ndarray | None = None
         self._show_start_s = 0.0  # GPS start time of the show being flown
         self.show_clock = ShowClock()  # show time of the show being flown, under pauses
@@ -68,26 +57,23 @@ class ShowFirmware:
         self.pause_lateness_s = 0.0  # the latest of them (s)
         self.fallback_pauses = 0  # pauses this drone began on its own (RTK loss, no pause from the station)
         self._rtk_lost_at_s: float | None = None  # GPS time it began flying the show without RTK fixed
-        self.back_at_s = 0.0  # loop time at which a reboot ends (the drone is silent until then)
-        self._fault_reboot_done_at_s: float | None = None  # the fault plan's reboot_at_s, once done
 
     @property
     def airborne(self) -> bool:
-        return int(self.world.physics.mode[self.index]) != FlightMode.GROUND
+        return self.autopilot.activity != Activity.GROUND
 
     @property
     def position(self) -> np.ndarray:
-        """True position (3,), world ENU metres."""
-        return self.world.physics.position[self.index]
+        """Position (3,), the autopilot's local ENU metres."""
+        return self.autopilot.position
 
     @property
-    def booting(self) -> bool:
-        """Rebooting: it neither hears nor sends anything."""
-        return self.world.loop_time() < self.back_at_s
+    def fix_type(self) -> FixType:
+        return self.autopilot.fix_type
 
     @property
-    def current_a(self) -> float:
-        return HOVER_CURRENT_A if self.airborne else IDLE_CURRENT_A
+    def battery_pct(self) -> float:
+        return self.autopilot.battery_pct
 
     # ---- requests from the ground -------------------------------------------------------------
     def arming_refusal(self) -> tuple[int, str] | None:
@@ -96,6 +82,9 @@ class ShowFirmware:
             return MavResult.DENIED, "arm: no valid show file"
         if self.motor_failed:
             return MavResult.FAILED, "arm: motor failure"
+        refusal = self.autopilot.arming_refusal()
+        if refusal is not None:
+            return MavResult.TEMPORARILY_REJECTED, f"arm: {refusal}"[:50]
         if self.airborne:
             return MavResult.DENIED, "arm: not on the ground"
         mismatch = self.frame_mismatch()
@@ -166,7 +155,8 @@ class ShowFirmware:
         if not self.airborne:
             return MavResult.DENIED
         self.stage = ShowStage.RTL
-        self.world.physics.mode[self.index] = FlightMode.TRACK
+        self._hold_point = None
+        self.autopilot.return_home()
         return MavResult.ACCEPTED
 
     def request_hold(self) -> MavResult:
@@ -188,7 +178,7 @@ class ShowFirmware:
         """
         if not self._flying_show():
             return MavResult.DENIED, 0
-        now_s = self.gnss.gps_time(self.world.clock.true_gps_s()) - self._show_start_s
+        now_s = self.autopilot.gps_time_s() - self._show_start_s
         start_s = max(at_s, now_s) if math.isfinite(at_s) else now_s
         if not self.show_clock.change_rate(start_s, 1.0 if resume else 0.0):
             return MavResult.ACCEPTED, 0
@@ -204,7 +194,7 @@ class ShowFirmware:
         """Flying the show's trajectory (paused or not): what a pause can act on."""
         return (
             self.stage in _SHOW_STAGES and self._hold_point is None and self.program is not None
-            and int(self.world.physics.mode[self.index]) == FlightMode.TRACK
+            and self.autopilot.activity == Activity.TRACKING
         )  # fmt: skip
 
     def _cancel_wait(self) -> None:
@@ -224,7 +214,7 @@ class ShowFirmware:
             log.warning("drone %d %s: show file written while armed, ignored", self.number, self.stage.name)
             return
         try:
-            program, header = load_show_program(data, self.world)
+            program, header = load_show_program(data, self.autopilot.show_transform)
         except ShowLoadError as exc:
             log.warning("drone %d %s: show file refused: %s", self.number, self.stage.name, exc)
             self.program = self.loaded = None
@@ -239,32 +229,24 @@ class ShowFirmware:
                 self.params.put(name, value)
 
     def reboot(self) -> None:
-        """Restart: silent for ``faults.reboot_s``, then disarmed, stage IDLE, volatile parameters cleared.
-
-        The show file and the persistent parameters stay. In the air the motors stop: it falls.
-        """
-        log.warning("drone %d %s: rebooting for %.1f s", self.number, self.stage.name, self.faults.reboot_s)
+        """Restart: disarmed, stage IDLE, volatile parameters cleared; the show file and the persistent
+        parameters stay. In the air the motors stop: it falls."""
         self.disarm()
         if not self.motor_failed:
             self.stage = ShowStage.IDLE
         self._hold_point = None
         self._show_start_s = 0.0
         self.params.reboot()
-        self.back_at_s = self.world.loop_time() + self.faults.reboot_s
 
     # ---- flight -------------------------------------------------------------------------------
     def _hold_at(self, point: np.ndarray) -> None:
-        physics = self.world.physics
         self._hold_point = np.asarray(point, dtype=np.float64)
-        physics.mode[self.index] = FlightMode.TRACK
-        physics.setpoint_pos[self.index] = self._hold_point
-        physics.setpoint_vel[self.index] = 0.0
-        physics.setpoint_acc[self.index] = 0.0
+        self.autopilot.track(self._hold_point, _NOT_SET, _NOT_SET)
 
     def land(self) -> None:
         """Leave whatever it does and descend vertically; it disarms on touchdown."""
         if self.airborne and not self.motor_failed:
-            self.world.physics.mode[self.index] = FlightMode.LAND
+            self.autopilot.land()
             self.stage = ShowStage.LANDING
 
     def disarm(self) -> None:
@@ -272,50 +254,26 @@ class ShowFirmware:
         if self.stage in (ShowStage.WAITING, ShowStage.LANDED):
             self.stage = ShowStage.IDLE
         if self.airborne and not self.motor_failed:
-            self.world.physics.mode[self.index] = FlightMode.FALL
-
-    def die(self) -> None:
-        """The drone stops answering and falls."""
-        self.alive = False
-        self.world.physics.mode[self.index] = FlightMode.FALL if self.airborne else FlightMode.GROUND
+            self.autopilot.stop_motors()
 
     def fail_motor(self) -> None:
-        """A motor fails: the drone falls, keeps talking and reports ERROR."""
+        """The autopilot lost a motor: it falls (or stays on the ground), keeps talking and reports ERROR."""
         self.motor_failed = True
         self.stage = ShowStage.ERROR
-        if self.airborne:
-            self.world.physics.mode[self.index] = FlightMode.FALL
-        else:
+        if not self.airborne:
             self.armed = False
 
     def on_touchdown(self) -> None:
-        """Physics saw this drone reach the ground after landing or falling."""
-        if self.motor_failed or not self.alive:
+        """The autopilot reached the ground after landing or falling."""
+        if self.motor_failed:
             self.armed = False
             return
         self.stage = ShowStage.LANDED
         self.armed = False
 
-    def tick(self, true_gps_s: float, sim_time_s: float, dt_s: float) -> None:
-        """Advance the firmware by one physics step of ``dt_s`` seconds (before physics moves)."""
-        if not self.alive:
-            return
-        f = self.faults
-        if f.die_at_s is not None and sim_time_s >= f.die_at_s:
-            self.die()
-            return
-        if f.motor_failure_at_s is not None and sim_time_s >= f.motor_failure_at_s and not self.motor_failed:
-            self.fail_motor()
-        if f.reboot_at_s is not None and sim_time_s >= f.reboot_at_s and self._fault_reboot_done_at_s != f.reboot_at_s:
-            self._fault_reboot_done_at_s = f.reboot_at_s
-            self.reboot()
-        self.gps_time_s = self.gnss.gps_time(true_gps_s)
-        fix = self.gnss.fix_type(true_gps_s)
-        if fix != self.fix_type:
-            self.fix_type = fix
-            h, v = self.gnss.accuracy_m(fix)
-            self.world.sigma_m[self.index] = (h, h, v)
-        self._drain_battery(dt_s)
+    def tick(self) -> None:
+        """Advance the stage machine and send the setpoint of now (before the autopilot moves on)."""
+        self.gps_time_s = self.autopilot.gps_time_s()
         if self.motor_failed:
             return
         stage = self.stage
@@ -325,8 +283,8 @@ class ShowFirmware:
             self._wait_for_start()
         elif stage in _SHOW_STAGES and self._hold_point is None:
             self._fly_show()
-        elif stage == ShowStage.RTL:
-            self._return_home()
+        elif stage == ShowStage.RTL and self.autopilot.activity == Activity.LANDING:
+            self.stage = ShowStage.LANDING
         elif stage == ShowStage.TAKEOFF and self._hold_point is not None:
             if abs(self.position[2] - self._hold_point[2]) < 0.2:
                 self.stage = ShowStage.HOLD
@@ -347,7 +305,6 @@ class ShowFirmware:
             self._show_start_s = start  # later writes of SHOW_START_* do not move a running show
             self.show_clock = ShowClock()
             self._rtk_lost_at_s = None
-            self.world.physics.mode[self.index] = FlightMode.TRACK
             self.stage = ShowStage.TAKEOFF
             self._fly_show()
 
@@ -357,9 +314,8 @@ class ShowFirmware:
         program = self.program
         elapsed_s = self.gps_time_s - self._show_start_s
         t = float(self.show_clock.show_time(elapsed_s))
-        physics = self.world.physics
-        k = self.index
-        if physics.mode[k] == FlightMode.LAND:
+        autopilot = self.autopilot
+        if autopilot.activity == Activity.LANDING:
             return
         if self.battery_pct < BATTERY_LOW_PCT or not program.inside_fence(self.position):
             log.warning("drone %d %s: failsafe, landing (battery %.0f %%)", self.number, self.stage.name, self.battery_pct)
@@ -367,19 +323,17 @@ class ShowFirmware:
             return
         self._pause_on_rtk_loss(elapsed_s)
         if t >= program.duration_s:
-            on_ground = self.position[2] - physics.ground_z[k] < GROUND_TOLERANCE_M
-            if on_ground and program.last_point[2] - physics.ground_z[k] < GROUND_TOLERANCE_M:
-                physics.mode[k] = FlightMode.GROUND
-                physics.velocity[k] = 0.0
+            ground_z = autopilot.ground_z
+            on_ground = self.position[2] - ground_z < GROUND_TOLERANCE_M
+            if on_ground and program.last_point[2] - ground_z < GROUND_TOLERANCE_M:
+                autopilot.stop_motors()
                 self.on_touchdown()
             else:
                 self.land()
             return
         position, velocity, acceleration = program.setpoint(t)
         rate, rate_change = self.show_clock.rate(elapsed_s)
-        physics.setpoint_pos[k] = position
-        physics.setpoint_vel[k] = velocity * rate
-        physics.setpoint_acc[k] = acceleration * rate**2 + velocity * rate_change
+        autopilot.track(position, velocity * rate, acceleration * rate**2 + velocity * rate_change)
         self.stage = ShowStage.HOLD if self.show_clock.paused(elapsed_s) else program.stage_at(t)
 
     def _pause_on_rtk_loss(self, elapsed_s: float) -> None:
@@ -394,22 +348,3 @@ class ShowFirmware:
             self.fallback_pauses += 1
             log.warning("drone %d %s: no RTK fixed for %.0f s and no pause from the station: paused on its own",
                         self.number, self.stage.name, RTK_LOSS_PAUSE_FALLBACK_S)
-
-    def _return_home(self) -> None:
-        physics = self.world.physics
-        k = self.index
-        home = physics.home[k]
-        target = np.array([home[0], home[1], self.position[2]])
-        physics.setpoint_pos[k] = target
-        physics.setpoint_vel[k] = 0.0
-        physics.setpoint_acc[k] = 0.0
-        if float(np.hypot(*(self.position[:2] - home[:2]))) < RTL_ARRIVED_M:
-            self.land()
-
-    def _drain_battery(self, dt_s: float) -> None:
-        rate = DRAIN_FLYING_PCT_PER_MIN if self.airborne else DRAIN_IDLE_PCT_PER_MIN
-        rate += self.faults.battery_drain_pct_per_min
-        self.battery_pct = max(0.0, self.battery_pct - rate * dt_s / 60.0)
-        self.consumed_mah += self.current_a * dt_s / 3.6
-        if self.battery_pct <= 0.0 and self.airborne:
-            self.fail_motor()

@@ -4,10 +4,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from collections.abc import Callable
+
 from fleet import geo, showfile
+from fleet.drone.show_program import FrameTransform, ShowProgram
 from fleet.mavlink import params as P
 from fleet.mavlink.ftp import mavftp_crc32
-from sitl.show_program import ShowProgram
 
 SHOW_PATH = "/show/show.bin"
 
@@ -32,8 +34,11 @@ class LoadedShow:
                 P.SHOW_HEADING: self.heading_deg}  # fmt: skip
 
 
-def load_show_program(data: bytes, world) -> tuple[ShowProgram, LoadedShow]:
-    """Decode ``data`` (CRC checked by ``fleet.showfile``) and place it in ``world``'s frame."""
+def load_show_program(
+    data: bytes, show_transform: Callable[[tuple[float, float, float], float], FrameTransform]
+) -> tuple[ShowProgram, LoadedShow]:
+    """Decode ``data`` (CRC checked by ``fleet.showfile``) and place it in the autopilot's local frame
+    through ``show_transform(origin, heading_deg)``."""
     try:
         trajectory = showfile.decode(data)
     except showfile.ShowFileError as exc:
@@ -41,5 +46,5 @@ def load_show_program(data: bytes, world) -> tuple[ShowProgram, LoadedShow]:
     header = trajectory.header
     origin = (float(header.origin_lat_deg), float(header.origin_lon_deg), float(header.origin_alt_m))
     heading = float(header.heading_deg)
-    program = ShowProgram(trajectory, world.show_transform(origin, heading))
+    program = ShowProgram(trajectory, show_transform(origin, heading))
     return program, LoadedShow(mavftp_crc32(data), int(header.show_id) & 0xFFFFFFFF, origin, heading)

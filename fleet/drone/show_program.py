@@ -1,4 +1,4 @@
-"""A decoded show file made ready to fly: setpoints in the fleet's world frame and stage times."""
+"""A decoded show file made ready to fly: setpoints in the autopilot's local frame and stage times."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ STAGE_SAMPLE_S = 0.1
 
 @dataclass(frozen=True)
 class FrameTransform:
-    """world = rotation @ show + offset (metres); a rigid approximation valid over a show's extent."""
+    """local = rotation @ show + offset (metres); a rigid approximation valid over a show's extent."""
 
     rotation: np.ndarray  # (3, 3)
     offset: np.ndarray  # (3,)
@@ -25,7 +25,7 @@ class FrameTransform:
 
 
 class ShowProgram:
-    """One drone's trajectory in world coordinates, with its stage timeline and geofence.
+    """One drone's trajectory in the autopilot's local frame, with its stage timeline and geofence.
 
     ``trajectory`` is a ``fleet.showfile.ShowTrajectory`` (show-frame metres, seconds since start).
     """
@@ -46,7 +46,7 @@ class ShowProgram:
         self.fence_max = path.max(axis=0) + GEOFENCE_MARGIN_M
 
     def setpoint(self, t_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(position, velocity, acceleration) (3,) in the world frame at show time ``t_s``."""
+        """(position, velocity, acceleration) (3,) in the local frame at show time ``t_s``."""
         t = min(max(t_s, 0.0), self.duration_s)
         rot = self.to_world.rotation
         position, velocity, acceleration = self.trajectory.setpoint_at(t)  # one evaluation, not three
