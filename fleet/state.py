@@ -2,12 +2,23 @@
 
 from __future__ import annotations
 
-from collections import deque
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
-CLOCK_SAMPLES = 5
-"""SYSTEM_TIME samples kept per drone to estimate its clock offset."""
+from fleet.gnss_clock import GnssClockEstimate
+from fleet.stage import ShowStage
+
+LINK_LOST_S = 2.0
+"""A drone silent this long is LOST: shown so instead of its last stage, and not waited for. A drone
+streams about 10 messages a second, so at 30 % loss it is silent this long by chance with p < 1e-10."""
+
+
+def stage_name(stage: int) -> str:
+    """The :class:`~fleet.stage.ShowStage` name of a reported stage (``STAGE<n>`` for an unknown one)."""
+    try:
+        return ShowStage(stage).name
+    except ValueError:
+        return f"STAGE{stage}"
 
 
 class DroneId(NamedTuple):
@@ -49,8 +60,8 @@ class DroneState:
     """Last SYSTEM_TIME.time_unix_usec (the drone's GNSS-derived clock), 0 when it has none."""
     time_received_s: float = 0.0
     """Station monotonic time at which ``time_unix_us`` arrived."""
-    clock_offsets_s: deque[float] = field(default_factory=lambda: deque(maxlen=CLOCK_SAMPLES))
-    """The last SYSTEM_TIME offsets (drone UNIX time − station monotonic time at reception)."""
+    clock: GnssClockEstimate = field(default_factory=GnssClockEstimate)
+    """The drone's GNSS clock against the station's, from its SYSTEM_TIMEs (``fleet.gnss_clock``)."""
     params: dict[str, float | int] = field(default_factory=dict)
     """Last PARAM_VALUE per name, decoded to the parameter's type."""
 
@@ -60,12 +71,9 @@ class DroneState:
 
     @property
     def gnss_clock_offset_s(self) -> float | None:
-        """The drone's UNIX time minus station monotonic time, or None without GNSS time.
-
-        The largest of the last few samples: delivery and station delays only ever make a sample
-        arrive late (smaller), so the largest is the closest to the true offset (NTP's filter).
-        """
-        return max(self.clock_offsets_s) if self.clock_offsets_s else None
+        """The drone's UNIX time minus station monotonic time, or None without GNSS time: the
+        minimum-delay estimate over its recent SYSTEM_TIMEs, which link delays do not move."""
+        return self.clock.offset_s
 
     @property
     def start_actual_gps_s(self) -> float | None:
@@ -77,6 +85,14 @@ class DroneState:
 
     def link_age_s(self, now_s: float) -> float:
         return now_s - self.last_seen_s
+
+    def lost(self, now_s: float, after_s: float = LINK_LOST_S) -> bool:
+        """Whether nothing was heard from the drone for longer than ``after_s`` before ``now_s``."""
+        return now_s - self.last_seen_s > after_s
+
+    def status(self, now_s: float, lost_after_s: float = LINK_LOST_S) -> str:
+        """What to show for the drone: ``LOST`` once it is lost, else its last reported stage's name."""
+        return "LOST" if self.lost(now_s, lost_after_s) else stage_name(self.stage)
 
 
 class FleetState(dict[DroneId, DroneState]):

@@ -205,6 +205,7 @@ def _report(assets: ShowAssets, result: WorkflowResult, truth: dict, rejected: d
         rtk_not_fixed_s=result.rtk_not_fixed_s,
         last_known_m=result.last_known_m,
         show_clock=result.show_clock,
+        faults=result.faults,
     )
     report.extra["monitor_cpu_fraction"] = round(result.monitor_cpu_fraction, 4)
     report.extra["link_rejected"] = rejected

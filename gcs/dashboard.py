@@ -32,7 +32,7 @@ from rich.text import Text
 from fleet import gpstime
 from fleet.mavlink.codec import mavlink2
 from fleet.stage import ShowStage
-from fleet.state import DroneId, DroneState, FleetState
+from fleet.state import LINK_LOST_S, DroneId, DroneState, FleetState, stage_name
 from gcs.preflight import fleet_clock_offset_s
 
 RTK_FIXED = mavlink2.GPS_FIX_TYPE_RTK_FIXED
@@ -162,7 +162,8 @@ class OperatorActions:
 class DashboardLimits:
     """When a cell turns from its stage colour to a warning (SI units)."""
 
-    link_timeout_s: float = 2.0
+    link_timeout_s: float = LINK_LOST_S
+    """A drone silent this long is shown as LOST, not in its last stage."""
     battery_low_pct: float = 20.0
     bubble_m: float = 2.0
 
@@ -186,11 +187,12 @@ STAGE_STYLES: dict[ShowStage, str] = {
     ShowStage.RTL: "magenta",
     ShowStage.ERROR: "red",
 }
+LOST_STYLE = "bold white on red"
 
 
 def drone_condition(state: DroneState, now_s: float, deviation_m: float | None, limits: DashboardLimits) -> str | None:
     """The first :data:`CONDITIONS` key that holds for ``state``, or None when the drone is fine."""
-    if now_s - state.last_seen_s > limits.link_timeout_s:
+    if state.lost(now_s, limits.link_timeout_s):
         return "link"
     if state.stage == ShowStage.ERROR:
         return "error"
@@ -201,13 +203,6 @@ def drone_condition(state: DroneState, now_s: float, deviation_m: float | None, 
     if state.battery_pct < limits.battery_low_pct:
         return "battery"
     return None
-
-
-def stage_name(stage: int) -> str:
-    try:
-        return ShowStage(stage).name
-    except ValueError:
-        return f"STAGE{stage}"
 
 
 def countdown_text(show_time_s: float | None) -> Text:
@@ -338,7 +333,7 @@ class Dashboard:
             header,
             Panel(self._grid(states, conditions), title="fleet", title_align="left"),
             self._counts(states, conditions),
-            self._problems(states, conditions),
+            self._problems(states, conditions, now),
             self._alerts(),
             self._footer(),
         )
@@ -357,19 +352,25 @@ class Dashboard:
         return grid
 
     def _counts(self, states: list[DroneState], conditions: list[str | None]) -> Table:
-        stages = Counter(s.stage for s in states)
+        """Drones per stage (the LOST ones as LOST, not in their last stage), then per condition."""
+        stages = Counter(s.stage for s, c in zip(states, conditions) if c != "link")
+        cells = [Text(f"{stage_name(s)} {n}", STAGE_STYLES.get(s, "white")) for s, n in sorted(stages.items())]
+        lost = conditions.count("link")
         problems = Counter(c for c in conditions if c is not None)
         table = Table.grid(padding=(0, 2))
-        table.add_row(*(Text(f"{stage_name(s)} {n}", STAGE_STYLES.get(s, "white")) for s, n in sorted(stages.items())))
+        table.add_row(*cells, *([Text(f"LOST {lost}", LOST_STYLE)] if lost else []))
         table.add_row(*(Text(f"{CONDITIONS[c][2]} {problems[c]}", CONDITIONS[c][1]) for c in CONDITIONS if problems[c]))
         return table
 
-    def _problems(self, states: list[DroneState], conditions: list[str | None]) -> Text:
+    def _problems(self, states: list[DroneState], conditions: list[str | None], now_s: float) -> Text:
         flagged = [(s, c) for s, c in zip(states, conditions) if c is not None]
         text = Text()
         for state, condition in flagged[: self.LISTED_PROBLEMS]:
             text.append(f"{CONDITIONS[condition][2]}: ", CONDITIONS[condition][1])
-            text.append(f"{state.drone_id} ({stage_name(state.stage)}, battery {_pct(state.battery_pct)})\n")
+            stage = stage_name(state.stage)
+            if condition == "link":
+                stage = f"LOST, silent for {state.link_age_s(now_s):.1f} s, last stage {stage}"
+            text.append(f"{state.drone_id} ({stage}, battery {_pct(state.battery_pct)})\n")
         if len(flagged) > self.LISTED_PROBLEMS:
             text.append(f"... and {len(flagged) - self.LISTED_PROBLEMS} more\n", "grey50")
         return text

@@ -150,9 +150,11 @@ def _finite(value: Any) -> Any:
 
 
 def drone_record(state: DroneState, now_s: float, deviation_m: float | None = None) -> dict:
-    """One drone's telemetry as a compact dictionary (``now_s``: station monotonic time, for the link age)."""
+    """One drone's telemetry as a compact dictionary (``now_s``: station monotonic time, for the link age);
+    ``status`` is ``LOST`` for a drone silent longer than ``fleet.state.LINK_LOST_S``, else its stage's name."""
     return {
         "id": str(state.drone_id),
+        "status": state.status(now_s),
         "stage": state.stage,
         "armed": state.armed,
         "lat": round(state.lat_deg, 7) if math.isfinite(state.lat_deg) else None,
@@ -162,7 +164,7 @@ def drone_record(state: DroneState, now_s: float, deviation_m: float | None = No
         "sats": state.satellites,
         "bat": state.battery_pct,
         "age": round(now_s - state.last_seen_s, 2),
-        "dev": None if deviation_m is None else round(deviation_m, 2),
+        "dev": None if deviation_m is None or not math.isfinite(deviation_m) else round(deviation_m, 2),
     }
 
 

@@ -94,6 +94,23 @@ def min_separation_m(truth_positions: np.ndarray) -> float:
     return float(min(cKDTree(frame).query(frame, k=2)[0][:, 1].min() for frame in truth_positions))
 
 
+def closest_approach(truth_positions: np.ndarray, column: int) -> tuple[float, int, int]:
+    """Where drone ``column`` came closest to any other over all samples: (distance m, sample index,
+    the other drone's column). truth_positions: (T, n, 3), n >= 2; the samples go in chunks of about
+    a million distances, so that thousands of drones need little memory."""
+    steps, n = truth_positions.shape[:2]
+    others = np.delete(np.arange(n), column)
+    chunk = max(1, 1_000_000 // n)
+    best = (float("inf"), 0, int(others[0]))
+    for start in range(0, steps, chunk):
+        frames = truth_positions[start : start + chunk]
+        distances = np.linalg.norm(frames[:, others] - frames[:, column : column + 1], axis=2)  # (chunk, n - 1)
+        t, j = np.unravel_index(np.argmin(distances), distances.shape)
+        if distances[t, j] < best[0]:
+            best = (float(distances[t, j]), start + int(t), int(others[j]))
+    return best
+
+
 def simulator_timing(truth: dict[str, np.ndarray]) -> dict[str, float]:
     """How closely the simulator kept its step rate (``sitl.recorder`` npz): its mean and largest
     step, and how many steps took over twice the nominal ``dt_s``. The physics keeps real time

@@ -2,6 +2,9 @@
 
 :class:`ShowMonitor` turns the fleet record into one :class:`MonitorSample` per tick, vectorised
 over drones, and raises an alert when a drone's condition changes (logged once, not every tick).
+A drone silent for ``link_timeout_s`` is LOST: its last position and stage are not taken for
+current (no deviation, no separation, no RTK hold from it), and the monitor keeps the first fault
+of every drone (LOST, or ERROR as it reported) in :attr:`ShowMonitor.faults`.
 """
 
 from __future__ import annotations
@@ -16,7 +19,7 @@ from scipy.spatial import cKDTree
 from fleet.mavlink.codec import mavlink2
 from fleet.show_clock import ShowClock
 from fleet.stage import ShowStage
-from fleet.state import DroneId, FleetState
+from fleet.state import LINK_LOST_S, DroneId, FleetState, stage_name
 from gcs.flown import plan_at
 
 log = logging.getLogger("droneshow.monitor")
@@ -35,16 +38,28 @@ class MonitorLimits:
     bubble_m: float = 2.0
     """Allowed distance from the planned position at the same show time."""
     separation_alert_m: float = 2.0
-    link_timeout_s: float = 2.0
+    link_timeout_s: float = LINK_LOST_S
+    """A drone silent this long is LOST."""
     battery_alert_pct: float = 20.0
     max_position_age_s: float = 1.0
     """Positions older than this are aligned with the plan as if this old (a silent drone is a link alert)."""
 
 
+@dataclass(frozen=True)
+class DroneFault:
+    """How a monitored drone failed, as the station saw it: ``kind`` is ``LOST`` (silent) or ``ERROR``
+    (reported, e.g. a motor failure), from ``at_s`` seconds after the GPS start time (LOST: last heard)."""
+
+    slot: int
+    kind: str
+    at_s: float
+
+
 @dataclass
 class MonitorSample:
     """The fleet at one instant, ``t_s`` seconds after the GPS start time (per-drone arrays follow
-    ``ShowMonitor.drones``); ``show_time_s`` is where the show's clock is then (behind ``t_s`` after a pause)."""
+    ``ShowMonitor.drones``); ``show_time_s`` is where the show's clock is then (behind ``t_s`` after a pause).
+    ``lost`` drones keep their last reported stage in ``stage``; their deviation is NaN (unknown)."""
 
     t_s: float
     stage: np.ndarray
@@ -54,6 +69,7 @@ class MonitorSample:
     rtk_fixed: np.ndarray
     battery_pct: np.ndarray
     link_age_s: np.ndarray
+    lost: np.ndarray
     show_time_s: float = 0.0
 
     @property
@@ -61,8 +77,13 @@ class MonitorSample:
         """Drones that are down and disarmed."""
         return np.isin(self.stage, DONE_STAGES) & ~self.armed
 
+    def status_counts(self) -> dict[str, int]:
+        """How many drones are in each stage, the LOST ones counted as ``LOST`` instead of their last stage."""
+        counts = {stage_name(int(s)): int(c) for s, c in zip(*np.unique(self.stage[~self.lost], return_counts=True))}
+        return counts | ({"LOST": int(self.lost.sum())} if self.lost.any() else {})
+
     def line(self) -> str:
-        stages = ", ".join(f"{ShowStage(s).name}={c}" for s, c in zip(*np.unique(self.stage, return_counts=True)))
+        stages = ", ".join(f"{name}={count}" for name, count in self.status_counts().items())
         return (
             f"t={self.t_s:7.1f} s  {stages}  max dev {np.nanmax(self.deviation_m, initial=0):.2f} m  "
             f"min sep {self.min_separation_m:.2f} m  RTK {int(self.rtk_fixed.sum())}/{self.rtk_fixed.size}  "
@@ -91,6 +112,8 @@ class ShowMonitor:
     rtk_fixed_samples: int = 0
     rtk_not_fixed_s: np.ndarray = field(init=False)
     """(n,) seconds of show time (from time 0) each drone spent without RTK fixed, between samples."""
+    faults: dict[DroneId, DroneFault] = field(default_factory=dict)
+    """The first fault of each drone that failed while monitored (not once it is down and disarmed)."""
     _active: set[tuple[DroneId, str]] = field(default_factory=set)
     _last_t_s: float | None = None
 
@@ -115,17 +138,22 @@ class ShowMonitor:
         planned_now = plan_at(self.positions, self.dt, np.full(len(states), show_time_s), self.slots)
         following = np.isin(stage, (ShowStage.SHOW, ShowStage.HOLD))[:, None]
         estimated_now = actual + np.where(following, planned_now - planned_then, 0.0)
+        link_age_s = np.fromiter((now_s - s.last_seen_s for s in states), float, len(states))
+        lost = link_age_s > self.limits.link_timeout_s
+        estimated_now[lost] = np.nan  # where a silent drone is now is not known
         sample = MonitorSample(
             t_s=t_s,
             stage=stage,
             armed=np.fromiter((s.armed for s in states), bool, len(states)),
-            deviation_m=np.linalg.norm(actual - planned_then, axis=1),
+            deviation_m=np.where(lost, np.nan, np.linalg.norm(actual - planned_then, axis=1)),
             min_separation_m=_min_separation_m(estimated_now),
             rtk_fixed=np.fromiter((s.fix_type == RTK_FIXED for s in states), bool, len(states)),
             battery_pct=np.fromiter((s.battery_pct for s in states), float, len(states)),
-            link_age_s=np.fromiter((now_s - s.last_seen_s for s in states), float, len(states)),
+            link_age_s=link_age_s,
+            lost=lost,
             show_time_s=show_time_s,
         )
+        self._note_faults(sample)
         self.rtk_samples += sample.rtk_fixed.size
         self.rtk_fixed_samples += int(sample.rtk_fixed.sum())
         if t_s >= 0 and self._last_t_s is not None:
@@ -135,10 +163,19 @@ class ShowMonitor:
         self._raise_alerts(sample, t_s >= 0)
         return sample
 
+    def _note_faults(self, sample: MonitorSample) -> None:
+        """Keep the first fault of each drone that is not down: LOST (since last heard), or ERROR."""
+        failing = ~sample.done & (sample.lost | (sample.stage == ShowStage.ERROR))
+        for i in np.flatnonzero(failing):
+            drone = self.drones[i]
+            if drone not in self.faults:
+                kind, at_s = ("LOST", sample.t_s - sample.link_age_s[i]) if sample.lost[i] else ("ERROR", sample.t_s)
+                self.faults[drone] = DroneFault(int(self.slots[i]), kind, round(float(at_s), 2))
+
     def _raise_alerts(self, sample: MonitorSample, flying: bool) -> None:
         conditions = {
             "outside its bubble": flying & (sample.deviation_m > self.limits.bubble_m),
-            "link lost": sample.link_age_s > self.limits.link_timeout_s,
+            f"LOST (silent for {self.limits.link_timeout_s:.0f} s)": sample.lost,
             "battery low": sample.battery_pct < self.limits.battery_alert_pct,
             "RTK not fixed": ~sample.rtk_fixed,
             "in ERROR": sample.stage == ShowStage.ERROR,
@@ -171,8 +208,9 @@ class ShowMonitor:
 
 def holding_on_rtk_loss(sample: MonitorSample) -> np.ndarray:
     """(n,) bool: drones that make the whole show pause under ``rtk_loss: hold``: flying the show (or
-    paused) without RTK fixed. Such a drone flies on, and pauses on its own only if no pause comes."""
-    return np.isin(sample.stage, (ShowStage.SHOW, ShowStage.HOLD)) & ~sample.rtk_fixed
+    paused) without RTK fixed. Such a drone flies on, and pauses on its own only if no pause comes.
+    A LOST drone's last fix is not current, so it neither pauses the show nor keeps it paused."""
+    return np.isin(sample.stage, (ShowStage.SHOW, ShowStage.HOLD)) & ~sample.rtk_fixed & ~sample.lost
 
 
 def _min_separation_m(positions: np.ndarray) -> float:

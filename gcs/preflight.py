@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fleet.mavlink.codec import mavlink2
-from fleet.state import DroneId, DroneState
+from fleet.state import LINK_LOST_S, DroneId, DroneState
 
 RTK_FIXED = mavlink2.GPS_FIX_TYPE_RTK_FIXED
 REBOOTED = "rebooted since the upload"
@@ -19,12 +19,14 @@ REBOOTED = "rebooted since the upload"
 class PreflightLimits:
     """Thresholds of the preflight checks (SI units)."""
 
-    link_timeout_s: float = 2.0
+    link_timeout_s: float = LINK_LOST_S
     h_acc_max_m: float = 0.10
     battery_min_pct: float = 30.0
     takeoff_tolerance_m: float = 1.0
     clock_tolerance_s: float = 0.05
-    """How far a drone's GNSS clock (SYSTEM_TIME) may sit from the fleet median; 200 ms is a clock fault."""
+    """How far a drone's GNSS clock may sit from the fleet median; 200 ms is a clock fault. Each clock is
+    the minimum-delay estimate over its last minute of SYSTEM_TIMEs (``fleet.gnss_clock``): at 30 % loss and
+    60-160 ms latency healthy drones agree within about 10 ms (``python benchmarks/clock_check.py``)."""
     reboot_tolerance_s: float = 1.0
     """How far a drone's boot instant may move since the upload before it counts as a reboot (docs/contracts.md)."""
 
@@ -113,7 +115,7 @@ def check_drone(
             reasons.append(f"{REBOOTED} (boot instant {moved_s:+.1f} s): show file, parameters and start time to set again")
     age_s = state.link_age_s(now_s)
     if age_s > limits.link_timeout_s:
-        reasons.append(f"link lost ({age_s:.1f} s)")
+        reasons.append(f"LOST: silent for {age_s:.1f} s")
     if rtk_required and state.fix_type != RTK_FIXED:
         reasons.append(f"no RTK fixed (fix type {state.fix_type})")
     if rtk_required and not state.h_acc_m <= limits.h_acc_max_m:

@@ -1,5 +1,10 @@
 """The show report: figures measured from the flown ground truth against the plan (``gcs.flown``),
 as JSON and text. ``start_spread_ms`` is the largest measured start shift minus the smallest.
+
+The drones that failed in the show as the station saw them (LOST, or ERROR as they reported:
+``gcs.monitor.DroneFault``) are reported each on its own, with its closest approach to any other
+drone and when; ``max_deviation_m`` and ``min_separation_m`` are among the other (healthy) drones,
+so that a falling drone does not hide what the healthy ones did, nor they what it did.
 """
 
 from __future__ import annotations
@@ -11,12 +16,41 @@ from pathlib import Path
 import numpy as np
 
 from fleet.show_clock import ShowClock
-from gcs.flown import max_deviation_m, min_separation_m, simulator_timing, start_shifts_s, truth_by_slot
+from gcs.flown import (
+    closest_approach,
+    max_deviation_m,
+    min_separation_m,
+    simulator_timing,
+    start_shifts_s,
+    truth_by_slot,
+)
+from gcs.monitor import DroneFault
+
+
+@dataclass
+class FailedDrone:
+    """One drone that failed in the show: how the station saw it fail (``kind`` LOST or ERROR, from
+    ``at_s``), and from the ground truth its closest approach to any other drone (``closest_m`` at
+    ``closest_at_s``, to the drone of ``closest_to_slot``) and its largest deviation from its plan.
+    Times are seconds after the GPS start time."""
+
+    slot: int
+    kind: str
+    at_s: float
+    closest_m: float
+    closest_at_s: float
+    closest_to_slot: int
+    max_deviation_m: float
+
+    def line(self, who: str) -> str:
+        return (f"slot {self.slot} ({who}) {self.kind} at {self.at_s:.1f} s: closest approach {self.closest_m:.2f} m "
+                f"(slot {self.closest_to_slot}) at {self.closest_at_s:.1f} s, max deviation {self.max_deviation_m:.2f} m")
 
 
 @dataclass
 class ShowReport:
-    """The figures of one flown show; ``failures`` is one line per drone that did not fly cleanly."""
+    """The figures of one flown show; ``failures`` is one line per drone that did not fly cleanly.
+    ``max_deviation_m`` and ``min_separation_m`` are among healthy drones, every one not in ``failed``."""
 
     show: str
     drones: int
@@ -32,6 +66,8 @@ class ShowReport:
     """Per drone, seconds of show time without RTK fixed (station record); the fleet total is their sum."""
     last_known_m: dict[str, list[float]] = field(default_factory=dict)
     """Per drone that did not come down: its last reported position (show frame, m)."""
+    failed: dict[str, FailedDrone] = field(default_factory=dict)
+    """Per drone that failed in the show (LOST or ERROR): when, its closest approach, its deviation."""
     extra: dict = field(default_factory=dict)
 
     @property
@@ -45,7 +81,8 @@ class ShowReport:
         lines = [
             f"show {self.show}: {self.landed}/{self.drones} landed",
             f"  upload {self.upload_s:.2f} s, start spread {self.start_spread_ms:.1f} ms",
-            f"  max deviation {self.max_deviation_m:.2f} m, min separation {self.min_separation_m:.2f} m",
+            f"  healthy drones: max deviation {self.max_deviation_m:.2f} m, min separation {self.min_separation_m:.2f} m",
+            *(f"  failed: {entry.line(who)}" for who, entry in self.failed.items()),
             f"  RTK fixed {100 * self.rtk_fixed_fraction:.1f} % of samples, {self.alerts} alerts",
         ]
         without = {who: s for who, s in self.rtk_not_fixed_s.items() if s > 0}
@@ -79,26 +116,37 @@ def show_report(
     rtk_not_fixed_s: dict[str, float] | None = None,
     last_known_m: dict[str, list[float]] | None = None,
     show_clock: ShowClock | None = None,
+    faults: dict[str, DroneFault] | None = None,
 ) -> ShowReport:
     """The report of a rehearsal, with figures measured from the simulator's ground-truth ``truth``
     (``sitl.recorder`` npz: positions (k, n, 3) world ENU around the show origin, gps_time_s (k,)).
 
     planned: (steps, n_slots, 3) show frame; ``takeoff`` (n_slots, 3). ``flown_slots`` are the slots
     whose drones were armed. ``rtk_not_fixed_s`` and ``last_known_m`` come from the station's record
-    (:class:`gcs.workflow.WorkflowResult`), as does ``show_clock``: the flown positions are compared
-    with the plan at the show time it gives (pauses included), not at the elapsed time.
+    (:class:`gcs.workflow.WorkflowResult`), as do ``show_clock`` (the flown positions are compared
+    with the plan at the show time it gives, pauses included, not at the elapsed time) and ``faults``
+    (the drones that failed in the show, by drone).
     """
     flown_by_slot = truth_by_slot(truth, takeoff, heading_deg)
+    faults = faults or {}
+    failed_slots = sorted(fault.slot for fault in faults.values())
+    healthy = np.setdiff1d(np.arange(n_slots), failed_slots)
     figures = {"start_spread_ms": float("nan"), "max_deviation_m": float("nan")}
     slots = np.array(sorted(flown_slots), dtype=np.int64)
+    elapsed_s = np.asarray(truth["gps_time_s"], dtype=np.float64) - (start_gps_s if start_gps_s is not None else np.nan)
+    t_s = show_clock.show_time(elapsed_s) if show_clock is not None else elapsed_s
     if start_gps_s is not None and slots.size:
-        t_s = np.asarray(truth["gps_time_s"], dtype=np.float64) - start_gps_s
-        if show_clock is not None:
-            t_s = show_clock.show_time(t_s)
         shifts = start_shifts_s(planned[:, slots], dt, t_s, flown_by_slot[:, slots])
         figures["start_spread_ms"] = float(1000 * (shifts.max() - shifts.min()))
-        figures["max_deviation_m"] = max_deviation_m(planned[:, slots], dt, t_s, flown_by_slot[:, slots])
+        flown_healthy = np.intersect1d(slots, healthy)
+        figures["max_deviation_m"] = max_deviation_m(planned[:, flown_healthy], dt, t_s, flown_by_slot[:, flown_healthy])
         figures["start_shift_ms"] = {int(s): round(1000 * float(v), 2) for s, v in zip(slots, shifts)}
+    failed = {}
+    for who, fault in sorted(faults.items(), key=lambda item: item[1].slot):
+        closest_m, at, other = closest_approach(flown_by_slot, fault.slot)
+        deviation_m = max_deviation_m(planned[:, [fault.slot]], dt, t_s, flown_by_slot[:, [fault.slot]])
+        failed[who] = FailedDrone(fault.slot, fault.kind, fault.at_s, round(closest_m, 3), round(float(elapsed_s[at]), 2),
+                                  other, round(deviation_m, 3))
     return ShowReport(
         show=name,
         drones=n_slots,
@@ -106,11 +154,12 @@ def show_report(
         upload_s=round(upload_s, 3),
         start_spread_ms=round(figures["start_spread_ms"], 2),
         max_deviation_m=round(figures["max_deviation_m"], 3),
-        min_separation_m=round(min_separation_m(flown_by_slot), 3),
+        min_separation_m=round(min_separation_m(flown_by_slot[:, healthy]), 3),
         rtk_fixed_fraction=round(rtk_fixed_fraction, 4),
         failures=[f"{who}: {reason}" for who, reason in failures.items()],
         alerts=alerts,
         rtk_not_fixed_s=dict(rtk_not_fixed_s or {}),
         last_known_m=dict(last_known_m or {}),
+        failed=failed,
         extra={"start_shift_ms": figures.get("start_shift_ms", {}), **simulator_timing(truth)},
     )

@@ -7,6 +7,7 @@ counts and timeouts are data, not loops with magic numbers.
 from __future__ import annotations
 
 import asyncio
+import time
 
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
@@ -35,6 +36,8 @@ class Backoff:
     base_timeout_s: float = 0.3
     factor: float = 1.5
     max_timeout_s: float = 1.0
+    skip_lost_s: float | None = None
+    """Retries skip a drone silent longer than this (LOST), and nobody waits for it; None: retry everyone."""
 
     def timeouts_s(self) -> Iterator[float]:
         """The reply timeout of each attempt, in seconds."""
@@ -54,15 +57,18 @@ async def request_fleet(
 
     ``read_reply`` turns a reply into a result, or None when the message is not this request's
     reply. Returns (results by drone, drones that never answered within the backoff policy).
+    With ``backoff.skip_lost_s``, a drone heard again is retried again, but a LOST one only ever gets
+    the first attempt: the request ends once only LOST drones are left unanswered.
     """
     pending = dict.fromkeys(drones)  # ordered: requests go out in the caller's order (e.g. takeoff order)
     results: dict[DroneId, T] = {}
     only = next(iter(pending)) if len(pending) == 1 else None
     with link.subscribe(reply_types, drone_id=only) as replies:
         for attempt, timeout_s in enumerate(backoff.timeouts_s()):
-            if not pending:
+            asked = [d for d in pending if attempt == 0 or not _lost(link, d, backoff.skip_lost_s)]
+            if not asked:
                 break
-            for drone in pending:
+            for drone in asked:
                 link.send_frame(drone, make_request(drone, attempt))
             try:
                 async with asyncio.timeout(timeout_s):
@@ -76,3 +82,8 @@ async def request_fleet(
             except TimeoutError:
                 continue
     return results, list(pending)
+
+
+def _lost(link: MavlinkLink, drone: DroneId, after_s: float | None) -> bool:
+    state = link.fleet.get(drone)
+    return after_s is not None and state is not None and state.lost(time.monotonic(), after_s)

@@ -24,10 +24,10 @@ from fleet.mavlink.ftp import FtpError, mavftp_crc32
 from fleet.mavlink.link import MavlinkLink
 from fleet.show_clock import ShowClock
 from fleet.stage import ShowStage
-from fleet.state import DroneId
+from fleet.state import LINK_LOST_S, DroneId
 from gcs.commands import CommandClient
 from gcs.mapping import SlotMapping, map_by_id, map_by_position
-from gcs.monitor import MonitorLimits, MonitorSample, ShowMonitor, ToShowFrame, holding_on_rtk_loss
+from gcs.monitor import DroneFault, MonitorLimits, MonitorSample, ShowMonitor, ToShowFrame, holding_on_rtk_loss
 from gcs.params import ParamClient
 from gcs.policy import ShowPolicy
 from gcs.ftp import FtpClient
@@ -63,10 +63,10 @@ drone has been RTK fixed again for this long: its own planned ending lands it co
 vertical landing from a 3D formation (``land``, or the landing timeout) is not."""
 PAUSE_EXTRA_COPIES = 2
 """Unacknowledged DO_PAUSE_CONTINUEs sent to every drone before the acknowledged one (repeats are harmless)."""
-PAUSE_BACKOFF = Backoff(max_retries=12, base_timeout_s=0.25, factor=1.0, max_timeout_s=0.25)
-"""Pause retries: every 0.25 s for 3.25 s, so that several fall within the lead."""
-OPERATOR_BACKOFF = Backoff(max_retries=12, base_timeout_s=0.3, factor=1.5, max_timeout_s=2.0)
-"""Operator commands (abort, land, return) are repeated this long until acknowledged."""
+PAUSE_BACKOFF = Backoff(max_retries=12, base_timeout_s=0.25, factor=1.0, max_timeout_s=0.25, skip_lost_s=LINK_LOST_S)
+"""Pause retries: every 0.25 s for 3.25 s, so that several fall within the lead (a LOST drone: the first only)."""
+OPERATOR_BACKOFF = Backoff(max_retries=12, base_timeout_s=0.3, factor=1.5, max_timeout_s=2.0, skip_lost_s=LINK_LOST_S)
+"""Operator commands (abort, land, return) are repeated this long until acknowledged (a LOST drone: sent once)."""
 
 
 def telemetry_streams(position_rate_hz: float) -> list[tuple[int, float]]:
@@ -148,6 +148,8 @@ class WorkflowResult:
     """Per monitored drone, seconds of show time (from time 0) without RTK fixed, from the station's record."""
     last_known_m: dict[str, list[float]] = field(default_factory=dict)
     """Per drone that did not come down: its last reported position (show frame, m)."""
+    faults: dict[str, DroneFault] = field(default_factory=dict)
+    """Per drone that failed while monitored (LOST, or ERROR as it reported): its slot, how and when."""
     monitor_cpu_fraction: float = 0.0
     """Station process CPU seconds per wall second while monitoring (1.0 = one core)."""
     show_clock: ShowClock = field(default_factory=ShowClock)
@@ -441,13 +443,13 @@ class ShowWorkflow:
             if time.monotonic() - last_line_s >= 5.0:
                 self.say(sample.line())
                 last_line_s = time.monotonic()
-            if sample.done.all() and (now_gps_s > start_gps_s or self.result.aborted):
+            settled = sample.done | sample.lost  # a LOST drone is not waited for, unless all are (the station's link)
+            if settled.all() and not sample.lost.all() and (now_gps_s > start_gps_s or self.result.aborted):
                 break
-            silent = sample.link_age_s > self.options.monitor.link_timeout_s
-            if landing_sent and ((sample.done | silent).all() or now_gps_s > deadline_gps_s):
+            if landing_sent and (settled.all() or now_gps_s > deadline_gps_s):
                 break
             if now_gps_s > deadline_gps_s + self.show_clock.delay_s() and not landing_sent:  # continued pauses delay the end
-                up = [d for d, done, lost in zip(drones, sample.done, silent) if not done and not lost]
+                up = [d for d, done, lost in zip(drones, sample.done, sample.lost) if not done and not lost]
                 self.say(f"landing timeout: landing the {len(up)} drones still up and heard")
                 await self.commands.command_fleet(up, MavCmd.NAV_LAND)
                 landing_sent, deadline_gps_s = True, now_gps_s + self.options.down_timeout_s
@@ -565,16 +567,19 @@ class ShowWorkflow:
         self.result.landed = [d for d in drones if done[d]]
         up = [d for d in drones if not done[d]]
         now_s = time.monotonic()
+        lost = {d for d, is_lost in zip(drones, sample.lost) if is_lost}
         for drone, position in zip(up, self.positions_of(up) if up else []):
             state = self.link.fleet[drone]
+            stage = f"stage {ShowStage(state.stage).name}"
             self.result.last_known_m[str(drone)] = [round(float(v), 2) for v in position]
             self.result.fail(
                 drone,
-                f"not landed and disarmed (stage {ShowStage(state.stage).name}); last known position "
+                f"not landed and disarmed ({'LOST, last ' + stage if drone in lost else stage}); last known position "
                 f"x={position[0]:.1f} y={position[1]:.1f} z={position[2]:.1f} m (show frame), "
                 f"lat {state.lat_deg:.7f} lon {state.lon_deg:.7f}, heard {state.link_age_s(now_s):.1f} s ago",
             )
         self.result.alerts = monitor.alerts
+        self.result.faults = {str(d): fault for d, fault in monitor.faults.items()}
         self.result.rtk_fixed_fraction = monitor.rtk_fixed_fraction
         self.result.rtk_not_fixed_s = {str(d): round(s, 1) for d, s in zip(drones, monitor.rtk_not_fixed_s.tolist())}
         self.say(
