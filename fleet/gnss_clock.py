@@ -46,7 +46,11 @@ class GnssClockEstimate:
     samples: deque[ClockSample] = field(default_factory=lambda: deque(maxlen=CLOCK_SAMPLES))
 
     def add(self, unix_s: float, boot_s: float, received_s: float) -> None:
-        """One SYSTEM_TIME: the drone's GNSS UNIX time and time since boot (s), arrived at ``received_s``."""
+        """One SYSTEM_TIME: the drone's GNSS UNIX time and time since boot (s), arrived at ``received_s``.
+        A UNIX time of 0 (the drone has no GNSS time now) leaves no estimate."""
+        if not unix_s:
+            self.samples.clear()
+            return
         sample = ClockSample(received_s, unix_s - received_s, unix_s - boot_s)
         if self.samples and abs(sample.boot_unix_s - self.samples[-1].boot_unix_s) > CLOCK_STEP_S:
             self.samples.clear()
@@ -58,3 +62,9 @@ class GnssClockEstimate:
     def offset_s(self) -> float | None:
         """The drone's UNIX time minus station monotonic time (s), or None before any sample."""
         return max(s.offset_s for s in self.samples) if self.samples else None
+
+    @property
+    def boot_instant_s(self) -> float | None:
+        """Station monotonic time (s) at which the drone booted, from the same minimum-delay sample
+        (a late SYSTEM_TIME does not move it; a reboot does), or None before any sample."""
+        return self.samples[-1].boot_unix_s - self.offset_s if self.samples else None

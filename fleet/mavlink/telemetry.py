@@ -80,8 +80,7 @@ class TelemetryDecoder:
             state.boot_ms = message.time_boot_ms
             state.time_unix_us = message.time_unix_usec
             state.time_received_s = now_s
-            if message.time_unix_usec:
-                state.clock.add(message.time_unix_usec * 1e-6, message.time_boot_ms * 1e-3, now_s)
+            state.clock.add(message.time_unix_usec * 1e-6, message.time_boot_ms * 1e-3, now_s)
             return
         if mtype == "GLOBAL_POSITION_INT":
             state.position_received_s = now_s
