@@ -8,9 +8,10 @@ from typing import NamedTuple
 from fleet.gnss_clock import GnssClockEstimate
 from fleet.stage import ShowStage
 
-LINK_LOST_S = 2.0
+LINK_LOST_S = 3.0
 """A drone silent this long is LOST: shown so instead of its last stage, and not waited for. A drone
-streams about 10 messages a second, so at 30 % loss it is silent this long by chance with p < 1e-10."""
+streams about 10 messages a second, so at 30 % loss it is silent this long by chance with p < 1e-15;
+the margin is for a starved station or simulator, whose event loop can stall for a second or two."""
 
 
 def stage_name(stage: int) -> str:

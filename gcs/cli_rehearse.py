@@ -28,7 +28,7 @@ from fleet.mavlink.link import MavlinkLink
 from gcs.assets import assets_from_plan, show_plan_from
 from gcs.console import setup_logging
 from gcs.operation import default_log_path, run_show
-from gcs.report import ShowReport, show_report
+from gcs.report import ShowReport, rehearsal_report
 from gcs.workflow import ShowAssets, WorkflowOptions, WorkflowResult
 from planner.errors import InputError
 
@@ -186,27 +186,6 @@ async def _stop(sitl: asyncio.subprocess.Process) -> None:
 
 
 def _report(assets: ShowAssets, result: WorkflowResult, truth: dict, rejected: dict[str, int]) -> ShowReport:
-    slots = result.mapping.slots if result.mapping else {}
-    report = show_report(
-        name=assets.name,
-        n_slots=len(assets.files),
-        planned=assets.positions,
-        dt=assets.dt,
-        takeoff=assets.takeoff,
-        heading_deg=assets.heading_deg,
-        start_gps_s=result.start_gps_s,
-        flown_slots=[slots[d] for d in result.flying],
-        landed=len(result.landed),
-        upload_s=result.upload.elapsed_s if result.upload else float("nan"),
-        rtk_fixed_fraction=result.rtk_fixed_fraction,
-        failures=result.failures,
-        alerts=len(result.alerts),
-        truth=truth,
-        rtk_not_fixed_s=result.rtk_not_fixed_s,
-        last_known_m=result.last_known_m,
-        show_clock=result.show_clock,
-        faults=result.faults,
-    )
-    report.extra["monitor_cpu_fraction"] = round(result.monitor_cpu_fraction, 4)
+    report = rehearsal_report(assets, result, truth)
     report.extra["link_rejected"] = rejected
     return report

@@ -25,14 +25,15 @@ from gcs.flown import (
     truth_by_slot,
 )
 from gcs.monitor import DroneFault
+from gcs.workflow import ShowAssets, WorkflowResult
 
 
 @dataclass
 class FailedDrone:
     """One drone that failed in the show: how the station saw it fail (``kind`` LOST or ERROR, from
-    ``at_s``), and from the ground truth its closest approach to any other drone (``closest_m`` at
-    ``closest_at_s``, to the drone of ``closest_to_slot``) and its largest deviation from its plan.
-    Times are seconds after the GPS start time."""
+    ``at_s``), and from the ground truth its closest approach to any other drone from then on
+    (``closest_m`` at ``closest_at_s``, to the drone of ``closest_to_slot``: falling, or lying where
+    it fell) and its largest deviation from its plan. Times are seconds after the GPS start time."""
 
     slot: int
     kind: str
@@ -143,10 +144,11 @@ def show_report(
         figures["start_shift_ms"] = {int(s): round(1000 * float(v), 2) for s, v in zip(slots, shifts)}
     failed = {}
     for who, fault in sorted(faults.items(), key=lambda item: item[1].slot):
-        closest_m, at, other = closest_approach(flown_by_slot, fault.slot)
+        since = min(int(np.searchsorted(elapsed_s, fault.at_s)), len(elapsed_s) - 1)
+        closest_m, at, other = closest_approach(flown_by_slot[since:], fault.slot)
         deviation_m = max_deviation_m(planned[:, [fault.slot]], dt, t_s, flown_by_slot[:, [fault.slot]])
-        failed[who] = FailedDrone(fault.slot, fault.kind, fault.at_s, round(closest_m, 3), round(float(elapsed_s[at]), 2),
-                                  other, round(deviation_m, 3))
+        failed[who] = FailedDrone(fault.slot, fault.kind, fault.at_s, round(closest_m, 3),
+                                  round(float(elapsed_s[since + at]), 2), other, round(deviation_m, 3))
     return ShowReport(
         show=name,
         drones=n_slots,
@@ -163,3 +165,31 @@ def show_report(
         failed=failed,
         extra={"start_shift_ms": figures.get("start_shift_ms", {}), **simulator_timing(truth)},
     )
+
+
+def rehearsal_report(assets: ShowAssets, result: WorkflowResult, truth: dict[str, np.ndarray]) -> ShowReport:
+    """The report of ``result``, a workflow that flew ``assets`` on a simulated fleet, measured from the
+    simulator's ground truth ``truth`` (:func:`show_report`)."""
+    slots = result.mapping.slots if result.mapping else {}
+    report = show_report(
+        name=assets.name,
+        n_slots=len(assets.files),
+        planned=assets.positions,
+        dt=assets.dt,
+        takeoff=assets.takeoff,
+        heading_deg=assets.heading_deg,
+        start_gps_s=result.start_gps_s,
+        flown_slots=[slots[d] for d in result.flying],
+        landed=len(result.landed),
+        upload_s=result.upload.elapsed_s if result.upload else float("nan"),
+        rtk_fixed_fraction=result.rtk_fixed_fraction,
+        failures=result.failures,
+        alerts=len(result.alerts),
+        truth=truth,
+        rtk_not_fixed_s=result.rtk_not_fixed_s,
+        last_known_m=result.last_known_m,
+        show_clock=result.show_clock,
+        faults=result.faults,
+    )
+    report.extra["monitor_cpu_fraction"] = round(result.monitor_cpu_fraction, 4)
+    return report

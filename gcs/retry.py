@@ -37,7 +37,8 @@ class Backoff:
     factor: float = 1.5
     max_timeout_s: float = 1.0
     skip_lost_s: float | None = None
-    """Retries skip a drone silent longer than this (LOST), and nobody waits for it; None: retry everyone."""
+    """Retries skip a drone silent longer than this (LOST), and nobody waits for it, unless every drone
+    asked is LOST (then it is the station's link, or the station was stalled); None: retry everyone."""
 
     def timeouts_s(self) -> Iterator[float]:
         """The reply timeout of each attempt, in seconds."""
@@ -57,17 +58,24 @@ async def request_fleet(
 
     ``read_reply`` turns a reply into a result, or None when the message is not this request's
     reply. Returns (results by drone, drones that never answered within the backoff policy).
-    With ``backoff.skip_lost_s``, a drone heard again is retried again, but a LOST one only ever gets
-    the first attempt: the request ends once only LOST drones are left unanswered.
+    With ``backoff.skip_lost_s``, a LOST drone gets the first attempt and is retried only once it is heard
+    again: the request ends when only LOST drones are left unanswered (unless every drone asked is LOST).
     """
     pending = dict.fromkeys(drones)  # ordered: requests go out in the caller's order (e.g. takeoff order)
+    asked_all = list(pending)
     results: dict[DroneId, T] = {}
     only = next(iter(pending)) if len(pending) == 1 else None
     with link.subscribe(reply_types, drone_id=only) as replies:
         for attempt, timeout_s in enumerate(backoff.timeouts_s()):
-            asked = [d for d in pending if attempt == 0 or not _lost(link, d, backoff.skip_lost_s)]
-            if not asked:
+            if not pending:
                 break
+            asked = list(pending)
+            if attempt and backoff.skip_lost_s is not None:
+                lost = _lost(link, asked_all, backoff.skip_lost_s)
+                if len(lost) < len(asked_all):
+                    asked = [d for d in pending if d not in lost]
+                    if not asked:
+                        break
             for drone in asked:
                 link.send_frame(drone, make_request(drone, attempt))
             try:
@@ -84,6 +92,7 @@ async def request_fleet(
     return results, list(pending)
 
 
-def _lost(link: MavlinkLink, drone: DroneId, after_s: float | None) -> bool:
-    state = link.fleet.get(drone)
-    return after_s is not None and state is not None and state.lost(time.monotonic(), after_s)
+def _lost(link: MavlinkLink, drones: list[DroneId], after_s: float) -> set[DroneId]:
+    """The ``drones`` the station has not heard for longer than ``after_s``."""
+    now_s = time.monotonic()
+    return {d for d in drones if (state := link.fleet.get(d)) is not None and state.lost(now_s, after_s)}

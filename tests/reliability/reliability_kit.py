@@ -7,11 +7,12 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 from fleet.stage import ShowStage
 from gcs.flown import max_deviation_m, start_shifts_s
 from gcs.workflow import WorkflowResult
-from sitl.faults import RtkOutage
+from sitl.faults import LinkFaults, RtkOutage
 from sitl.fleet import SimFleet
 
 sys.path.insert(0, str(Path(__file__).parents[1] / "gcs"))
@@ -57,6 +58,23 @@ def die_in(sim: SimFleet, k: int, in_s: float) -> None:
     """Drone ``k``'s fault plan gains ``die_at_s`` ``in_s`` seconds from now (fleet time), as a fault file would set it."""
     vehicle = sim.vehicles[k]
     vehicle.faults = dataclasses.replace(vehicle.faults, die_at_s=sim.world.sim_time_s() + in_s)
+
+
+def motor_failure_in(sim: SimFleet, k: int, in_s: float) -> None:
+    """Drone ``k``'s fault plan gains ``motor_failure_at_s`` ``in_s`` seconds from now (fleet time), as a fault file would set it."""
+    vehicle = sim.vehicles[k]
+    vehicle.faults = dataclasses.replace(vehicle.faults, motor_failure_at_s=sim.world.sim_time_s() + in_s)
+
+
+def bad_wifi_link() -> dict:
+    """The datagram faults of ``config/faults/bad-wifi.yaml``: 30 % loss each way, 60-160 ms, duplicates, reordering, corruption."""
+    return yaml.safe_load((REPO / "config" / "faults" / "bad-wifi.yaml").read_text())["fleet"]["link"]
+
+
+def bad_wifi_from_now(sim: SimFleet) -> None:
+    """Every drone's link suffers :func:`bad_wifi_link` from now on (a show set up on a clean link, flown on a bad one)."""
+    for vehicle in sim.vehicles:
+        vehicle.shaper.faults = LinkFaults(**bad_wifi_link())
 
 
 def reboot_in(sim: SimFleet, k: int, in_s: float) -> None:

@@ -8,13 +8,12 @@ import asyncio
 import time
 
 import numpy as np
-import yaml
 
 from fleet.mavlink.codec import mavlink2
 from fleet.mavlink.commands import MavCmd
 from gcs.commands import CommandClient
 from gcs.preflight import PreflightLimits, SlotExpectation, fleet_clock_offset_s, run_preflight
-from reliability_kit import REPO, station
+from reliability_kit import bad_wifi_link, station
 
 N = 20
 CLOCK_FAULTS_S = {4: 0.1, 11: -0.08}
@@ -27,10 +26,6 @@ CHECK_PERIOD_S = 0.5
 AGREEMENT_MS = 25.0
 """How close every healthy drone's estimate stays to the fleet's: the largest of 5 samples (the
 check before) misses it at 30 % loss and 60-160 ms with p ~ 0.07 per drone and check."""
-
-
-def bad_wifi_link() -> dict:
-    return yaml.safe_load((REPO / "config" / "faults" / "bad-wifi.yaml").read_text())["fleet"]["link"]
 
 
 async def test_latency_and_jitter_do_not_flag_a_healthy_clock_and_a_real_clock_fault_is_caught():
