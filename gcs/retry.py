@@ -7,6 +7,7 @@ counts and timeouts are data, not loops with magic numbers.
 from __future__ import annotations
 
 import asyncio
+import time
 
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
@@ -35,6 +36,9 @@ class Backoff:
     base_timeout_s: float = 0.3
     factor: float = 1.5
     max_timeout_s: float = 1.0
+    skip_lost_s: float | None = None
+    """Retries skip a drone silent longer than this (LOST), and nobody waits for it, unless every drone
+    asked is LOST (then it is the station's link, or the station was stalled); None: retry everyone."""
 
     def timeouts_s(self) -> Iterator[float]:
         """The reply timeout of each attempt, in seconds."""
@@ -54,15 +58,25 @@ async def request_fleet(
 
     ``read_reply`` turns a reply into a result, or None when the message is not this request's
     reply. Returns (results by drone, drones that never answered within the backoff policy).
+    With ``backoff.skip_lost_s``, a LOST drone gets the first attempt and is retried only once it is heard
+    again: the request ends when only LOST drones are left unanswered (unless every drone asked is LOST).
     """
     pending = dict.fromkeys(drones)  # ordered: requests go out in the caller's order (e.g. takeoff order)
+    asked_all = list(pending)
     results: dict[DroneId, T] = {}
     only = next(iter(pending)) if len(pending) == 1 else None
     with link.subscribe(reply_types, drone_id=only) as replies:
         for attempt, timeout_s in enumerate(backoff.timeouts_s()):
             if not pending:
                 break
-            for drone in pending:
+            asked = list(pending)
+            if attempt and backoff.skip_lost_s is not None:
+                lost = _lost(link, asked_all, backoff.skip_lost_s)
+                if len(lost) < len(asked_all):
+                    asked = [d for d in pending if d not in lost]
+                    if not asked:
+                        break
+            for drone in asked:
                 link.send_frame(drone, make_request(drone, attempt))
             try:
                 async with asyncio.timeout(timeout_s):
@@ -76,3 +90,9 @@ async def request_fleet(
             except TimeoutError:
                 continue
     return results, list(pending)
+
+
+def _lost(link: MavlinkLink, drones: list[DroneId], after_s: float) -> set[DroneId]:
+    """The ``drones`` the station has not heard for longer than ``after_s``."""
+    now_s = time.monotonic()
+    return {d for d in drones if (state := link.fleet.get(d)) is not None and state.lost(now_s, after_s)}
