@@ -21,16 +21,16 @@ from pathlib import Path
 
 from fleet.mavlink.link import MavlinkLink
 from fleet.mavlink.signing import load_key
-from fleet.state import DroneId
 from gcs.assets import assets_from_plan, show_plan_from
 from gcs.console import setup_logging
-from gcs.fleet_config import FleetConfig, load_fleet_config
+from gcs.fleet_config import load_fleet_config
 from gcs.operation import default_log_path, run_show
 from gcs.stations import (
     BrokerStartAgreement,
     SlotRange,
     StationAgreementError,
     StationConfigError,
+    configured_in_share,
     share_of,
     show_digest,
 )
@@ -66,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
     share = SlotRange.parse(args.drones, n_slots) if args.drones is not None else None
     if args.station is not None and share is None:
         raise StationConfigError("--station: needs --drones A-B, this station's share of the show's slots")
-    configured = _configured_in_share(fleet, share)
+    configured = configured_in_share(fleet.drones, share)
     assets = assets_from_plan(share_of(plan, share) if share is not None else plan)
     agreement = None
     if args.station is not None:
@@ -99,15 +99,3 @@ def run(args: argparse.Namespace) -> int:
     print(f"fly: {len(result.landed)}/{len(result.flying)} landed, go={result.go}, aborted={result.aborted}")
     return 0 if result.go and len(result.landed) == len(result.flying) and result.flying else 1
 
-
-def _configured_in_share(fleet: FleetConfig, share: SlotRange | None) -> dict[DroneId, int] | None:
-    """The fleet file's drone → show slot table in the workflow's slots of ``share``; every listed drone
-    must fly a slot of the share."""
-    if fleet.drones is None or share is None:
-        return fleet.drones
-    outside = {drone: slot for drone, slot in fleet.drones.items() if slot not in share.slots}
-    if outside:
-        drone, slot = next(iter(outside.items()))
-        raise StationConfigError(f"--drones {share}: the fleet file gives {drone} slot {slot}, outside this share "
-                                 f"(show slots {share.first}..{share.first + share.count - 1}, 0-based)")
-    return {drone: slot - share.first for drone, slot in fleet.drones.items()}

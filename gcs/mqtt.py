@@ -9,7 +9,11 @@ Topics, under ``droneshow/<show>/``:
 - ``events/<kind>``: every view event (``alert``, ``event``, ``command``) as ``{"text", "source", "t_unix"}``;
 - ``cmd``: operator commands in, ``cmd/result`` the verdict on each out. With several stations, a
   station also publishes its local operator's abort there (:meth:`MqttBridge.send_command`), signed
-  like any operator client's, so that every other station acts on it; it ignores its own echo.
+  like any operator client's, so that every other station acts on it; it ignores its own echo;
+- ``fleet``: with several stations, :class:`FleetCommand` s (a pause, a continue: a command for every
+  station's drones at one GPS instant), signed the same way. Every station, the sender included, acts
+  on them in the order the broker delivers them (:meth:`MqttBridge.send_fleet_command`), so two stations
+  pausing at once agree on the one that reached the broker first.
 
 A command needs both a broker login (the broker runs with ``allow_anonymous false``) and an
 HMAC-SHA256 with the show key over :func:`canonical_command` (version, show, command, timestamp
@@ -29,7 +33,7 @@ import secrets
 import time
 from collections import Counter, deque
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import aiomqtt
 
@@ -43,6 +47,12 @@ log = logging.getLogger("droneshow.mqtt")
 
 COMMAND_VERSION = "droneshow-cmd-v1"
 COMMANDS = ("abort", "land", "return")
+FLEET_COMMAND_VERSION = "droneshow-fleet-v1"
+FLEET_ECHO_TIMEOUT_S = 0.25
+"""A station's own fleet command is acted on when the broker echoes it (the broker's order is every
+station's); without the echo this long after it was sent (the broker is away or slow) it is acted on
+here anyway, once, and still published when the broker is back. Loopback round trips take a few ms
+(``benchmarks/mqtt_bridge.py``), and 0.25 s is a quarter of the pause's 1 s lead."""
 RECONNECT = Backoff(max_retries=20, base_timeout_s=0.5, factor=2.0, max_timeout_s=5.0)
 """Waits between connection attempts; the bridge gives up after ``max_retries + 1`` failures in a row."""
 EVENT_QUEUE_LIMIT = 1000
@@ -117,6 +127,35 @@ class CommandRefused(Exception):
     """A command that is not acted on; the message says why."""
 
 
+@dataclass(frozen=True)
+class FleetCommand:
+    """A command that every station of the show gives its own share of the fleet at one instant.
+
+    ``name`` says what (``pause``, ``continue``; a station acts only on names it has a handler for),
+    ``at_gps_ms`` when (GPS time, ms), ``station`` who sent it, ``args`` what else it carries (a flat
+    mapping of strings and numbers). All of it is covered by the signature."""
+
+    name: str
+    at_gps_ms: int
+    station: str
+    args: dict[str, str | int | float] = field(default_factory=dict)
+
+
+def canonical_fleet_command(show: str, command: FleetCommand, ts_ms: int, nonce: str) -> bytes:
+    """The exact bytes a fleet command's HMAC covers."""
+    args = json.dumps(command.args, sort_keys=True, separators=(",", ":"))
+    return (f"{FLEET_COMMAND_VERSION}\n{show}\n{command.name}\n{command.at_gps_ms}\n{command.station}\n{ts_ms}\n"
+            f"{nonce}\n{args}").encode()
+
+
+def sign_fleet_command(key: bytes, show: str, command: FleetCommand, nonce: str, ts_ms: int | None = None) -> bytes:
+    """A fleet command payload (JSON) signed with the show ``key``, as a station publishes it on ``fleet``."""
+    ts_ms = int(time.time() * 1000) if ts_ms is None else ts_ms
+    mac = hmac.new(key, canonical_fleet_command(show, command, ts_ms, nonce), hashlib.sha256).hexdigest()
+    return json.dumps({"show": show, "command": command.name, "at_gps_ms": command.at_gps_ms, "station": command.station,
+                       "args": command.args, "ts_ms": ts_ms, "nonce": nonce, "hmac": mac}).encode()
+
+
 class CommandVerifier:
     """Accepts a command payload only when well formed, for this show, signed with ``key``,
     at most ``max_age_s`` from the station's UNIX clock, and with a nonce not seen before."""
@@ -132,30 +171,56 @@ class CommandVerifier:
 
     def verify(self, payload: bytes) -> str:
         """The command name; raises :class:`CommandRefused`."""
-        try:
-            data = json.loads(payload)
-        except (UnicodeDecodeError, json.JSONDecodeError):
-            raise CommandRefused("not JSON") from None
-        if not isinstance(data, dict):
-            raise CommandRefused("not a JSON object")
-        command, ts_ms, nonce, mac = (data.get(k) for k in ("command", "ts_ms", "nonce", "hmac"))
-        if not isinstance(mac, str):
-            raise CommandRefused("unsigned (no hmac)")
+        data = _signed_object(payload)
+        command, ts_ms, nonce = data.get("command"), data.get("ts_ms"), data.get("nonce")
         if command not in COMMANDS or not isinstance(ts_ms, int) or not isinstance(nonce, str) or not nonce:
             raise CommandRefused("malformed (needs command in abort|land|return, integer ts_ms, nonce)")
+        self._check(data, canonical_command(self.show, command, ts_ms, nonce))
+        return command
+
+    def verify_fleet(self, payload: bytes) -> FleetCommand:
+        """The fleet command in ``payload``; raises :class:`CommandRefused`."""
+        data = _signed_object(payload)
+        name, at_gps_ms, station, args = (data.get(k) for k in ("command", "at_gps_ms", "station", "args"))
+        ts_ms, nonce = data.get("ts_ms"), data.get("nonce")
+        scalar = (str, int, float)
+        if (not isinstance(name, str) or not name or isinstance(at_gps_ms, bool) or not isinstance(at_gps_ms, int)
+                or not isinstance(station, str) or not isinstance(args, dict)
+                or not all(isinstance(v, scalar) and not isinstance(v, bool) for v in args.values())
+                or not isinstance(ts_ms, int) or not isinstance(nonce, str) or not nonce):
+            raise CommandRefused("malformed fleet command (needs command, integer at_gps_ms, station, flat args, "
+                                 "integer ts_ms, nonce)")
+        command = FleetCommand(name, at_gps_ms, station, args)
+        self._check(data, canonical_fleet_command(self.show, command, ts_ms, nonce))
+        return command
+
+    def _check(self, data: dict, canonical: bytes) -> None:
+        """Show, signature over ``canonical``, age and nonce of a parsed command; raises :class:`CommandRefused`."""
         if data.get("show") != self.show:
             raise CommandRefused(f"for show {data.get('show')!r}, not {self.show!r}")
-        expected = hmac.new(self.key, canonical_command(self.show, command, ts_ms, nonce), hashlib.sha256).hexdigest()
-        if not hmac.compare_digest(expected, mac.lower()):
+        expected = hmac.new(self.key, canonical, hashlib.sha256).hexdigest()
+        if not hmac.compare_digest(expected, data["hmac"].lower()):
             raise CommandRefused("bad signature")
-        now = self.clock()
+        now, ts_ms, nonce = self.clock(), data["ts_ms"], data["nonce"]
         if abs(now - ts_ms / 1000) > self.max_age_s:
             raise CommandRefused(f"stale: {now - ts_ms / 1000:.1f} s from the station clock")
         self._seen = {n: until for n, until in self._seen.items() if until > now}
         if nonce in self._seen:
             raise CommandRefused("replayed nonce")
         self._seen[nonce] = now + 2 * self.max_age_s
-        return command
+
+
+def _signed_object(payload: bytes) -> dict:
+    """``payload`` as a JSON object with an ``hmac`` string; raises :class:`CommandRefused`."""
+    try:
+        data = json.loads(payload)
+    except (UnicodeDecodeError, json.JSONDecodeError):
+        raise CommandRefused("not JSON") from None
+    if not isinstance(data, dict):
+        raise CommandRefused("not a JSON object")
+    if not isinstance(data.get("hmac"), str):
+        raise CommandRefused("unsigned (no hmac)")
+    return data
 
 
 # -- the bridge -----------------------------------------------------------------------------------
@@ -191,20 +256,51 @@ class MqttBridge:
         self.counters: Counter[str] = Counter()
         self.connected = asyncio.Event()
         self._events: asyncio.Queue[Event] = asyncio.Queue(EVENT_QUEUE_LIMIT)
-        self._outbox: deque[str] = deque(maxlen=EVENT_QUEUE_LIMIT)
+        self._outbox: deque[str | tuple[FleetCommand, str]] = deque(maxlen=EVENT_QUEUE_LIMIT)
         self._outbox_ready = asyncio.Event()
         self._outbox_sent = asyncio.Event()
         self._outbox_sent.set()
         self._own_nonces: set[str] = set()
+        self._fleet_handlers: dict[str, Callable[[FleetCommand], None]] = {}
+        self._unechoed: dict[str, FleetCommand] = {}  # nonce -> own fleet command not acted on yet
 
     def send_command(self, command: str) -> None:
         """Publish ``command`` (abort, land, return) on ``cmd``, signed with the show key, for every other
         station and client; sent as soon as the broker is connected (kept across reconnections)."""
         if command not in COMMANDS:
             raise ValueError(f"not a bridged command: {command!r}")
-        self._outbox.append(command)
+        self._queue(command)
+
+    def on_fleet_command(self, name: str, handler: Callable[[FleetCommand], None]) -> None:
+        """Call ``handler`` with every verified fleet command called ``name``, this station's own included
+        (when the broker echoes it), each once, in the broker's order."""
+        self._fleet_handlers[name] = handler
+
+    def send_fleet_command(self, command: FleetCommand) -> None:
+        """Publish ``command`` on ``fleet``, signed with the show key, for every station: this one acts on
+        it too, through its handler, once the broker echoes it (or after FLEET_ECHO_TIMEOUT_S without
+        the echo). Kept across reconnections, as :meth:`send_command`."""
+        if command.name not in self._fleet_handlers:
+            raise ValueError(f"no handler for fleet command {command.name!r}")
+        nonce = secrets.token_hex(16)
+        self._own_nonces.add(nonce)
+        self._unechoed[nonce] = command
+        asyncio.get_running_loop().call_later(FLEET_ECHO_TIMEOUT_S, self._echo_overdue, nonce)
+        self._queue((command, nonce))
+
+    def _queue(self, item: str | tuple[FleetCommand, str]) -> None:
+        self._outbox.append(item)
         self._outbox_sent.clear()
         self._outbox_ready.set()
+
+    def _echo_overdue(self, nonce: str) -> None:
+        command = self._unechoed.pop(nonce, None)
+        if command is not None:
+            self.counters["fleet_commands_unechoed"] += 1
+            log.warning("[%s] mqtt: no echo of fleet command %s from the broker within %.2f s: acting on it here "
+                        "(the other stations get it when the broker does)", self.view.phase(), command.name,
+                        FLEET_ECHO_TIMEOUT_S)
+            self._fleet_handlers[command.name](command)
 
     async def flush(self, timeout_s: float) -> bool:
         """Wait (at most ``timeout_s``) until the broker took every :meth:`send_command`; whether it did."""
@@ -253,6 +349,7 @@ class MqttBridge:
             identifier=f"droneshow-{self.view.name}-{secrets.token_hex(4)}",
         ) as client:
             await client.subscribe(f"{self.root}/cmd", qos=1)
+            await client.subscribe(f"{self.root}/fleet", qos=1)
             self.counters["connections"] += 1
             self.connected.set()
             log.info("[%s] mqtt: connected to %s:%d as %s", self.view.phase(), b.host, b.port, b.username)
@@ -297,15 +394,23 @@ class MqttBridge:
             await asyncio.sleep(max(0.0, next_cycle_s - loop.time()))  # the publishing rate limit
 
     async def _send_outbox(self, client: aiomqtt.Client) -> None:
-        """Sign and publish :meth:`send_command` s; one is removed only once the broker took it."""
+        """Sign and publish what was sent; one is removed only once the broker took it."""
         while True:
             await self._outbox_ready.wait()
             while self._outbox:
-                nonce = secrets.token_hex(16)
-                self._own_nonces.add(nonce)  # signed now, so a reconnection never sends a stale command
-                payload = sign_command(self.verifier.key, self.view.name, self._outbox[0], nonce=nonce)
-                await client.publish(f"{self.root}/cmd", payload, qos=1)
-                log.warning("[%s] mqtt: operator command %s sent to the other stations", self.view.phase(), self._outbox[0])
+                item = self._outbox[0]
+                if isinstance(item, str):
+                    nonce = secrets.token_hex(16)
+                    self._own_nonces.add(nonce)  # signed now, so a reconnection never sends a stale command
+                    payload = sign_command(self.verifier.key, self.view.name, item, nonce=nonce)
+                    await client.publish(f"{self.root}/cmd", payload, qos=1)
+                    log.warning("[%s] mqtt: operator command %s sent to the other stations", self.view.phase(), item)
+                else:
+                    command, nonce = item
+                    payload = sign_fleet_command(self.verifier.key, self.view.name, command, nonce)
+                    await client.publish(f"{self.root}/fleet", payload, qos=1)
+                    log.info("[%s] mqtt: fleet command %s at GPS %.3f s sent to every station", self.view.phase(),
+                             command.name, command.at_gps_ms / 1000)
                 self._outbox.popleft()
                 self.counters["commands_sent"] += 1
             self._outbox_ready.clear()
@@ -313,7 +418,33 @@ class MqttBridge:
 
     async def _receive(self, client: aiomqtt.Client) -> None:
         async for message in client.messages:
-            await self._on_command(client, bytes(message.payload or b""))
+            if message.topic.matches(f"{self.root}/fleet"):
+                self._on_fleet_command(bytes(message.payload or b""))
+            else:
+                await self._on_command(client, bytes(message.payload or b""))
+
+    def _on_fleet_command(self, payload: bytes) -> None:
+        nonce = None
+        with contextlib.suppress(ValueError, AttributeError):
+            nonce = json.loads(payload).get("nonce")
+        if isinstance(nonce, str) and nonce in self._own_nonces:
+            command = self._unechoed.pop(nonce, None)
+            if command is None:  # acted on already (its echo was overdue), or a second copy
+                self.counters["own_commands_echoed"] += 1
+                return
+        else:
+            try:
+                command = self.verifier.verify_fleet(payload)
+                if command.name not in self._fleet_handlers:
+                    raise CommandRefused(f"unknown fleet command {command.name!r}")
+            except CommandRefused as exc:
+                self.counters["fleet_commands_refused"] += 1
+                log.warning("[%s] mqtt: fleet command refused: %s", self.view.phase(), exc)
+                return
+        self.counters["fleet_commands_accepted"] += 1
+        log.info("[%s] mqtt: fleet command %s at GPS %.3f s from station %s", self.view.phase(), command.name,
+                 command.at_gps_ms / 1000, command.station)
+        self._fleet_handlers[command.name](command)
 
     async def _on_command(self, client: aiomqtt.Client, payload: bytes) -> None:
         nonce = None

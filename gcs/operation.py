@@ -24,7 +24,7 @@ from gcs.flightlog import FlightLog, FlightRecorder
 from gcs.mqtt import BrokerConfig, MqttBridge
 from gcs.reattach import reattach
 from gcs.rtk import RtkForwarder, open_source
-from gcs.stations import BrokerStartAgreement, SlotRange, StationAgreementError
+from gcs.stations import BrokerStartAgreement, SlotRange, StationAgreementError, relay_pauses
 from gcs.workflow import ShowAssets, ShowWorkflow, WorkflowOptions, WorkflowResult
 
 log = logging.getLogger("droneshow.operation")
@@ -169,6 +169,8 @@ async def run_show(
                     bridge = MqttBridge(view, OperatorActions.to_queue(remote_operator), mqtt, mqtt_key,
                                         station=agreement.station if agreement is not None else None)
                     tasks["mqtt"] = asyncio.create_task(bridge.run(stop))
+                    if agreement is not None:
+                        relay_pauses(workflow, bridge, agreement.station)
                 relays = _operator_relays(local_operator, remote_operator, workflow.operator, share, agreement, bridge)
                 try:
                     return await (reattach(workflow) if resume else workflow.run())

@@ -7,7 +7,8 @@ Each station publishes its start proposal, signed with the show key, retained un
 station the fleet file lists, refuses a show digest or slot share that does not fit its own, and
 then all take the latest proposal. A new round begins when a preflight outlasts the countdown; every
 station must join it before the last agreed start (a station that does not is flying that one). Aborts
-travel on the show's signed command topic (``gcs/mqtt.py``).
+travel on the show's signed command topic, pauses and continues as signed fleet commands for one
+instant on every station's drones (``gcs/mqtt.py``, :func:`relay_pauses`).
 """
 
 from __future__ import annotations
@@ -21,13 +22,18 @@ import logging
 import secrets
 from collections import Counter
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import aiomqtt
 import numpy as np
 
-from gcs.mqtt import BrokerConfig, topic_root
+from fleet.state import DroneId
+from gcs.mqtt import BrokerConfig, FleetCommand, MqttBridge, topic_root
 from gcs.retry import Backoff
 from planner.errors import InputError
+
+if TYPE_CHECKING:
+    from gcs.workflow import ShowWorkflow
 
 log = logging.getLogger("droneshow.stations")
 
@@ -82,6 +88,19 @@ def share_of(plan, share: SlotRange):
     is show slot ``share.first + k``."""
     cut = slice(share.first, share.first + share.count)
     return dataclasses.replace(plan, positions=plan.positions[:, cut], colors=plan.colors[:, cut], takeoff=plan.takeoff[cut])
+
+
+def configured_in_share(drones: dict[DroneId, int] | None, share: SlotRange | None) -> dict[DroneId, int] | None:
+    """The fleet file's drone → show slot table (``drones``) in the workflow's slots of ``share``; every
+    listed drone must fly a slot of the share."""
+    if drones is None or share is None:
+        return drones
+    outside = {drone: slot for drone, slot in drones.items() if slot not in share.slots}
+    if outside:
+        drone, slot = next(iter(outside.items()))
+        raise StationConfigError(f"--drones {share}: the fleet file gives {drone} slot {slot}, outside this share "
+                                 f"(show slots {share.first}..{share.first + share.count - 1}, 0-based)")
+    return {drone: slot - share.first for drone, slot in drones.items()}
 
 
 def show_digest(plan) -> str:
@@ -302,3 +321,30 @@ class BrokerStartAgreement:
                 await client.publish(f"{self.root}/stations/{self.station}/start", b"", qos=1, retain=True)
         except (aiomqtt.MqttError, TimeoutError) as exc:
             log.warning("[end] stations: could not clear %s's start proposal: %s", self.station, exc)
+
+
+# -- one show clock for every station ----------------------------------------------------------------
+
+PAUSE_COMMANDS = {False: "pause", True: "continue"}
+"""The fleet command names of a pause and a continue (``FleetCommand.name``)."""
+
+
+def relay_pauses(workflow: ShowWorkflow, bridge: MqttBridge, station: str) -> None:
+    """Several stations, one show clock: ``workflow``'s pauses and continues (the operator's ``hold`` and
+    ``continue``, and those on RTK loss) go out through ``bridge`` as fleet commands naming their GPS
+    instant, and every station's, this one's included, come back to ``workflow`` in the broker's order,
+    so that every share applies the same ramps at the same instants."""
+
+    def send(resume: bool, at_gps_ms: int, by_operator: bool) -> None:
+        by = "operator" if by_operator else "station"
+        bridge.send_fleet_command(FleetCommand(PAUSE_COMMANDS[resume], at_gps_ms, station, {"by": by}))
+
+    def receive(command: FleetCommand) -> None:
+        if command.station != station:
+            log.warning("[show] stations: %s at GPS %.3f s from station %s (%s)", command.name, command.at_gps_ms / 1000,
+                        command.station, command.args.get("by", "?"))
+        workflow.fleet_pause(command.name == PAUSE_COMMANDS[True], command.at_gps_ms, command.args.get("by") == "operator")
+
+    for name in PAUSE_COMMANDS.values():
+        bridge.on_fleet_command(name, receive)
+    workflow.share_pause = send

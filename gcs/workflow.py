@@ -200,6 +200,10 @@ class ShowWorkflow:
         """The show is paused because a drone lost RTK fixed, and no operator command came since: it
         continues by itself once RTK fixed is back everywhere (RTK_RESUME_AFTER_S)."""
         self._rtk_back_since_s: float | None = None
+        self.share_pause: Callable[[bool, int, bool], None] | None = None
+        """Several stations: sends a continue (True) or pause (False) at a GPS instant (ms), and whether the
+        operator asked for it, to every station, this one included; each applies it by :meth:`fleet_pause`."""
+        self._fleet_pauses: list[tuple[bool, int]] = []
         self._show_monitor: ShowMonitor | None = None
         self.monitored: list[DroneId] = []
         """The drones the monitor watches (in :attr:`last_sample`'s order), once the show is flying."""
@@ -453,6 +457,8 @@ class ShowWorkflow:
                 landing_sent, deadline_gps_s = True, now_gps_s + self.options.down_timeout_s
                 continue
             work = [self.operator_command(self.operator.get_nowait(), drones, mapping) for _ in range(self.operator.qsize())]
+            work += [self.apply_pause(drones, sample, resume, at_gps_ms) for resume, at_gps_ms in self._fleet_pauses]
+            self._fleet_pauses.clear()
             if self._show_hold_due(sample):
                 self.show_held = self.paused_on_rtk_loss = True
                 work.append(self._hold_show(drones, sample, monitor))
@@ -504,12 +510,31 @@ class ShowWorkflow:
         )
         await self.pause_show(drones, sample, resume=False)
 
-    async def pause_show(self, drones: list[DroneId], sample: MonitorSample, resume: bool) -> None:
-        """Pause (or continue) the show's time on every flying drone in step: DO_PAUSE_CONTINUE naming the
-        instant PAUSE_LEAD_S from now, PAUSE_EXTRA_COPIES unacknowledged copies, then acknowledged with
-        PAUSE_BACKOFF. A drone that applied it late is reported (an alert and ``result.pause_late_ms``)."""
+    async def pause_show(self, drones: list[DroneId], sample: MonitorSample, resume: bool, by_operator: bool = False) -> None:
+        """Pause (or continue) the show's time on every flying drone in step, from the instant PAUSE_LEAD_S
+        from now (:meth:`apply_pause`); with several stations (:attr:`share_pause`) on every station's drones."""
+        at_gps_ms = round((self.fleet_gps_now_s(drones) + PAUSE_LEAD_S) * 1000)
+        if self.share_pause is None:
+            await self.apply_pause(drones, sample, resume, at_gps_ms)
+        elif self.show_clock.target_rate == float(resume):
+            self.say(f"{'continue' if resume else 'pause'}: the show is {'not paused' if resume else 'already paused'}")
+        else:
+            self.show_held = not resume
+            self.share_pause(resume, at_gps_ms, by_operator)
+
+    def fleet_pause(self, resume: bool, at_gps_ms: int, by_operator: bool) -> None:
+        """A pause or continue for every station's drones (:attr:`share_pause`), applied in the order they
+        come; one an operator asked for ends this station's waiting for RTK fixed to continue by itself."""
+        if by_operator:
+            self.paused_on_rtk_loss = False
+        self._fleet_pauses.append((resume, at_gps_ms))
+
+    async def apply_pause(self, drones: list[DroneId], sample: MonitorSample, resume: bool, at_gps_ms: int) -> None:
+        """DO_PAUSE_CONTINUE to every flying drone naming the instant ``at_gps_ms`` (GPS ms),
+        PAUSE_EXTRA_COPIES unacknowledged copies, then acknowledged with PAUSE_BACKOFF. A drone that
+        applied it late is reported (an alert and ``result.pause_late_ms``)."""
         verb = "continue" if resume else "pause"
-        at_s = float(np.float32(self.fleet_gps_now_s(drones) - self.result.start_gps_s + PAUSE_LEAD_S))  # as the drones read it
+        at_s = float(np.float32(at_gps_ms / 1000 - self.result.start_gps_s))  # as the drones read it
         if not self.show_clock.change_rate(at_s, float(resume)):
             self.say(f"{verb}: the show is {'not paused' if resume else 'already paused'}")
             return
@@ -602,7 +627,7 @@ class ShowWorkflow:
         }
         started = self.last_sample is not None and self.last_sample.t_s >= 0
         if verb in ("hold", "continue") and started:  # the show's time pauses or continues, in step
-            await self.pause_show(drones, self.last_sample, resume=verb == "continue")
+            await self.pause_show(drones, self.last_sample, resume=verb == "continue", by_operator=True)
             return
         if verb not in commands:
             self.say(f"unknown operator command {line!r} (abort | hold | continue | land [SLOT] | return)")
