@@ -6,6 +6,9 @@ The composition root of a rehearsal: plans the show (``planner.show``), starts
 
 With ``--signing-key FILE`` the simulated fleet starts keyless, as drones fresh from the bench: the
 station provisions the key with SETUP_SIGNING (``gcs.provision``) and signs everything from then on.
+
+``--stations K`` flies the show with K stations, K simulated networks and a mosquitto broker
+(``gcs.cli_rehearse_stations``), in plain log lines.
 """
 
 from __future__ import annotations
@@ -57,6 +60,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rtk-types", help="forward only these RTCM3 message types, e.g. 1005,1230 (default: all)")
     parser.add_argument("--log", type=Path, help="flight log JSONL (default: logs/<show>-<time>.jsonl)")
     parser.add_argument("--signing-key", type=Path, help="provision this key (droneshow keygen) to the keyless fleet, then sign everything")
+    parser.add_argument("--stations", type=int, metavar="K",
+                        help="fly with K stations (droneshow fly --station), each on its own simulated network, and a "
+                             "mosquitto broker; operator lines go to station A")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -74,16 +80,27 @@ def run(args: argparse.Namespace) -> int:
         key = load_key(args.signing_key)  # refuses a key that group or others may read
     rtk_source = args.rtk if args.rtk is not None else (f"file:{BUNDLED_CAPTURE}" if BUNDLED_CAPTURE.is_file() else None)
     rtk_types = _message_types(args.rtk_types)
-    setup_logging(ui=not args.no_ui)
+    several = args.stations is not None and args.stations != 1
+    if several:
+        _check_stations_options(args)
+    setup_logging(ui=not args.no_ui and not several)
     plan = show_plan_from(show_path, args.drones)
-    assets = assets_from_plan(plan)
-    log.info("[plan] %s: %d drones, %.1f s", assets.name, len(assets.files), assets.duration_s)
-    log_path = args.log if args.log is not None else default_log_path(assets.name)
-    report = asyncio.run(rehearse(plan, assets, args.faults, rtk_source, ui=not args.no_ui, stdin=not args.no_stdin,
-                                  log_path=log_path, exclude_failing=args.exclude_failing, force=args.force, keep_truth=args.truth,
-                                  rtk_types=rtk_types, key=key))
+    log_path = args.log if args.log is not None else default_log_path(plan.name)
+    if several:  # each station encodes its own share's show files
+        from gcs.cli_rehearse_stations import rehearse_stations
+
+        log.info("[plan] %s: %d drones, %.1f s", plan.name, plan.positions.shape[1], (plan.positions.shape[0] - 1) * plan.dt)
+        report = asyncio.run(rehearse_stations(plan, args.stations, args.faults, rtk_source, stdin=not args.no_stdin,
+                                               log_path=log_path, exclude_failing=args.exclude_failing, keep_truth=args.truth))
+    else:
+        assets = assets_from_plan(plan)
+        log.info("[plan] %s: %d drones, %.1f s", assets.name, len(assets.files), assets.duration_s)
+        report = asyncio.run(rehearse(plan, assets, args.faults, rtk_source, ui=not args.no_ui, stdin=not args.no_stdin,
+                                      log_path=log_path, exclude_failing=args.exclude_failing, force=args.force,
+                                      keep_truth=args.truth, rtk_types=rtk_types, key=key))
     print(report.summary())
-    print(f"rehearse: flight log written to {log_path}")
+    print(f"rehearse: flight log{'s' if several else ''} written to {log_path}"
+          f"{' with -A, -B, ... before the suffix' if several else ''}")
     if args.report is not None:
         report.to_json(args.report)
         print(f"rehearse: report written to {args.report}")
@@ -140,6 +157,19 @@ async def _provision(link: MavlinkLink, n: int, key: bytes) -> dict:
     link.accept_unsigned = False
     log.info("[provision] %d/%d drones provisioned with the signing key", len(outcome.provisioned), len(drones))
     return outcome.failures
+
+
+def _check_stations_options(args: argparse.Namespace) -> None:
+    """``--stations K``: the options it cannot take, and the broker it needs, checked before anything starts."""
+    from gcs.broker import find_program
+    from gcs.cli_rehearse_stations import station_names
+
+    station_names(args.stations)
+    for option, value in (("--force", args.force), ("--signing-key", args.signing_key), ("--rtk-types", args.rtk_types)):
+        if value:
+            raise InputError(f"{option}: not with --stations (each station is a droneshow fly, which has no {option})")
+    find_program("mosquitto")
+    find_program("mosquitto_passwd")
 
 
 def _message_types(text: str | None) -> set[int] | None:

@@ -1,0 +1,91 @@
+"""``droneshow rehearse --stations 2`` end to end: two simulated networks, two ``droneshow fly`` stations
+and the mosquitto the command starts; the operator's ``hold`` at station A pauses both shares in step."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import re
+import sys
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from fleet.stage import ShowStage
+
+from ux_helpers import needs_mosquitto
+
+sys.path.insert(0, str(Path(__file__).parents[1] / "gcs"))
+from showkit import ring_show_yaml  # noqa: E402
+
+REPO = Path(__file__).parents[2]
+MONITOR = re.compile(r"^(?P<station>[AB]) \| .*\[show\] t=\s*(?P<t>-?[\d.]+) s")
+PAUSED = re.compile(r"^(?P<station>[AB]) \| .*show (?P<verb>pause|continue) at (?P<at>[\d.]+) s after the start")
+AIRBORNE_M = 0.5
+
+
+async def read_until(process: asyncio.subprocess.Process, pattern: re.Pattern, seen: list[str], count: int = 1,
+                     where=lambda match: True) -> list[re.Match]:
+    """Read ``process``' output (into ``seen``) until ``count`` lines match ``pattern`` and ``where`` (caller bounds the time)."""
+    found = []
+    while line := (await process.stdout.readline()).decode(errors="replace"):
+        seen.append(line)
+        if (match := pattern.search(line)) and where(match):
+            found.append(match)
+            if len(found) == count:
+                return found
+    raise AssertionError("rehearse exited before printing the line:\n" + "".join(seen[-60:]))
+
+
+@needs_mosquitto
+async def test_rehearse_with_two_stations_holds_both_shares_in_one_step_from_station_a_and_lands_all(tmp_path):
+    show = tmp_path / "duo.yaml"
+    show.write_text(ring_show_yaml("duo", 20, hold_s=4))
+    report_path, truth_path = tmp_path / "r.json", tmp_path / "t.npz"
+    process = await asyncio.create_subprocess_exec(
+        sys.executable, "-m", "gcs.cli", "rehearse", str(show), "--stations", "2", "--no-ui", "--report", str(report_path),
+        "--truth", str(truth_path), "--log", str(tmp_path / "duo.jsonl"), cwd=REPO,
+        stdin=asyncio.subprocess.PIPE, stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.STDOUT,
+    )  # fmt: skip
+    seen: list[str] = []
+    try:
+        async with asyncio.timeout(240):
+            # mid-climb towards the ring, drones of both shares moving: station A's operator holds
+            await read_until(process, MONITOR, seen, where=lambda m: m["station"] == "A" and float(m["t"]) >= 5.0)
+            process.stdin.write(b"hold\n")
+            await process.stdin.drain()
+            pauses = await read_until(process, PAUSED, seen, count=2)
+            # paused for two of station B's monitor lines (5 s apart), then station A's operator continues
+            await read_until(process, MONITOR, seen, count=2, where=lambda m: m["station"] == "B")
+            process.stdin.write(b"continue\n")
+            await process.stdin.drain()
+            continues = await read_until(process, PAUSED, seen, count=2)
+            out, _ = await process.communicate()
+            seen.append(out.decode(errors="replace"))
+    finally:
+        if process.returncode is None:
+            process.kill()
+            await process.wait()
+    text = "".join(seen)
+    assert process.returncode == 0, text[-4000:]
+    # both stations applied the pause, and the continue, at the instant station A chose
+    assert {m["station"] for m in pauses} == {m["station"] for m in continues} == {"A", "B"}
+    assert {m["verb"] for m in pauses} == {"pause"} and len({m["at"] for m in pauses}) == 1, [m.group(0) for m in pauses]
+    assert {m["verb"] for m in continues} == {"continue"} and len({m["at"] for m in continues}) == 1
+    assert "stations: pause at GPS" in text and "from station A (operator)" in text  # station B names who paused
+    report = json.loads(report_path.read_text())
+    assert report["drones"] == report["landed"] == 20 and report["failures"] == [], report
+    assert [p["continue"] for p in report["extra"]["pauses"]] == [False, True]
+    assert report["max_deviation_m"] < 1.0  # the flown paths against the plan at the stations' show clock
+    truth = dict(np.load(truth_path))
+    stages, positions = truth["stages"], truth["positions"]
+    held = stages == ShowStage.HOLD
+    first_hold = np.argmax(held, axis=0)  # per drone, its first step in HOLD
+    assert held.any(axis=0).all(), "a share flew on through the pause"
+    assert first_hold.max() - first_hold.min() <= 1, first_hold  # every drone of both shares within one 40 ms step
+    paused = np.flatnonzero(held.any(axis=1))
+    assert len(paused) * float(truth["dt_s"]) > 6.0
+    closest = min(float(cKDTree(p).query(p, k=2)[0][:, 1].min())
+                  for p in (positions[k][positions[k][:, 2] > AIRBORNE_M] for k in paused) if len(p) > 1)
+    assert closest >= 2.3, closest
