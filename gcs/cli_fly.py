@@ -27,10 +27,11 @@ from gcs.fleet_config import load_fleet_config
 from gcs.operation import default_log_path, run_show
 from gcs.stations import (
     BrokerStartAgreement,
-    SlotRange,
     StationAgreementError,
     StationConfigError,
+    check_station,
     configured_in_share,
+    share_for,
     share_of,
     show_digest,
 )
@@ -55,17 +56,12 @@ def run(args: argparse.Namespace) -> int:
     fleet = load_fleet_config(args.fleet)  # before planning, so a bad fleet file is reported first
     if args.signing_key is not None:
         fleet = dataclasses.replace(fleet, signing_key=load_key(args.signing_key))
-    if args.station is not None and fleet.stations is None:
-        raise StationConfigError(f"--station: {args.fleet} has no stations: section naming the show's stations")
-    if args.station is not None and args.station not in fleet.stations.names:
-        raise StationConfigError(f"--station: {args.station!r} is not in {args.fleet}'s stations.names {list(fleet.stations.names)}")
+    check_station(args.station, fleet.stations, args.fleet)
     if args.generate is not None and not 1 <= args.generate <= 5000:
         raise StationConfigError(f"--generate: must be 1..5000, got {args.generate}")
     plan = show_plan_from(args.show, args.generate)
     n_slots = plan.positions.shape[1]
-    share = SlotRange.parse(args.drones, n_slots) if args.drones is not None else None
-    if args.station is not None and share is None:
-        raise StationConfigError("--station: needs --drones A-B, this station's share of the show's slots")
+    share = share_for(args.station, args.drones, n_slots)
     configured = configured_in_share(fleet.drones, share)
     assets = assets_from_plan(share_of(plan, share) if share is not None else plan)
     agreement = None

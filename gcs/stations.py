@@ -90,6 +90,24 @@ def share_of(plan, share: SlotRange):
     return dataclasses.replace(plan, positions=plan.positions[:, cut], colors=plan.colors[:, cut], takeoff=plan.takeoff[cut])
 
 
+def check_station(station: str | None, stations: StationsConfig | None, fleet_file: object) -> None:
+    """``--station``: one of ``fleet_file``'s ``stations.names`` (checked before the show is planned)."""
+    if station is None:
+        return
+    if stations is None:
+        raise StationConfigError(f"--station: {fleet_file} has no stations: section naming the show's stations")
+    if station not in stations.names:
+        raise StationConfigError(f"--station: {station!r} is not in {fleet_file}'s stations.names {list(stations.names)}")
+
+
+def share_for(station: str | None, drones: str | None, n_slots: int) -> SlotRange | None:
+    """``--drones A-B`` of a show of ``n_slots`` slots (None: the whole show), which ``--station`` needs."""
+    share = SlotRange.parse(drones, n_slots) if drones is not None else None
+    if station is not None and share is None:
+        raise StationConfigError("--station: needs --drones A-B, this station's share of the show's slots")
+    return share
+
+
 def configured_in_share(drones: dict[DroneId, int] | None, share: SlotRange | None) -> dict[DroneId, int] | None:
     """The fleet file's drone → show slot table (``drones``) in the workflow's slots of ``share``; every
     listed drone must fly a slot of the share."""

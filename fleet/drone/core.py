@@ -182,6 +182,7 @@ class DroneCore:
         start_s = max(at_s, now_s) if math.isfinite(at_s) else now_s
         if not self.show_clock.change_rate(start_s, 1.0 if resume else 0.0):
             return MavResult.ACCEPTED, 0
+        self._report_show_clock()
         self._rtk_lost_at_s = None  # the station decided: a new fallback period from now
         late_s = now_s - at_s if math.isfinite(at_s) and at_s > 0 else 0.0
         if late_s > 0:
@@ -189,6 +190,11 @@ class DroneCore:
             self.pause_lateness_s = late_s
             log.warning("drone %d %s: %s applied %.0f ms late", self.number, self.stage.name, "continue" if resume else "pause", 1000 * late_s)
         return MavResult.ACCEPTED, max(0, round(1000 * late_s))
+
+    def _report_show_clock(self) -> None:
+        """SHOW_CLK_*: the show clock's last ramp, for a station that takes the show over."""
+        for name, value in P.ramp_to_params(self.show_clock.ramps[-1] if self.show_clock.ramps else None).items():
+            self.params.put(name, value)
 
     def _flying_show(self) -> bool:
         """Flying the show's trajectory (paused or not): what a pause can act on."""
@@ -304,6 +310,7 @@ class DroneCore:
             self._hold_point = None
             self._show_start_s = start  # later writes of SHOW_START_* do not move a running show
             self.show_clock = ShowClock()
+            self._report_show_clock()
             self._rtk_lost_at_s = None
             self.stage = ShowStage.TAKEOFF
             self._fly_show()
@@ -346,5 +353,6 @@ class DroneCore:
             self._rtk_lost_at_s = self.gps_time_s
         elif self.gps_time_s - self._rtk_lost_at_s >= RTK_LOSS_PAUSE_FALLBACK_S and self.show_clock.change_rate(elapsed_s, 0.0):
             self.fallback_pauses += 1
+            self._report_show_clock()
             log.warning("drone %d %s: no RTK fixed for %.0f s and no pause from the station: paused on its own",
                         self.number, self.stage.name, RTK_LOSS_PAUSE_FALLBACK_S)

@@ -18,6 +18,7 @@ import struct
 from dataclasses import dataclass
 
 from fleet.mavlink.codec import MAVLinkMessage, MavCodec, mavlink2
+from fleet.show_clock import RateRamp
 
 PARAM_ID_LEN = 16
 
@@ -45,6 +46,14 @@ SHOW_CRC = "SHOW_CRC"
 SHOW_T0_S = "SHOW_T0_S"
 SHOW_T0_MS = "SHOW_T0_MS"
 SHOW_ID = "SHOW_ID"
+SHOW_CLK_AT = "SHOW_CLK_AT"
+SHOW_CLK_TAU = "SHOW_CLK_TAU"
+SHOW_CLK_FROM = "SHOW_CLK_FROM"
+SHOW_CLK_TO = "SHOW_CLK_TO"
+SHOW_CLOCK_PARAMS = (SHOW_CLK_AT, SHOW_CLK_TAU, SHOW_CLK_FROM, SHOW_CLK_TO)
+"""The drone's show clock, read only: its last pause or continue ramp (``fleet.show_clock.RateRamp``),
+from elapsed time SHOW_CLK_AT (s since the start, -1: none), where show time is SHOW_CLK_TAU, rate
+SHOW_CLK_FROM to SHOW_CLK_TO (0 paused, 1 running). A station that takes over a paused show learns the pause from them."""
 
 
 @dataclass(frozen=True)
@@ -73,6 +82,10 @@ SHOW_PARAMS: dict[str, ParamSpec] = {
         ParamSpec(SHOW_T0_S, INT32, read_only=True),
         ParamSpec(SHOW_T0_MS, INT32, read_only=True),
         ParamSpec(SHOW_ID, UINT32, read_only=True),
+        ParamSpec(SHOW_CLK_AT, REAL32, -1.0, read_only=True),
+        ParamSpec(SHOW_CLK_TAU, REAL32, 0.0, read_only=True),
+        ParamSpec(SHOW_CLK_FROM, REAL32, 1.0, read_only=True),
+        ParamSpec(SHOW_CLK_TO, REAL32, 1.0, read_only=True),
     )
 }
 
@@ -161,3 +174,22 @@ def params_to_gps_start(start_s: int, start_ms: int) -> float:
     if start_s <= 0 or not 0 <= start_ms <= 999:
         raise ValueError(f"invalid start time parameters SHOW_START_S={start_s} SHOW_START_MS={start_ms}")
     return start_s + start_ms / 1000.0
+
+
+def ramp_to_params(ramp: RateRamp | None) -> dict[str, float]:
+    """A show clock's last ramp (None: none yet) as the SHOW_CLK_* values (float32, as the drone holds them)."""
+    if ramp is None:
+        return {name: SHOW_PARAMS[name].default for name in SHOW_CLOCK_PARAMS}
+    values = (ramp.start_s, ramp.show_time_s, ramp.from_rate, ramp.to_rate)
+    return {name: float(struct.unpack("<f", struct.pack("<f", v))[0]) for name, v in zip(SHOW_CLOCK_PARAMS, values)}
+
+
+def params_to_ramp(values: dict[str, float]) -> RateRamp | None:
+    """The ramp the SHOW_CLK_* ``values`` describe; None when the clock has none; ValueError if invalid."""
+    at_s, tau_s, from_rate, to_rate = (float(values[name]) for name in SHOW_CLOCK_PARAMS)
+    if at_s == -1.0:
+        return None
+    if not (at_s >= 0 and tau_s >= 0 and 0 <= from_rate <= 1 and to_rate in (0.0, 1.0)):
+        raise ValueError(f"invalid show clock parameters {SHOW_CLK_AT}={at_s} {SHOW_CLK_TAU}={tau_s} "
+                         f"{SHOW_CLK_FROM}={from_rate} {SHOW_CLK_TO}={to_rate}")
+    return RateRamp(at_s, tau_s, from_rate, to_rate)

@@ -74,10 +74,11 @@ def station_fleet_file(directory: Path, name: str, port: int, broker: Mosquitto,
     return path
 
 
-async def start_fly(show: Path, fleet: Path, station: str, drones: str, log_path: Path) -> asyncio.subprocess.Process:
+async def start_fly(show: Path, fleet: Path, station: str, drones: str, log_path: Path,
+                    stdin=asyncio.subprocess.DEVNULL) -> asyncio.subprocess.Process:
     return await asyncio.create_subprocess_exec(
         sys.executable, "-m", "gcs.cli", "fly", str(show), "--fleet", str(fleet), "--station", station, "--drones", drones,
-        "--no-ui", "--log", str(log_path), cwd=REPO, stdin=asyncio.subprocess.DEVNULL,
+        "--no-ui", "--log", str(log_path), cwd=REPO, stdin=stdin,
         stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.STDOUT,
     )
 
