@@ -107,8 +107,25 @@ def test_show_param_table_matches_the_contract():
     assert params.SHOW_PARAMS["SHOW_CRC"].param_type == params.UINT32
     assert params.SHOW_PARAMS["SHOW_ORIG_ALT"].param_type == params.REAL32
     assert params.SHOW_PARAMS["SHOW_START_S"].param_type == params.INT32
-    assert {n for n, s in params.SHOW_PARAMS.items() if s.read_only} == {"SHOW_CRC", "SHOW_T0_S", "SHOW_T0_MS", "SHOW_ID"}
+    assert {n for n, s in params.SHOW_PARAMS.items() if s.read_only} == {"SHOW_CRC", "SHOW_T0_S", "SHOW_T0_MS", "SHOW_ID",
+                                                                         *params.SHOW_CLOCK_PARAMS}
     assert all(len(params.param_id_bytes(n)) == 16 for n in params.SHOW_PARAMS)
+
+
+def test_the_show_clock_parameters_carry_its_last_ramp_as_float32_and_say_when_there_is_none():
+    from fleet.show_clock import ShowClock
+
+    clock = ShowClock()
+    assert params.params_to_ramp(params.ramp_to_params(None)) is None
+    clock.change_rate(12.25, 0.0)
+    clock.change_rate(13.5, 1.0)  # a continue during the pause's ramp: it starts from the rate reached
+    values = params.ramp_to_params(clock.ramps[-1])
+    assert all(params.value_to_float(v, params.REAL32) == v for v in values.values())  # exact in PARAM_VALUE
+    ramp = params.params_to_ramp(values)
+    assert ramp.start_s == 13.5 and ramp.to_rate == 1.0 and abs(ramp.show_time_s - clock.ramps[-1].show_time_s) < 1e-5
+    assert 0 < ramp.from_rate < 1 and abs(ramp.from_rate - clock.ramps[-1].from_rate) < 1e-6
+    with pytest.raises(ValueError, match="invalid show clock parameters"):
+        params.params_to_ramp({**values, params.SHOW_CLK_TO: 0.5})
 
 
 @pytest.mark.parametrize("value", [0x7F800001, -123456789, 1])
