@@ -63,6 +63,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--stations", type=int, metavar="K",
                         help="fly with K stations (droneshow fly --station), each on its own simulated network, and a "
                              "mosquitto broker; operator lines go to station A")
+    parser.add_argument("--stations-from", type=Path, help=argparse.SUPPRESS)  # DIR: a checkout the stations run from (A/B runs)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -91,7 +92,8 @@ def run(args: argparse.Namespace) -> int:
 
         log.info("[plan] %s: %d drones, %.1f s", plan.name, plan.positions.shape[1], (plan.positions.shape[0] - 1) * plan.dt)
         report = asyncio.run(rehearse_stations(plan, args.stations, args.faults, rtk_source, stdin=not args.no_stdin,
-                                               log_path=log_path, exclude_failing=args.exclude_failing, keep_truth=args.truth))
+                                               log_path=log_path, exclude_failing=args.exclude_failing, keep_truth=args.truth,
+                                               station_checkout=args.stations_from))
     else:
         assets = assets_from_plan(plan)
         log.info("[plan] %s: %d drones, %.1f s", assets.name, len(assets.files), assets.duration_s)

@@ -16,6 +16,7 @@ import asyncio
 import contextlib
 import dataclasses
 import logging
+import os
 import re
 import secrets
 import socket
@@ -87,11 +88,11 @@ class Station:
 
 async def rehearse_stations(
     plan, k: int, faults: Path | None, rtk_source: str | None, stdin: bool, log_path: Path,
-    exclude_failing: bool = False, keep_truth: Path | None = None, station_env: dict[str, str] | None = None,
+    exclude_failing: bool = False, keep_truth: Path | None = None, station_checkout: Path | None = None,
 ) -> ShowReport:
-    """Fly ``plan`` (a ``planner.show.ShowPlan``) with K stations on K simulated networks and one broker; the whole show's report.
-    Station k's flight log is ``log_path`` with ``-<name>`` before its suffix. ``station_env`` is the
-    environment of the station processes (None: this one's)."""
+    """Fly ``plan`` (a ``planner.show.ShowPlan``) with K stations on K simulated networks and one broker;
+    the whole show's report. Station k's flight log is ``log_path`` with ``-<name>`` before its suffix.
+    The station processes run this code, or that of ``station_checkout`` (to compare two versions)."""
     from planner.show import save_show
     from sitl.recorder import merge_records
 
@@ -118,7 +119,7 @@ async def rehearse_stations(
                     await _wait_ready(station.sitl)
                     _write_fleet_file(station, names, broker.port, users, key_file, rtk_source)
                 for station in stations:
-                    station.fly = await _start_fly(show_dir, station, exclude_failing, station_env)
+                    station.fly = await _start_fly(show_dir, station, exclude_failing, station_checkout)
                 timeout_s = plan.positions.shape[0] * plan.dt + ShowPolicy.from_dict(plan.policy).countdown_s + SHOW_MARGIN_S
                 await _run_stations(stations, stdin, timeout_s)
             finally:
@@ -170,13 +171,15 @@ def _write_fleet_file(station: Station, names: list[str], broker_port: int, user
 
 
 async def _start_fly(show_dir: Path, station: Station, exclude_failing: bool,
-                     env: dict[str, str] | None) -> asyncio.subprocess.Process:
+                     checkout: Path | None) -> asyncio.subprocess.Process:
     command = [sys.executable, "-m", "gcs.cli", "fly", str(show_dir), "--fleet", str(station.directory / "fleet.yaml"),
-               "--station", station.name, "--drones", str(station.share), "--no-ui", "--log", str(station.log_path)]
+               "--station", station.name, "--drones", str(station.share), "--no-ui", "--log", str(station.log_path.resolve())]
     if exclude_failing:
         command.append("--exclude-failing")
+    env = None if checkout is None else {**os.environ, "PYTHONPATH": str(checkout.resolve())}
     return await asyncio.create_subprocess_exec(*command, stdin=asyncio.subprocess.PIPE, stdout=asyncio.subprocess.PIPE,
-                                                stderr=asyncio.subprocess.STDOUT, start_new_session=True, env=env)
+                                                stderr=asyncio.subprocess.STDOUT, start_new_session=True, env=env,
+                                                cwd=checkout)
 
 
 async def _run_stations(stations: list[Station], stdin: bool, timeout_s: float) -> None:

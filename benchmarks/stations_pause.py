@@ -1,0 +1,148 @@
+"""One pause for all stations: the operator's ``hold`` at station A of a two-station rehearsal, mid-transition.
+
+    nice -n 10 python benchmarks/stations_pause.py [--drones 500] [--hold-at 9.0] [--pause-s 8] [--baseline 5eaaff9]
+
+Plans the demo show for N drones once, then flies it twice with ``droneshow rehearse SHOWDIR --stations 2``
+(two simulated networks of N/2 drones, two ``droneshow fly`` stations, mosquitto): once with this
+code's stations, once with the stations of ``--baseline`` (default: the last commit before the pause
+was relayed between stations; a temporary ``git worktree`` of it), the simulators being this code's
+in both. Station A's operator types ``hold`` so that the pause begins at show time ``--hold-at``
+(the middle of the first transition by default) and ``continue`` ``--pause-s`` later. From the
+simulators' merged ground truth it prints, per run: how many drones were in HOLD, the spread of their
+first HOLD step (one 40 ms physics step is "in the same step"), the smallest distance between two
+airborne drones while any was held and over the whole flight, and how many landed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import json
+import re
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from config import config_path  # noqa: E402
+from fleet import gpstime  # noqa: E402
+from fleet.stage import ShowStage  # noqa: E402
+from pause_separation import closest_pairs  # noqa: E402
+
+BASELINE = "5eaaff9"
+"""main before the pause was relayed between stations: each station paused only its own share."""
+START = re.compile(r"^A \| .*GPS start time (?P<start>[\d.]+) s set and read back")
+RUN_TIMEOUT_S = 1200.0
+
+
+async def rehearse(show_dir: Path, out: Path, hold_at_s: float, pause_s: float, baseline: Path | None) -> dict:
+    """One ``rehearse --stations 2`` of ``show_dir``; station A's operator holds so that the pause begins
+    at show time ``hold_at_s`` (the station adds its 1 s lead) and continues ``pause_s`` later."""
+    command = [sys.executable, "-m", "gcs.cli", "rehearse", str(show_dir), "--stations", "2", "--no-ui",
+               "--truth", str(out / "t.npz"), "--report", str(out / "r.json"), "--log", str(out / "flight.jsonl")]
+    if baseline is not None:
+        command += ["--stations-from", str(baseline)]
+    process = await asyncio.create_subprocess_exec(*command, cwd=REPO, stdin=asyncio.subprocess.PIPE,
+                                                   stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.STDOUT)
+    lines: list[str] = []
+    try:
+        async with asyncio.timeout(RUN_TIMEOUT_S):
+            start_gps_s = None
+            while start_gps_s is None and (line := (await process.stdout.readline()).decode(errors="replace")):
+                lines.append(line)
+                if match := START.search(line):
+                    start_gps_s = float(match["start"])
+            if start_gps_s is None:
+                raise RuntimeError("rehearse ended before a start time was set:\n" + "".join(lines[-30:]))
+            reader = asyncio.create_task(_collect(process, lines))
+            for verb, at_s in (("hold", hold_at_s - 1.0), ("continue", hold_at_s - 1.0 + pause_s)):
+                await _sleep_until_gps(start_gps_s + at_s)  # the operator's moment, on the drones' GPS clock
+                process.stdin.write(f"{verb}\n".encode())
+                await process.stdin.drain()
+            await process.wait()
+            await reader
+    finally:
+        if process.returncode is None:
+            process.kill()
+            await process.wait()
+    report = json.loads((out / "r.json").read_text()) if (out / "r.json").exists() else {}
+    return {"report": report, "truth": dict(np.load(out / "t.npz")), "returncode": process.returncode, "lines": lines}
+
+
+async def _collect(process: asyncio.subprocess.Process, lines: list[str]) -> None:
+    while line := await process.stdout.readline():
+        lines.append(line.decode(errors="replace"))
+
+
+async def _sleep_until_gps(gps_s: float) -> None:
+    await asyncio.sleep(max(0.0, gps_s - gpstime.unix_to_gps(time.time())))  # scheduling an operator action
+
+
+def figures(run: dict) -> dict:
+    truth = run["truth"]
+    stages, positions, times = truth["stages"], truth["positions"], truth["gps_time_s"]
+    held = stages == ShowStage.HOLD
+    holders = held.any(axis=0)
+    first = np.argmax(held, axis=0)[holders]
+    distances, _ = closest_pairs(positions)
+    paused = held.any(axis=1)
+    return {
+        "held": int(holders.sum()),
+        "drones": stages.shape[1],
+        "spread_ms": 1000 * float(times[first.max()] - times[first.min()]) if first.size else float("nan"),
+        "spread_steps": int(first.max() - first.min()) if first.size else -1,
+        "sep_paused_m": float(distances[paused].min()) if paused.any() else float("nan"),
+        "sep_flight_m": float(distances.min()),
+        "landed": run["report"].get("landed", 0),
+        "exit": run["returncode"],
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--drones", type=int, default=500)
+    parser.add_argument("--hold-at", type=float, help="show time (s) the pause begins (default: mid first transition)")
+    parser.add_argument("--pause-s", type=float, default=8.0)
+    parser.add_argument("--baseline", default=BASELINE, help="the commit whose stations fly the comparison run")
+    args = parser.parse_args()
+    from planner.show import plan_show, save_show
+
+    with tempfile.TemporaryDirectory(prefix="stations-pause-") as tmp:
+        root = Path(tmp)
+        began = time.perf_counter()
+        plan = plan_show(config_path("shows", "demo.yaml"), args.drones)
+        save_show(root / "show", plan)
+        transition = next((a, b) for name, a, b in plan.phases if name.startswith("transition"))
+        hold_at_s = args.hold_at if args.hold_at is not None else round(sum(transition) / 2, 2)
+        print(f"demo, {args.drones} drones planned in {time.perf_counter() - began:.0f} s; pause at show time "
+              f"{hold_at_s:.2f} s (first transition {transition[0]:.2f}-{transition[1]:.2f} s) for {args.pause_s:.0f} s", flush=True)
+        subprocess.run(["git", "-C", str(REPO), "worktree", "add", "--detach", str(root / "baseline"), args.baseline],
+                       check=True, capture_output=True)
+        try:
+            rows = []
+            for label, baseline in (("one pause (this code)", None), (f"per station ({args.baseline})", root / "baseline")):
+                out = root / label.split()[0]
+                out.mkdir()
+                rows.append((label, figures(asyncio.run(rehearse(root / "show", out, hold_at_s, args.pause_s, baseline)))))
+                print(f"  {label}: done", flush=True)
+        finally:
+            with contextlib.suppress(subprocess.CalledProcessError):
+                subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force", str(root / "baseline")],
+                               check=True, capture_output=True)
+    print(f"{'stations code':<26} {'in HOLD':>9} {'first HOLD spread':>18} {'min sep paused':>15} {'min sep flight':>15} "
+          f"{'landed':>7} {'exit':>4}")
+    for label, f in rows:
+        spread = f"{f['spread_ms']:.0f} ms / {f['spread_steps']} st" if f["spread_steps"] >= 0 else "-"
+        print(f"{label:<26} {f['held']:>4}/{f['drones']:<4} {spread:>18} {f['sep_paused_m']:>13.2f} m "
+              f"{f['sep_flight_m']:>13.2f} m {f['landed']:>7} {f['exit']:>4}")
+
+
+if __name__ == "__main__":
+    main()
