@@ -43,6 +43,8 @@ CAPTURE_PERIOD_S = 2.5
 """Replay period of a capture file: within the simulated receiver's 5 s correction timeout, and sparing its CPU
 (each GPS_RTCM_DATA costs a simulated drone a pure-Python CRC-24Q check)."""
 SITL_READY_TIMEOUT_S = 120.0
+MAX_STATIONS = 26
+"""``--stations`` names its stations A to Z."""
 SITL_STOP_TIMEOUT_S = 60.0
 
 
@@ -81,7 +83,9 @@ def run(args: argparse.Namespace) -> int:
         key = load_key(args.signing_key)  # refuses a key that group or others may read
     rtk_source = args.rtk if args.rtk is not None else (f"file:{BUNDLED_CAPTURE}" if BUNDLED_CAPTURE.is_file() else None)
     rtk_types = _message_types(args.rtk_types)
-    several = args.stations is not None and args.stations != 1
+    if args.stations is not None and not 1 <= args.stations <= MAX_STATIONS:
+        raise InputError(f"--stations: must be 1..{MAX_STATIONS}, got {args.stations}")
+    several = args.stations is not None and args.stations > 1
     if several:
         _check_stations_options(args)
     setup_logging(ui=not args.no_ui and not several)
@@ -131,14 +135,14 @@ async def rehearse(
                 *command, stdout=asyncio.subprocess.PIPE, stdin=asyncio.subprocess.DEVNULL, start_new_session=True
             )
             try:
-                await _wait_ready(sitl)
+                await wait_ready(sitl)
                 provisioning = await _provision(link, len(assets.files), key) if key is not None else {}
                 options = WorkflowOptions(expected_drones=len(assets.files), exclude_failing=exclude_failing, force=force)
                 result = await run_show(link, assets, options, ui, rtk_source, log_path,
                                         stdin=stdin, rtk_file_period_s=CAPTURE_PERIOD_S, rtk_types=rtk_types)
                 rejected = dict(link.rejected)
             finally:
-                await _stop(sitl)
+                await stop_sitl(sitl)
         truth = dict(np.load(truth_path))
         if keep_truth is not None:
             shutil.copyfile(truth_path, keep_truth)
@@ -164,9 +168,7 @@ async def _provision(link: MavlinkLink, n: int, key: bytes) -> dict:
 def _check_stations_options(args: argparse.Namespace) -> None:
     """``--stations K``: the options it cannot take, and the broker it needs, checked before anything starts."""
     from gcs.broker import find_program
-    from gcs.cli_rehearse_stations import station_names
 
-    station_names(args.stations)
     for option, value in (("--force", args.force), ("--signing-key", args.signing_key), ("--rtk-types", args.rtk_types)):
         if value:
             raise InputError(f"{option}: not with --stations (each station is a droneshow fly, which has no {option})")
@@ -183,7 +185,7 @@ def _message_types(text: str | None) -> set[int] | None:
         raise InputError(f"--rtk-types: expected comma-separated RTCM3 message numbers, got {text!r}") from None
 
 
-async def _wait_ready(sitl: asyncio.subprocess.Process) -> None:
+async def wait_ready(sitl: asyncio.subprocess.Process) -> None:
     """Wait for the simulator's ``sitl: N drones ready`` line, then keep draining its output."""
     async with asyncio.timeout(SITL_READY_TIMEOUT_S):
         while True:
@@ -202,7 +204,7 @@ async def _drain(stream: asyncio.StreamReader) -> None:
         log.info("[sitl] %s", line.decode(errors="replace").rstrip())
 
 
-async def _stop(sitl: asyncio.subprocess.Process) -> None:
+async def stop_sitl(sitl: asyncio.subprocess.Process) -> None:
     """SIGINT lets the simulator write its record; kill it if it does not exit in time."""
     if sitl.returncode is not None:
         return

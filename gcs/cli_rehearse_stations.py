@@ -32,14 +32,14 @@ import yaml
 from fleet.mavlink.signing import write_key
 from fleet.show_clock import ShowClock
 from gcs.broker import Mosquitto
-from gcs.cli_rehearse import SITL_READY_TIMEOUT_S, _stop, _wait_ready
+from gcs.cli_rehearse import MAX_STATIONS, SITL_READY_TIMEOUT_S, stop_sitl, wait_ready
 from gcs.cli_replay import log_report
 from gcs.console import operator_commands
 from gcs.flightlog import read_flight_log
 from gcs.mqtt import CommandRefused, CommandVerifier, topic_root
+from gcs.policy import ShowPolicy
 from gcs.report import ShowReport, show_report
 from gcs.stations import PAUSE_COMMANDS, SlotRange
-from gcs.policy import ShowPolicy
 from planner.errors import InputError
 
 log = logging.getLogger("droneshow.rehearse")
@@ -52,9 +52,9 @@ UPLOAD_LINE = re.compile(r"verified by CRC32 in (?P<s>[\d.]+) s")
 
 
 def station_names(k: int) -> list[str]:
-    """``A``, ``B``, ... for K stations."""
-    if not 2 <= k <= len(string.ascii_uppercase):
-        raise InputError(f"--stations: must be 2..{len(string.ascii_uppercase)}, got {k}")
+    """``A``, ``B``, ... for K stations (at most MAX_STATIONS)."""
+    if not 2 <= k <= MAX_STATIONS:
+        raise InputError(f"--stations: a several-station rehearsal has 2..{MAX_STATIONS} stations, got {k}")
     return list(string.ascii_uppercase[:k])
 
 
@@ -116,7 +116,7 @@ async def rehearse_stations(
                     station.directory.mkdir()
                     station.sitl = await _start_sitl(show_dir, station, i, k, key_file, faults)
                 for station in stations:
-                    await _wait_ready(station.sitl)
+                    await wait_ready(station.sitl)
                     _write_fleet_file(station, names, broker.port, users, key_file, rtk_source)
                 for station in stations:
                     station.fly = await _start_fly(show_dir, station, exclude_failing, station_checkout)
@@ -129,7 +129,7 @@ async def rehearse_stations(
                         await station.fly.wait()
                 for station in stations:
                     if station.sitl is not None:
-                        await _stop(station.sitl)
+                        await stop_sitl(station.sitl)
                 recording.cancel()
                 with contextlib.suppress(asyncio.CancelledError):
                     await recording

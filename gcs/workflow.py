@@ -517,10 +517,13 @@ class ShowWorkflow:
         if self.share_pause is None:
             await self.apply_pause(drones, sample, resume, at_gps_ms)
         elif self.show_clock.target_rate == float(resume):
-            self.say(f"{'continue' if resume else 'pause'}: the show is {'not paused' if resume else 'already paused'}")
+            self._say_unchanged(resume)
         else:
             self.show_held = not resume
             self.share_pause(resume, at_gps_ms, by_operator)
+
+    def _say_unchanged(self, resume: bool) -> None:
+        self.say(f"{'continue' if resume else 'pause'}: the show is {'not paused' if resume else 'already paused'}")
 
     def fleet_pause(self, resume: bool, at_gps_ms: int, by_operator: bool) -> None:
         """A pause or continue for every station's drones (:attr:`share_pause`), applied in the order they
@@ -536,7 +539,7 @@ class ShowWorkflow:
         verb = "continue" if resume else "pause"
         at_s = float(np.float32(at_gps_ms / 1000 - self.result.start_gps_s))  # as the drones read it
         if not self.show_clock.change_rate(at_s, float(resume)):
-            self.say(f"{verb}: the show is {'not paused' if resume else 'already paused'}")
+            self._say_unchanged(resume)
             return
         self.show_held = not resume
         flying = [d for d, armed, done in zip(drones, sample.armed, sample.done) if armed and not done]

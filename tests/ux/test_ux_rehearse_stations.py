@@ -89,3 +89,23 @@ async def test_rehearse_with_two_stations_holds_both_shares_in_one_step_from_sta
     closest = min(float(cKDTree(p).query(p, k=2)[0][:, 1].min())
                   for p in (positions[k][positions[k][:, 2] > AIRBORNE_M] for k in paused) if len(p) > 1)
     assert closest >= 2.3, closest
+
+
+def test_rehearse_stations_without_mosquitto_or_with_options_it_cannot_take_is_one_line_and_exit_2(tmp_path, monkeypatch, capsys):
+    import gcs.broker
+    from gcs.cli import main
+
+    show = tmp_path / "duo.yaml"
+    show.write_text(ring_show_yaml("duo", 4))
+    for args, message in ((["--stations", "27"], "--stations: must be 1..26, got 27"),
+                          (["--stations", "0"], "--stations: must be 1..26, got 0"),
+                          (["--stations", "2", "--force"], "--force: not with --stations"),
+                          (["--stations", "2", "--rtk-types", "1005"], "--rtk-types: not with --stations")):
+        assert main(["rehearse", str(show), "--no-ui", "--no-stdin", *args]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("droneshow rehearse: error: ") and message in err and err.count("\n") == 1, err
+    monkeypatch.setenv("PATH", str(tmp_path))  # neither on PATH nor in the Debian package's /usr/sbin
+    monkeypatch.setattr(gcs.broker, "SBIN", tmp_path)
+    assert main(["rehearse", str(show), "--no-ui", "--no-stdin", "--stations", "2"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "mosquitto not found on PATH or in" in err and "apt-get install mosquitto" in err, err
