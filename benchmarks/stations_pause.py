@@ -59,21 +59,25 @@ async def rehearse(show_dir: Path, out: Path, hold_at_s: float, pause_s: float, 
                 lines.append(line)
                 if match := START.search(line):
                     start_gps_s = float(match["start"])
-            if start_gps_s is None:
-                raise RuntimeError("rehearse ended before a start time was set:\n" + "".join(lines[-30:]))
             reader = asyncio.create_task(_collect(process, lines))
             for verb, at_s in (("hold", hold_at_s - 1.0), ("continue", hold_at_s - 1.0 + pause_s)):
+                if start_gps_s is None:
+                    break  # the show did not start: the run is reported as it ended
                 await _sleep_until_gps(start_gps_s + at_s)  # the operator's moment, on the drones' GPS clock
-                process.stdin.write(f"{verb}\n".encode())
-                await process.stdin.drain()
+                with contextlib.suppress(ConnectionError):
+                    process.stdin.write(f"{verb}\n".encode())
+                    await process.stdin.drain()
             await process.wait()
             await reader
     finally:
         if process.returncode is None:
             process.kill()
             await process.wait()
+    if start_gps_s is None:
+        print("".join(line for line in lines[-12:]), end="", flush=True)
     report = json.loads((out / "r.json").read_text()) if (out / "r.json").exists() else {}
-    return {"report": report, "truth": dict(np.load(out / "t.npz")), "returncode": process.returncode, "lines": lines}
+    truth = dict(np.load(out / "t.npz")) if (out / "t.npz").exists() else None
+    return {"report": report, "truth": truth, "returncode": process.returncode, "started": start_gps_s is not None}
 
 
 async def _collect(process: asyncio.subprocess.Process, lines: list[str]) -> None:
@@ -86,7 +90,12 @@ async def _sleep_until_gps(gps_s: float) -> None:
 
 
 def figures(run: dict) -> dict:
+    """The run's figures; NaN where the show did not fly."""
     truth = run["truth"]
+    if truth is None or not run["started"]:
+        return {"held": 0, "drones": run["report"].get("drones", 0), "spread_ms": float("nan"), "spread_steps": -1,
+                "sep_paused_m": float("nan"), "sep_flight_m": float("nan"), "landed": run["report"].get("landed", 0),
+                "exit": run["returncode"], "late_steps": run["report"].get("extra", {}).get("sim_late_steps", -1)}
     stages, positions, times = truth["stages"], truth["positions"], truth["gps_time_s"]
     held = stages == ShowStage.HOLD
     holders = held.any(axis=0)
@@ -102,6 +111,7 @@ def figures(run: dict) -> dict:
         "sep_flight_m": float(distances.min()),
         "landed": run["report"].get("landed", 0),
         "exit": run["returncode"],
+        "late_steps": run["report"].get("extra", {}).get("sim_late_steps", -1),
     }
 
 
@@ -137,11 +147,11 @@ def main() -> None:
                 subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force", str(root / "baseline")],
                                check=True, capture_output=True)
     print(f"{'stations code':<26} {'in HOLD':>9} {'first HOLD spread':>18} {'min sep paused':>15} {'min sep flight':>15} "
-          f"{'landed':>7} {'exit':>4}")
+          f"{'landed':>7} {'exit':>4} {'sim late steps':>14}")
     for label, f in rows:
         spread = f"{f['spread_ms']:.0f} ms / {f['spread_steps']} st" if f["spread_steps"] >= 0 else "-"
         print(f"{label:<26} {f['held']:>4}/{f['drones']:<4} {spread:>18} {f['sep_paused_m']:>13.2f} m "
-              f"{f['sep_flight_m']:>13.2f} m {f['landed']:>7} {f['exit']:>4}")
+              f"{f['sep_flight_m']:>13.2f} m {f['landed']:>7} {f['exit']:>4} {f['late_steps']:>14}")
 
 
 if __name__ == "__main__":

@@ -253,8 +253,9 @@ def _report(plan, stations: list[Station], truth: dict, pauses: list[tuple[bool,
         who = f"station {station.name}"
         if station.fly is not None and station.fly.returncode != 0:
             failures[who] = f"exited with {station.fly.returncode}: {station.lines[-1] if station.lines else 'no output'}"
-        for line in record.failures if record is not None else ["no flight log"]:
-            failures[f"{who} {line.partition(':')[0]}"] = line.partition(": ")[2] or line
+        for line in record.failures if record is not None else [": no flight log"]:
+            subject, _, reason = line.partition(": ")  # "drone 127.0.0.1:14601/2: not landed ..."
+            failures[f"{who} {subject}".strip()] = reason
     uploads = [float(m["s"]) for s in stations for line in s.lines if (m := UPLOAD_LINE.search(line))]
     samples = [(r.rtk_fixed_fraction, r.drones) for r in logs if r is not None and r.drones]
     report = show_report(
