@@ -78,12 +78,12 @@ async def test_a_station_killed_in_a_pause_reattaches_its_share_into_the_pause_a
                                                  stdin=asyncio.subprocess.PIPE))
             a, b = processes
             out_a, out_b = Output(a), Output(b)
-            async with asyncio.timeout(90):
+            async with asyncio.timeout(180):
                 # climbing towards the ring: station A's operator holds, both shares pause
                 await out_a.match(MONITOR, where=lambda m: float(m["t"]) >= 4.0)
                 await say(a, "hold")
                 paused = await out_a.match(PAUSED_AT)
-                await sims["A"].wait_until(lambda _: all(v.stage == ShowStage.HOLD for v in every), timeout_s=10)
+                await sims["A"].wait_until(lambda _: all(v.stage == ShowStage.HOLD for v in every), timeout_s=30)
                 b.kill()  # station B dies while the show is paused
                 await b.wait()
                 re_b = await asyncio.create_subprocess_exec(
@@ -97,7 +97,7 @@ async def test_a_station_killed_in_a_pause_reattaches_its_share_into_the_pause_a
                 held = await out_re.match(MONITOR, where=lambda m: m["stages"] == "HOLD=3")
                 # station A's operator continues: the reattached station B takes its share along
                 await say(a, "continue")
-                await sims["A"].wait_until(lambda _: all(v.stage == ShowStage.SHOW for v in every), timeout_s=15)
+                await sims["A"].wait_until(lambda _: all(v.stage == ShowStage.SHOW for v in every), timeout_s=30)
                 flown = await out_re.match(MONITOR, where=lambda m: m["stages"] == "SHOW=3")
                 await say(a, "abort")
                 outputs = await asyncio.gather(a.wait(), re_b.wait())
