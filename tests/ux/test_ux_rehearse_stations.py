@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 from scipy.spatial import cKDTree
 
 from fleet.stage import ShowStage
@@ -36,6 +37,20 @@ async def read_until(process: asyncio.subprocess.Process, pattern: re.Pattern, s
             if len(found) == count:
                 return found
     raise AssertionError("rehearse exited before printing the line:\n" + "".join(seen[-60:]))
+
+
+def hold_spread_steps_and_separation_while_paused(truth_path: Path) -> tuple[int, float, float]:
+    """From a rehearsal's merged truth: how many steps apart the drones' first HOLD steps are (every
+    drone must hold), the smallest distance between airborne drones while any is held, and how long (s)."""
+    truth = dict(np.load(truth_path))
+    stages, positions = truth["stages"], truth["positions"]
+    held = stages == ShowStage.HOLD
+    assert held.any(axis=0).all(), "a share flew on through the pause"
+    first_hold = np.argmax(held, axis=0)  # per drone, its first step in HOLD
+    paused = np.flatnonzero(held.any(axis=1))
+    closest = min(float(cKDTree(p).query(p, k=2)[0][:, 1].min())
+                  for p in (positions[k][positions[k][:, 2] > AIRBORNE_M] for k in paused) if len(p) > 1)
+    return int(first_hold.max() - first_hold.min()), closest, len(paused) * float(truth["dt_s"])
 
 
 @needs_mosquitto
@@ -78,18 +93,51 @@ async def test_rehearse_with_two_stations_holds_both_shares_in_one_step_from_sta
     assert report["drones"] == report["landed"] == 20 and report["failures"] == [], report
     assert [p["continue"] for p in report["extra"]["pauses"]] == [False, True]
     assert report["max_deviation_m"] < 1.0  # the flown paths against the plan at the stations' show clock
-    truth = dict(np.load(truth_path))
-    stages, positions = truth["stages"], truth["positions"]
-    held = stages == ShowStage.HOLD
-    first_hold = np.argmax(held, axis=0)  # per drone, its first step in HOLD
-    assert held.any(axis=0).all(), "a share flew on through the pause"
-    assert first_hold.max() - first_hold.min() <= 1, first_hold  # every drone of both shares within one 40 ms step
-    paused = np.flatnonzero(held.any(axis=1))
-    assert len(paused) * float(truth["dt_s"]) > 6.0
-    closest = min(float(cKDTree(p).query(p, k=2)[0][:, 1].min())
-                  for p in (positions[k][positions[k][:, 2] > AIRBORNE_M] for k in paused) if len(p) > 1)
-    assert closest >= 2.3, closest
+    spread_steps, closest, paused_s = hold_spread_steps_and_separation_while_paused(truth_path)
+    assert spread_steps <= 1  # every drone of both shares within one 40 ms step
+    assert paused_s > 6.0 and closest >= 2.3, (paused_s, closest)
 
+
+RTK_LOST_AT_B = """\
+drones:
+  13:  # the fourth drone of station B's share loses its corrections from the start, for 70 s
+    rtk_outages:
+      - {start_s: 0.0, duration_s: 70.0}
+"""
+
+
+@pytest.mark.slow  # about 2 minutes: the show stays paused until the outage ends, then 5 s more
+@needs_mosquitto
+async def test_rehearse_with_two_stations_pauses_both_shares_when_a_drone_of_station_b_loses_rtk(tmp_path):
+    show, faults = tmp_path / "duo.yaml", tmp_path / "rtk.yaml"
+    show.write_text(ring_show_yaml("duo", 20, hold_s=4, rtk_loss="hold"))
+    faults.write_text(RTK_LOST_AT_B)
+    report_path, truth_path = tmp_path / "r.json", tmp_path / "t.npz"
+    process = await asyncio.create_subprocess_exec(
+        sys.executable, "-m", "gcs.cli", "rehearse", str(show), "--stations", "2", "--no-ui", "--no-stdin",
+        "--faults", str(faults), "--report", str(report_path), "--truth", str(truth_path), "--log", str(tmp_path / "duo.jsonl"),
+        cwd=REPO, stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.STDOUT,
+    )  # fmt: skip
+    seen: list[str] = []
+    try:
+        async with asyncio.timeout(300):
+            pauses = await read_until(process, PAUSED, seen, count=2, where=lambda m: m["verb"] == "pause")
+            continues = await read_until(process, PAUSED, seen, count=2, where=lambda m: m["verb"] == "continue")
+            out, _ = await process.communicate()
+            seen.append(out.decode(errors="replace"))
+    finally:
+        if process.returncode is None:
+            process.kill()
+            await process.wait()
+    text = "".join(seen)
+    assert process.returncode == 0, text[-4000:]
+    assert {m["station"] for m in pauses} == {m["station"] for m in continues} == {"A", "B"}
+    assert len({m["at"] for m in pauses}) == 1 and len({m["at"] for m in continues}) == 1
+    assert "pausing the whole show (rtk_loss: hold)" in text and "from station B (station)" in text  # A names B's pause
+    report = json.loads(report_path.read_text())
+    assert report["drones"] == report["landed"] == 20 and report["failures"] == [], report
+    spread_steps, closest, _ = hold_spread_steps_and_separation_while_paused(truth_path)
+    assert spread_steps <= 1 and closest >= 2.3, (spread_steps, closest)
 
 def test_rehearse_stations_without_mosquitto_or_with_options_it_cannot_take_is_one_line_and_exit_2(tmp_path, monkeypatch, capsys):
     import gcs.broker
