@@ -4,6 +4,7 @@ and the mosquitto the command starts; the operator's ``hold`` at station A pause
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import re
 import sys
@@ -19,6 +20,7 @@ from ux_helpers import needs_mosquitto
 
 sys.path.insert(0, str(Path(__file__).parents[1] / "gcs"))
 from showkit import ring_show_yaml  # noqa: E402
+from test_reattach_cli import reaped  # noqa: E402
 
 REPO = Path(__file__).parents[2]
 MONITOR = re.compile(r"^(?P<station>[AB]) \| .*\[show\] t=\s*(?P<t>-?[\d.]+) s")
@@ -39,6 +41,18 @@ async def read_until(process: asyncio.subprocess.Process, pattern: re.Pattern, s
     raise AssertionError("rehearse exited before printing the line:\n" + "".join(seen[-60:]))
 
 
+@contextlib.asynccontextmanager
+async def rehearsing(tmp_path: Path, show: Path, *options: str, stdin=asyncio.subprocess.DEVNULL):
+    """``droneshow rehearse SHOW --stations 2`` writing r.json, t.npz and duo-A/B.jsonl in ``tmp_path``; killed if still running after the block."""
+    process = await asyncio.create_subprocess_exec(
+        sys.executable, "-m", "gcs.cli", "rehearse", str(show), "--stations", "2", "--no-ui", "--report", str(tmp_path / "r.json"),
+        "--truth", str(tmp_path / "t.npz"), "--log", str(tmp_path / "duo.jsonl"), *options, cwd=REPO,
+        stdin=stdin, stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.STDOUT,
+    )  # fmt: skip
+    async with reaped(process):
+        yield process
+
+
 def hold_spread_steps_and_separation_while_paused(truth_path: Path) -> tuple[int, float, float]:
     """From a rehearsal's merged truth: how many steps apart the drones' first HOLD steps are (every
     drone must hold), the smallest distance between airborne drones while any is held, and how long (s)."""
@@ -57,14 +71,8 @@ def hold_spread_steps_and_separation_while_paused(truth_path: Path) -> tuple[int
 async def test_rehearse_with_two_stations_holds_both_shares_in_one_step_from_station_a_and_lands_all(tmp_path):
     show = tmp_path / "duo.yaml"
     show.write_text(ring_show_yaml("duo", 20, hold_s=4))
-    report_path, truth_path = tmp_path / "r.json", tmp_path / "t.npz"
-    process = await asyncio.create_subprocess_exec(
-        sys.executable, "-m", "gcs.cli", "rehearse", str(show), "--stations", "2", "--no-ui", "--report", str(report_path),
-        "--truth", str(truth_path), "--log", str(tmp_path / "duo.jsonl"), cwd=REPO,
-        stdin=asyncio.subprocess.PIPE, stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.STDOUT,
-    )  # fmt: skip
     seen: list[str] = []
-    try:
+    async with rehearsing(tmp_path, show, stdin=asyncio.subprocess.PIPE) as process:
         async with asyncio.timeout(240):
             # mid-climb towards the ring, drones of both shares moving: station A's operator holds
             await read_until(process, MONITOR, seen, where=lambda m: m["station"] == "A" and float(m["t"]) >= 5.0)
@@ -76,12 +84,7 @@ async def test_rehearse_with_two_stations_holds_both_shares_in_one_step_from_sta
             process.stdin.write(b"continue\n")
             await process.stdin.drain()
             continues = await read_until(process, PAUSED, seen, count=2)
-            out, _ = await process.communicate()
-            seen.append(out.decode(errors="replace"))
-    finally:
-        if process.returncode is None:
-            process.kill()
-            await process.wait()
+            seen.append((await process.communicate())[0].decode(errors="replace"))
     text = "".join(seen)
     assert process.returncode == 0, text[-4000:]
     # both stations applied the pause, and the continue, at the instant station A chose
@@ -89,11 +92,11 @@ async def test_rehearse_with_two_stations_holds_both_shares_in_one_step_from_sta
     assert {m["verb"] for m in pauses} == {"pause"} and len({m["at"] for m in pauses}) == 1, [m.group(0) for m in pauses]
     assert {m["verb"] for m in continues} == {"continue"} and len({m["at"] for m in continues}) == 1
     assert "stations: pause at GPS" in text and "from station A (operator)" in text  # station B names who paused
-    report = json.loads(report_path.read_text())
+    report = json.loads((tmp_path / "r.json").read_text())
     assert report["drones"] == report["landed"] == 20 and report["failures"] == [], report
     assert [p["continue"] for p in report["extra"]["pauses"]] == [False, True]
     assert report["max_deviation_m"] < 1.0  # the flown paths against the plan at the stations' show clock
-    spread_steps, closest, paused_s = hold_spread_steps_and_separation_while_paused(truth_path)
+    spread_steps, closest, paused_s = hold_spread_steps_and_separation_while_paused(tmp_path / "t.npz")
     assert spread_steps <= 1  # every drone of both shares within one 40 ms step
     assert paused_s > 6.0 and closest >= 2.3, (paused_s, closest)
 
@@ -112,31 +115,20 @@ async def test_rehearse_with_two_stations_pauses_both_shares_when_a_drone_of_sta
     show, faults = tmp_path / "duo.yaml", tmp_path / "rtk.yaml"
     show.write_text(ring_show_yaml("duo", 20, hold_s=4, rtk_loss="hold"))
     faults.write_text(RTK_LOST_AT_B)
-    report_path, truth_path = tmp_path / "r.json", tmp_path / "t.npz"
-    process = await asyncio.create_subprocess_exec(
-        sys.executable, "-m", "gcs.cli", "rehearse", str(show), "--stations", "2", "--no-ui", "--no-stdin",
-        "--faults", str(faults), "--report", str(report_path), "--truth", str(truth_path), "--log", str(tmp_path / "duo.jsonl"),
-        cwd=REPO, stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.STDOUT,
-    )  # fmt: skip
     seen: list[str] = []
-    try:
+    async with rehearsing(tmp_path, show, "--no-stdin", "--faults", str(faults)) as process:
         async with asyncio.timeout(300):
             pauses = await read_until(process, PAUSED, seen, count=2, where=lambda m: m["verb"] == "pause")
             continues = await read_until(process, PAUSED, seen, count=2, where=lambda m: m["verb"] == "continue")
-            out, _ = await process.communicate()
-            seen.append(out.decode(errors="replace"))
-    finally:
-        if process.returncode is None:
-            process.kill()
-            await process.wait()
+            seen.append((await process.communicate())[0].decode(errors="replace"))
     text = "".join(seen)
     assert process.returncode == 0, text[-4000:]
     assert {m["station"] for m in pauses} == {m["station"] for m in continues} == {"A", "B"}
     assert len({m["at"] for m in pauses}) == 1 and len({m["at"] for m in continues}) == 1
     assert "pausing the whole show (rtk_loss: hold)" in text and "from station B (station)" in text  # A names B's pause
-    report = json.loads(report_path.read_text())
+    report = json.loads((tmp_path / "r.json").read_text())
     assert report["drones"] == report["landed"] == 20 and report["failures"] == [], report
-    spread_steps, closest, _ = hold_spread_steps_and_separation_while_paused(truth_path)
+    spread_steps, closest, _ = hold_spread_steps_and_separation_while_paused(tmp_path / "t.npz")
     assert spread_steps <= 1 and closest >= 2.3, (spread_steps, closest)
 
 def test_rehearse_stations_without_mosquitto_or_with_options_it_cannot_take_is_one_line_and_exit_2(tmp_path, monkeypatch, capsys):
