@@ -21,16 +21,17 @@ from pathlib import Path
 
 from fleet.mavlink.link import MavlinkLink
 from fleet.mavlink.signing import load_key
-from fleet.state import DroneId
 from gcs.assets import assets_from_plan, show_plan_from
 from gcs.console import setup_logging
-from gcs.fleet_config import FleetConfig, load_fleet_config
+from gcs.fleet_config import load_fleet_config
 from gcs.operation import default_log_path, run_show
 from gcs.stations import (
     BrokerStartAgreement,
-    SlotRange,
     StationAgreementError,
     StationConfigError,
+    check_station,
+    configured_in_share,
+    share_for,
     share_of,
     show_digest,
 )
@@ -55,18 +56,13 @@ def run(args: argparse.Namespace) -> int:
     fleet = load_fleet_config(args.fleet)  # before planning, so a bad fleet file is reported first
     if args.signing_key is not None:
         fleet = dataclasses.replace(fleet, signing_key=load_key(args.signing_key))
-    if args.station is not None and fleet.stations is None:
-        raise StationConfigError(f"--station: {args.fleet} has no stations: section naming the show's stations")
-    if args.station is not None and args.station not in fleet.stations.names:
-        raise StationConfigError(f"--station: {args.station!r} is not in {args.fleet}'s stations.names {list(fleet.stations.names)}")
+    check_station(args.station, fleet.stations, args.fleet)
     if args.generate is not None and not 1 <= args.generate <= 5000:
         raise StationConfigError(f"--generate: must be 1..5000, got {args.generate}")
     plan = show_plan_from(args.show, args.generate)
     n_slots = plan.positions.shape[1]
-    share = SlotRange.parse(args.drones, n_slots) if args.drones is not None else None
-    if args.station is not None and share is None:
-        raise StationConfigError("--station: needs --drones A-B, this station's share of the show's slots")
-    configured = _configured_in_share(fleet, share)
+    share = share_for(args.station, args.drones, n_slots)
+    configured = configured_in_share(fleet.drones, share)
     assets = assets_from_plan(share_of(plan, share) if share is not None else plan)
     agreement = None
     if args.station is not None:
@@ -99,15 +95,3 @@ def run(args: argparse.Namespace) -> int:
     print(f"fly: {len(result.landed)}/{len(result.flying)} landed, go={result.go}, aborted={result.aborted}")
     return 0 if result.go and len(result.landed) == len(result.flying) and result.flying else 1
 
-
-def _configured_in_share(fleet: FleetConfig, share: SlotRange | None) -> dict[DroneId, int] | None:
-    """The fleet file's drone → show slot table in the workflow's slots of ``share``; every listed drone
-    must fly a slot of the share."""
-    if fleet.drones is None or share is None:
-        return fleet.drones
-    outside = {drone: slot for drone, slot in fleet.drones.items() if slot not in share.slots}
-    if outside:
-        drone, slot = next(iter(outside.items()))
-        raise StationConfigError(f"--drones {share}: the fleet file gives {drone} slot {slot}, outside this share "
-                                 f"(show slots {share.first}..{share.first + share.count - 1}, 0-based)")
-    return {drone: slot - share.first for drone, slot in fleet.drones.items()}
