@@ -20,6 +20,7 @@ from sitl.faults import FaultPlan
 from sitl.gnss import GnssConfig
 from sitl.physics import Airframe, FleetPhysics
 from sitl.recorder import TruthRecorder
+from sitl.stock import AUTOPILOTS, stream_scheduler
 from sitl.vehicle import SimVehicle
 from sitl.world import World, show_to_world
 
@@ -50,6 +51,8 @@ class SimFleet:
     time of that step (``physics_gps_s``), so a starved process flies coarser, never slower.
     ``first_drone`` makes this fleet drones first_drone.. of a larger show (one shard of it):
     their ports, system ids and fault entries follow the show-wide drone number.
+    ``autopilot`` ("px4" or "ardupilot", ``sitl.stock``) makes every drone behave on MAVLink as that
+    stock autopilot instead of running droneshow's firmware.
     """
 
     def __init__(
@@ -69,6 +72,7 @@ class SimFleet:
         record: bool = True,
         first_drone: int = 0,
         seed: int = 0,
+        autopilot: str | None = None,
     ) -> None:
         if n < 1:
             raise ValueError(f"a fleet needs at least one drone, got {n}")
@@ -90,6 +94,7 @@ class SimFleet:
         self.record = record
         self.first_drone = first_drone
         self.seed = seed
+        self.autopilot = autopilot
         self.vehicles: list[SimVehicle] = []
         self.endpoints: list[tuple[str, int]] = []
         self.world: World | None = None
@@ -116,12 +121,16 @@ class SimFleet:
         ground = show_to_world(self.origin, self.origin, self.heading_deg).apply(self.takeoff_show)
         physics = FleetPhysics(ground, self.airframe, seed=self.seed)
         world = World(physics, self.origin, self.gnss, stream_rates_hz=self.stream_rates_hz, seed=self.seed)
+        vehicle_class = SimVehicle
+        if self.autopilot is not None:
+            vehicle_class = AUTOPILOTS[self.autopilot]
+            world.scheduler = stream_scheduler(self.n, world.loop_time(), self.stream_rates_hz, seed=self.seed)
         self.world = world
         self.physics_gps_s = world.clock.true_gps_s()
         self.recorder = TruthRecorder(self.origin, self.dt_s) if self.record else None
         for k in range(self.n):
             number = self.first_drone + k
-            vehicle = SimVehicle(k, world, self.gcs, self.faults.for_drone(number), self.signing_key, number)
+            vehicle = vehicle_class(k, world, self.gcs, self.faults.for_drone(number), self.signing_key, number)
             port = self.base_port + number if self.base_port else 0
             transport, _ = await loop.create_datagram_endpoint(lambda v=vehicle: v, local_addr=(HOST, port))
             self._transports.append(transport)

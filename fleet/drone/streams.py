@@ -32,23 +32,27 @@ DEFAULT_RATES_HZ: dict[int, float] = {
     mavlink2.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0,
 }
 
-_COLUMN = {msg_id: i for i, msg_id in enumerate(STREAM_IDS)}
-
-
 class StreamScheduler:
-    """Deadlines (loop seconds) of every stream of n drones; ``inf`` interval means disabled."""
+    """Deadlines (loop seconds) of every stream of n drones; ``inf`` interval means disabled.
 
-    def __init__(self, n: int, now_s: float, rates_hz: dict[int, float] | None = None, seed: int = 0) -> None:
+    ``stream_ids`` are the streams it schedules (default ``STREAM_IDS``); each needs a rate in
+    ``DEFAULT_RATES_HZ`` or ``rates_hz``."""
+
+    def __init__(
+        self, n: int, now_s: float, rates_hz: dict[int, float] | None = None, seed: int = 0, stream_ids: tuple[int, ...] = STREAM_IDS
+    ) -> None:  # fmt: skip
         rates = {**DEFAULT_RATES_HZ, **(rates_hz or {})}
-        self.default_interval_s = np.array([_interval(rates[m]) for m in STREAM_IDS])
+        self.stream_ids = stream_ids
+        self._column = {msg_id: i for i, msg_id in enumerate(stream_ids)}
+        self.default_interval_s = np.array([_interval(rates[m]) for m in stream_ids])
         self.interval_s = np.tile(self.default_interval_s, (n, 1))
         # spread the first deadlines over one interval so that n drones do not send in one burst
-        phase = np.random.default_rng(seed).random((n, len(STREAM_IDS)))
+        phase = np.random.default_rng(seed).random((n, len(stream_ids)))
         self.next_due_s = now_s + phase * np.where(np.isfinite(self.interval_s), self.interval_s, 1.0)
 
     def set_interval(self, drone: int, msg_id: int, interval_us: float, now_s: float) -> bool:
         """Apply SET_MESSAGE_INTERVAL semantics (-1 disable, 0 default, else microseconds); False if unknown."""
-        column = _COLUMN.get(msg_id)
+        column = self._column.get(msg_id)
         if column is None:
             return False
         if interval_us < 0:
@@ -63,7 +67,7 @@ class StreamScheduler:
 
     def interval_us(self, drone: int, msg_id: int) -> int:
         """MESSAGE_INTERVAL's interval_us for ``drone``'s stream ``msg_id``: -1 disabled, 0 not available, else microseconds."""
-        column = _COLUMN.get(msg_id)
+        column = self._column.get(msg_id)
         if column is None:
             return 0
         interval = float(self.interval_s[drone, column])
@@ -82,7 +86,7 @@ class StreamScheduler:
             advanced = self.next_due_s[rows, cols] + self.interval_s[rows, cols]
             # a drone that fell more than one interval behind restarts from now instead of bursting
             self.next_due_s[rows, cols] = np.where(advanced < now_s, now_s + self.interval_s[rows, cols], advanced)
-        return [(int(r), STREAM_IDS[c]) for r, c in zip(rows, cols)]
+        return [(int(r), self.stream_ids[c]) for r, c in zip(rows, cols)]
 
 
 def _interval(rate_hz: float) -> float:

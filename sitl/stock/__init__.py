@@ -1,0 +1,38 @@
+"""Simulated drones that behave on MAVLink as stock PX4 or ArduPilot Copter do (``droneshow sitl --autopilot``).
+
+``AUTOPILOTS`` maps the ``--autopilot`` choice to the vehicle class; ``stream_scheduler`` is the
+telemetry schedule of a fleet of them, at the autopilot's default rates.
+"""
+
+from __future__ import annotations
+
+from fleet.mavlink.codec import mavlink2
+from sitl.stock.ardupilot import ArduCopterVehicle
+from sitl.stock.endpoint import StockVehicle
+from sitl.stock.px4 import Px4Vehicle
+from sitl.stock.telemetry import STREAM_IDS
+from sitl.streams import StreamScheduler
+
+AUTOPILOTS: dict[str, type[StockVehicle]] = {"px4": Px4Vehicle, "ardupilot": ArduCopterVehicle}
+
+M = mavlink2
+DEFAULT_RATES_HZ: dict[int, float] = {
+    M.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
+    M.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
+    M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
+    M.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
+    M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: 0.1,
+    M.MAVLINK_MSG_ID_ATTITUDE: 10.0,
+    M.MAVLINK_MSG_ID_GPS_RAW_INT: 1.0,
+    M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 5.0,
+    M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 5.0,
+    M.MAVLINK_MSG_ID_BATTERY_STATUS: 0.5,
+    M.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0,
+}
+"""Default stream rates, near both autopilots' defaults on a ground-station link (PX4's "normal"
+MAVLink mode, ArduPilot's SRx_ defaults); a peer changes them with SET_MESSAGE_INTERVAL."""
+
+
+def stream_scheduler(n: int, now_s: float, rates_hz: dict[int, float] | None = None, seed: int = 0) -> StreamScheduler:
+    """The telemetry schedule of n stock-autopilot drones; ``rates_hz`` overrides defaults by message id."""
+    return StreamScheduler(n, now_s, {**DEFAULT_RATES_HZ, **(rates_hz or {})}, seed=seed, stream_ids=STREAM_IDS)

@@ -1,0 +1,284 @@
+"""Stock ArduPilot Copter (4.5 behaviour) on one simulated drone.
+
+Modelled from ArduCopter's GCS_Mavlink and modes: DO_SET_MODE / SET_MODE with the Copter mode
+number (ACCEPTED, or FAILED when the mode cannot be entered), arming refused with FAILED and a
+"PreArm:"/"Arm:" STATUSTEXT, NAV_TAKEOFF only in GUIDED, armed and landed (climb at
+WPNAV_SPEED_UP to param7 m above home), SET_POSITION_TARGET_LOCAL_NED taken in GUIDED only and
+flown once airborne (velocity and acceleration zeroed after GUID_TIMEOUT without an update, the
+position kept), LOITER/BRAKE hold, LAND, RTL (up to RTL_ALT, over home at WPNAV_SPEED, loiter
+RTL_LOIT_TIME, land), auto-disarm (DISARM_DELAY) and the circular/altitude fence (FENCE_*).
+See docs/autopilots.md for what is and is not modelled.
+"""
+
+from __future__ import annotations
+
+from enum import IntEnum
+
+import numpy as np
+
+from fleet.mavlink import params as P
+from fleet.mavlink.codec import MAVLinkMessage, mavlink2
+from fleet.mavlink.commands import MavResult
+from fleet.stage import ShowStage
+from sitl.stock.endpoint import StockVehicle
+from sitl.stock.params import StockParam
+from sitl.stock.setpoint import Setpoint
+
+FAILED = MavResult.FAILED
+
+
+class CopterMode(IntEnum):
+    """ArduCopter's mode numbers (HEARTBEAT.custom_mode)."""
+
+    STABILIZE = 0
+    ACRO = 1
+    ALT_HOLD = 2
+    AUTO = 3
+    GUIDED = 4
+    LOITER = 5
+    RTL = 6
+    CIRCLE = 7
+    LAND = 9
+    DRIFT = 11
+    SPORT = 13
+    FLIP = 14
+    AUTOTUNE = 15
+    POSHOLD = 16
+    BRAKE = 17
+    THROW = 18
+    AVOID_ADSB = 19
+    GUIDED_NOGPS = 20
+    SMART_RTL = 21
+
+
+FLOWN_MODES = (CopterMode.STABILIZE, CopterMode.GUIDED, CopterMode.LOITER, CopterMode.RTL, CopterMode.LAND, CopterMode.BRAKE)
+"""The modes this model flies (STABILIZE on the ground only: flying it needs an RC)."""
+POSITION_MODES = (CopterMode.GUIDED, CopterMode.LOITER, CopterMode.RTL, CopterMode.BRAKE)
+"""Modes that need a position estimate."""
+NOT_ARMABLE = (CopterMode.RTL, CopterMode.LAND, CopterMode.BRAKE)
+FENCE_MODES = {1: CopterMode.RTL, 2: CopterMode.LAND, 3: CopterMode.RTL, 4: CopterMode.BRAKE, 5: CopterMode.RTL}
+"""FENCE_ACTION: 0 report only, 1 RTL or Land, 2 Land, 3 SmartRTL or RTL, 4 Brake or Land, 5 SmartRTL or Land."""
+FENCE_ALT_MAX_BIT, FENCE_CIRCLE_BIT = 1, 2
+
+PARAMS = (
+    StockParam("GUID_TIMEOUT", P.REAL32, 3.0, 0.1, 5.0),
+    StockParam("DISARM_DELAY", P.INT8, 10, 0, 127),
+    StockParam("WPNAV_SPEED", P.REAL32, 500.0, 20.0, 2000.0),
+    StockParam("WPNAV_SPEED_UP", P.REAL32, 250.0, 10.0, 1000.0),
+    StockParam("WPNAV_SPEED_DN", P.REAL32, 150.0, 10.0, 500.0),
+    StockParam("RTL_ALT", P.INT32, 1500, 200, 300000),
+    StockParam("RTL_LOIT_TIME", P.INT32, 5000, 0, 60000),
+    StockParam("FENCE_ENABLE", P.INT8, 0, 0, 1),
+    StockParam("FENCE_TYPE", P.INT8, 7, 0, 15),
+    StockParam("FENCE_ACTION", P.INT8, 1, 0, 5),
+    StockParam("FENCE_ALT_MAX", P.REAL32, 100.0, 10.0, 1000.0),
+    StockParam("FENCE_RADIUS", P.REAL32, 300.0, 30.0, 10000.0),
+)
+
+
+class ArduCopterVehicle(StockVehicle):
+    """An ArduPilot Copter; boots in STABILIZE on the ground."""
+
+    AUTOPILOT = mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA
+    CAPABILITIES = (
+        mavlink2.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT | mavlink2.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+        | mavlink2.MAV_PROTOCOL_CAPABILITY_MISSION_INT | mavlink2.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+        | mavlink2.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST | mavlink2.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+        | mavlink2.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT | mavlink2.MAV_PROTOCOL_CAPABILITY_FLIGHT_TERMINATION
+        | mavlink2.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mavlink2.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+        | mavlink2.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY | mavlink2.MAV_PROTOCOL_CAPABILITY_FTP
+    )  # fmt: skip
+    FLIGHT_SW_VERSION = (4 << 24) | (5 << 16) | (7 << 8) | 255  # 4.5.7 official
+    PARAMS = PARAMS
+    PARAM_BYTEWISE = False
+    SET_MODE_ACK_COMMAND = mavlink2.MAVLINK_MSG_ID_SET_MODE  # ArduPilot acks SET_MODE with the message id
+    PREFLIGHT_DISARM_PARAM = "DISARM_DELAY"
+    DISARM_IN_AIR_RESULT = FAILED
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.mode = CopterMode.STABILIZE
+        self.guided_target: Setpoint | None = None
+        """The GUIDED target being flown (None: hold where GUIDED began)."""
+        self._target: np.ndarray | None = None
+        """Where the current mode holds or flies to (3,), world ENU."""
+        self._takeoff_z: float | None = None
+        self._rtl_phase = "climb"
+        self._loiter_since_s: float | None = None
+
+    # ---- what it reports ------------------------------------------------------------------------
+    def heartbeat(self) -> MAVLinkMessage:
+        base = mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink2.MAV_MODE_FLAG_STABILIZE_ENABLED
+        if self.mode in (CopterMode.GUIDED, CopterMode.RTL, CopterMode.AUTO, CopterMode.LOITER):
+            base |= mavlink2.MAV_MODE_FLAG_GUIDED_ENABLED
+        if self.mode in (CopterMode.AUTO, CopterMode.RTL, CopterMode.LAND):
+            base |= mavlink2.MAV_MODE_FLAG_AUTO_ENABLED
+        if self.armed:
+            base |= mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
+        if self.motor_failed:
+            status = mavlink2.MAV_STATE_CRITICAL
+        else:
+            status = mavlink2.MAV_STATE_ACTIVE if self.armed else mavlink2.MAV_STATE_STANDBY
+        return mavlink2.MAVLink_heartbeat_message(mavlink2.MAV_TYPE_QUADROTOR, self.AUTOPILOT, base, int(self.mode), status, 3)
+
+    @property
+    def stage(self) -> ShowStage:
+        if self.motor_failed:
+            return ShowStage.ERROR
+        if not self.airborne:
+            return ShowStage.IDLE
+        if self._takeoff_z is not None:
+            return ShowStage.TAKEOFF
+        return {CopterMode.GUIDED: ShowStage.SHOW, CopterMode.LAND: ShowStage.LANDING, CopterMode.RTL: ShowStage.RTL}.get(
+            self.mode, ShowStage.HOLD
+        )
+
+    # ---- commands -----------------------------------------------------------------------------
+    def arming_refusal(self) -> tuple[MavResult, str] | None:
+        if self.motor_failed:
+            return FAILED, "PreArm: Motors: check failed"
+        if self.airborne:
+            return FAILED, "Arm: Vehicle flying"
+        if self.mode in POSITION_MODES and not self.has_position:
+            return FAILED, "PreArm: Need Position Estimate"
+        if self.mode in NOT_ARMABLE:
+            return FAILED, "Arm: Mode not armable"
+        return None
+
+    def decode_custom_mode(self, custom_mode: int) -> tuple[int, int]:
+        return custom_mode, 0
+
+    def set_mode(self, base_mode: int, custom_mode: int, custom_sub_mode: int) -> MavResult:
+        """The Copter mode number in param2 (with the custom-mode flag in param1)."""
+        if not base_mode & mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            return MavResult.UNSUPPORTED
+        try:
+            mode = CopterMode(custom_mode)
+        except ValueError:
+            return FAILED
+        return self._change_mode(mode)
+
+    def _change_mode(self, mode: CopterMode) -> MavResult:
+        if mode not in FLOWN_MODES or (mode == CopterMode.STABILIZE and self.airborne):
+            self.say(f"Mode change to {mode.name} failed: not in this simulation", mavlink2.MAV_SEVERITY_WARNING)
+            return FAILED
+        if mode in POSITION_MODES and not self.has_position:
+            self.say(f"Mode change to {mode.name} failed: requires position", mavlink2.MAV_SEVERITY_WARNING)
+            return FAILED
+        if mode != self.mode:
+            self._enter(mode)
+        return MavResult.ACCEPTED
+
+    def _enter(self, mode: CopterMode) -> None:
+        self.mode = mode
+        self.guided_target = None
+        self._target = None
+        self._takeoff_z = None
+        self._rtl_phase = "climb"
+        self._loiter_since_s = None
+        if mode == CopterMode.LAND:
+            self.flight.land()
+
+    def takeoff(self, p) -> MavResult:
+        """NAV_TAKEOFF in GUIDED, armed and landed: climb to param7 metres above home."""
+        altitude_m = float(p[6])
+        if self.mode != CopterMode.GUIDED or not self.armed or self.airborne or not altitude_m > 0:
+            return FAILED
+        self._takeoff_z = float(self.home[2]) + altitude_m
+        self._target = np.array([self.position[0], self.position[1], self._takeoff_z])
+        return MavResult.ACCEPTED
+
+    def land(self) -> MavResult:
+        return self._change_mode(CopterMode.LAND)
+
+    def return_to_launch(self) -> MavResult:
+        return self._change_mode(CopterMode.RTL)
+
+    def on_setpoint(self, setpoint: Setpoint) -> None:
+        """Taken in GUIDED only, with each of position, velocity and acceleration on all axes or none."""
+        if self.mode != CopterMode.GUIDED or not setpoint.complete_groups():
+            return
+        self.setpoint = setpoint
+        if self.airborne:
+            self.guided_target = setpoint
+            self._takeoff_z = None  # a target ends a takeoff in progress
+
+    def _taking_off(self) -> bool:
+        return self._takeoff_z is not None
+
+    def on_disarmed(self) -> None:
+        """The mode stays (after a landing: LAND or RTL, which refuse arming until changed)."""
+        self.guided_target = None
+        self._takeoff_z = None
+
+    # ---- flying -------------------------------------------------------------------------------
+    def fly(self, dt_s: float, now_s: float) -> None:
+        if not self.armed or (not self.airborne and self._takeoff_z is None):
+            return
+        self._check_fence()
+        mode = self.mode
+        if mode == CopterMode.GUIDED:
+            self._guided(dt_s, now_s)
+        elif mode in (CopterMode.LOITER, CopterMode.BRAKE):
+            self._hold()
+        elif mode == CopterMode.RTL:
+            self._return(dt_s, now_s)
+
+    def _guided(self, dt_s: float, now_s: float) -> None:
+        p = self.params
+        if self._takeoff_z is not None:
+            if self.flight.goto(self._target, p["WPNAV_SPEED_UP"] / 100, dt_s):
+                self._takeoff_z = None
+            return
+        target = self.guided_target
+        if target is None:
+            self._hold()
+            return
+        if target.has_velocity_or_acceleration and now_s - target.received_s > p["GUID_TIMEOUT"]:
+            if target.has_position:
+                self.guided_target = target = target.without_feedforward()
+            else:
+                self.guided_target = None
+                self._target = None
+                self._hold()
+                return
+        self.flight.follow(target, now_s)
+
+    def _hold(self) -> None:
+        if self._target is None:
+            self._target = self.position.copy()
+        self.flight.hold(self._target)
+
+    def _return(self, dt_s: float, now_s: float) -> None:
+        """Up to RTL_ALT above home (if lower), over home at WPNAV_SPEED, loiter RTL_LOIT_TIME, land."""
+        p = self.params
+        home = self.home
+        if self._target is None:
+            cruise_z = max(float(self.position[2]), float(home[2]) + p["RTL_ALT"] / 100)
+            self._target = np.array([self.position[0], self.position[1], cruise_z])
+        above_home = np.array([home[0], home[1], self._target[2]])
+        if self._rtl_phase == "climb" and self.flight.goto(self._target, p["WPNAV_SPEED_UP"] / 100, dt_s):
+            self._rtl_phase = "return"
+        elif self._rtl_phase == "return" and self.flight.goto(above_home, p["WPNAV_SPEED"] / 100, dt_s):
+            self._rtl_phase = "loiter"
+            self._loiter_since_s = now_s
+        elif self._rtl_phase == "loiter":
+            self.flight.hold(above_home)
+            if now_s - self._loiter_since_s >= p["RTL_LOIT_TIME"] / 1000:
+                self._rtl_phase = "land"
+                self.flight.land()
+
+    def _check_fence(self) -> None:
+        """FENCE_ENABLE: the altitude ceiling and circle around home of FENCE_TYPE; FENCE_ACTION on a breach."""
+        p = self.params
+        if p["FENCE_ENABLE"] != 1:
+            return
+        fence_type = int(p["FENCE_TYPE"])
+        offset = self.position - self.home
+        breached = (fence_type & FENCE_ALT_MAX_BIT and float(offset[2]) > p["FENCE_ALT_MAX"]) or (
+            fence_type & FENCE_CIRCLE_BIT and float(np.hypot(offset[0], offset[1])) > p["FENCE_RADIUS"]
+        )
+        action = FENCE_MODES.get(int(p["FENCE_ACTION"]))
+        if breached and action is not None and self.mode not in (action, CopterMode.LAND):
+            self.say("Fence breached")
+            self._enter(action)

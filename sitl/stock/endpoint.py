@@ -1,0 +1,474 @@
+"""What PX4 and ArduPilot Copter share on one simulated drone: the MAVLink endpoint and the vehicle state.
+
+``StockVehicle`` has the socket (through the drone's ``LinkShaper``), the stream schedule, the
+parameter protocol, the command dispatch, GPS_RTCM_DATA into the GNSS receiver, TIMESYNC,
+SET_POSITION_TARGET_LOCAL_NED, the battery, the fault plan and the arming bookkeeping. The
+autopilot models (``sitl.stock.px4``, ``sitl.stock.ardupilot``) add their modes, commands,
+refusals and failsafes on top.
+
+The local NED frame is the world frame (ENU metres around the fleet origin) turned to
+north-east-down: the fleet origin is every drone's EKF origin (GPS_GLOBAL_ORIGIN).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import math
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from fleet.mavlink.codec import AUTOPILOT_COMPONENT_ID, MAVLinkMessage, MavCodec, mavlink2
+from fleet.mavlink.commands import ARM_FORCE_MAGIC, CommandRequest, MavCmd, MavResult, command_ack
+from fleet.mavlink.rtcm import RtcmReassembler, RtcmStreamParser
+from fleet.mavlink.signing import enable_signing
+from fleet.mavlink.timesync import Timesync
+from fleet.stage import ShowStage
+from sitl.faults import DroneFaults
+from sitl.gnss import FixType, GnssReceiver
+from sitl.link_shaper import LinkShaper
+from sitl.physics import FlightMode
+from sitl.stock import telemetry
+from sitl.stock.flight import Flight
+from sitl.stock.params import StockParam, StockParams
+from sitl.stock.setpoint import Setpoint, read_setpoint
+from sitl.telemetry import statustext
+
+log = logging.getLogger(__name__)
+
+Address = tuple[str, int]
+
+PEER_MEMORY_S = 10.0
+"""A peer silent this long gets no more streams (the ground station always does)."""
+MAX_PEERS = 8
+DRAIN_FLYING_PCT_PER_MIN = 4.0
+DRAIN_IDLE_PCT_PER_MIN = 0.1
+HOVER_CURRENT_A, IDLE_CURRENT_A = 12.0, 0.5
+GET_HOME_POSITION = mavlink2.MAV_CMD_GET_HOME_POSITION  # 410, deprecated for REQUEST_MESSAGE(242)
+
+
+class StockVehicle(asyncio.DatagramProtocol):
+    """Row ``index`` of a simulated fleet (``world``), drone ``number`` of the show, system id ``number % 250 + 1``.
+
+    Subclasses set the class constants and implement the hooks marked "autopilot model".
+    """
+
+    AUTOPILOT: int = mavlink2.MAV_AUTOPILOT_GENERIC
+    CAPABILITIES: int = 0
+    FLIGHT_SW_VERSION: int = 0
+    PARAMS: tuple[StockParam, ...] = ()
+    PARAM_BYTEWISE: bool = True
+    SET_MODE_ACK_COMMAND: int = MavCmd.DO_SET_MODE
+    """The command id a SET_MODE message is acknowledged with."""
+    PREFLIGHT_DISARM_PARAM: str = ""
+    """Seconds armed on the ground without taking off before the autopilot disarms by itself."""
+
+    def __init__(
+        self, index: int, world, gcs: Address, faults: DroneFaults = DroneFaults(), signing_key: bytes | None = None,
+        number: int | None = None,
+    ) -> None:  # fmt: skip
+        self.index = index
+        self.number = index if number is None else number
+        self.world = world
+        self.gcs = gcs
+        self.faults = faults
+        self.system_id = self.number % 250 + 1
+        self.codec = MavCodec(self.system_id, AUTOPILOT_COMPONENT_ID)
+        if signing_key is not None:
+            enable_signing(self.codec.mav, signing_key)
+        self.shaper = LinkShaper(faults.link, seed=self.number)
+        self.gnss = GnssReceiver(world.gnss_config, faults.clock_offset_s)
+        self.rtcm_reassembler = RtcmReassembler()
+        self.rtcm_parser = RtcmStreamParser()
+        self.params = StockParams(self.PARAMS, self.PARAM_BYTEWISE)
+        self.flight = Flight(world.physics, index)
+        self.transport: asyncio.DatagramTransport | None = None
+        self.port = 0
+        self.alive = True
+        self.armed = False
+        self.motor_failed = False
+        self.battery_pct = 100.0
+        self.consumed_mah = 0.0
+        self.fix_type = FixType.FIX_3D
+        self.gps_time_s = world.clock.true_gps_s()
+        self.home = world.physics.home[index].copy()
+        """Home (3,), world ENU: the takeoff spot, moved to where the drone arms."""
+        self.setpoint: Setpoint | None = None
+        """The latest SET_POSITION_TARGET_LOCAL_NED addressed to this drone."""
+        self.yaw_rad = 0.0
+        self.acceleration_mps2 = np.zeros(3)
+        self.unusable = 0
+        self._armed_at_s = 0.0
+        self._previous_velocity = np.zeros(3)
+        self._boot_s = world.loop_time()
+        self._peers: dict[Address, float] = {}
+        self._handlers: dict[str, Callable[[MAVLinkMessage, Address], None]] = {
+            "COMMAND_LONG": self._on_command,
+            "COMMAND_INT": self._on_command,
+            "SET_MODE": self._on_set_mode,
+            "PARAM_REQUEST_LIST": self._on_param_request_list,
+            "PARAM_REQUEST_READ": self._on_param_request_read,
+            "PARAM_SET": self._on_param_set,
+            "SET_POSITION_TARGET_LOCAL_NED": self._on_position_target,
+            "GPS_RTCM_DATA": self._on_rtcm,
+            "TIMESYNC": self._on_timesync,
+        }
+
+    # ---- autopilot model ----------------------------------------------------------------------
+    def heartbeat(self) -> MAVLinkMessage:
+        raise NotImplementedError
+
+    @property
+    def stage(self) -> ShowStage:
+        """What the drone does, in the show stages the truth recorder keeps."""
+        raise NotImplementedError
+
+    def arming_refusal(self) -> tuple[MavResult, str] | None:
+        """(result, STATUSTEXT) why arming is refused now, or None."""
+        raise NotImplementedError
+
+    def set_mode(self, base_mode: int, custom_mode: int, custom_sub_mode: int) -> MavResult:
+        """DO_SET_MODE's param1..3 (a SET_MODE message's custom_mode is split the same way by the model)."""
+        raise NotImplementedError
+
+    def decode_custom_mode(self, custom_mode: int) -> tuple[int, int]:
+        """(param2, param3) of DO_SET_MODE that a HEARTBEAT/SET_MODE ``custom_mode`` stands for."""
+        raise NotImplementedError
+
+    def takeoff(self, p) -> MavResult:
+        raise NotImplementedError
+
+    def land(self) -> MavResult:
+        raise NotImplementedError
+
+    def return_to_launch(self) -> MavResult:
+        raise NotImplementedError
+
+    def on_setpoint(self, setpoint: Setpoint) -> None:
+        raise NotImplementedError
+
+    def fly(self, dt_s: float, now_s: float) -> None:
+        """One physics step of the modes (before physics moves)."""
+        raise NotImplementedError
+
+    def on_disarmed(self) -> None:
+        """The autopilot's own state after a disarm (e.g. its mode on the ground)."""
+
+    DISARM_IN_AIR_RESULT: MavResult = MavResult.DENIED
+
+    # ---- state --------------------------------------------------------------------------------
+    @property
+    def airborne(self) -> bool:
+        return self.flight.airborne
+
+    @property
+    def position(self) -> np.ndarray:
+        return self.flight.position
+
+    @property
+    def current_a(self) -> float:
+        return HOVER_CURRENT_A if self.airborne else IDLE_CURRENT_A
+
+    @property
+    def time_boot_ms(self) -> int:
+        return int((self.world.loop_time() - self._boot_s) * 1000)
+
+    @property
+    def rejected(self) -> int:
+        """Rejected pieces of datagrams, unusable messages and bad RTCM frames."""
+        return self.codec.rejected + self.unusable + self.rtcm_parser.bad_frames
+
+    @property
+    def has_position(self) -> bool:
+        """A 3D fix or better: a global position estimate and an EKF origin."""
+        return self.fix_type >= FixType.FIX_3D
+
+    def landed_state(self) -> int:
+        mode = self.flight.mode
+        if mode == FlightMode.GROUND:
+            return mavlink2.MAV_LANDED_STATE_ON_GROUND
+        if mode == FlightMode.LAND:
+            return mavlink2.MAV_LANDED_STATE_LANDING
+        return mavlink2.MAV_LANDED_STATE_IN_AIR
+
+    def say(self, text: str, severity: int = mavlink2.MAV_SEVERITY_CRITICAL) -> None:
+        log.info("drone %d: %s", self.number, text)
+        self.send(statustext(text, severity))
+
+    def arm(self, force: bool) -> tuple[MavResult, str | None]:
+        if self.armed:
+            return MavResult.ACCEPTED, None
+        refusal = None if force else self.arming_refusal()
+        if refusal is not None:
+            return refusal
+        self.armed = True
+        self._armed_at_s = self.world.loop_time()
+        self.home = self.position.copy()
+        return MavResult.ACCEPTED, None
+
+    def disarm(self) -> None:
+        """Disarm now; in the air the motors stop and it falls."""
+        self.armed = False
+        if self.airborne:
+            self.flight.cut_motors()
+        self.on_disarmed()
+
+    def on_touchdown(self) -> None:
+        """Physics saw the drone reach the ground while landing or falling."""
+        if not self.alive or self.motor_failed:
+            self.armed = False
+            return
+        self.on_landed()
+
+    def on_landed(self) -> None:
+        """Autopilot model: after touchdown of a landing (default: disarm at once)."""
+        self.disarm()
+
+    # ---- the physics step -----------------------------------------------------------------------
+    def tick(self, true_gps_s: float, sim_time_s: float, dt_s: float) -> None:
+        """Faults, GNSS, battery, auto-disarm, then the autopilot's modes (before physics moves)."""
+        if not self.alive:
+            return
+        f = self.faults
+        if f.die_at_s is not None and sim_time_s >= f.die_at_s:
+            log.warning("drone %d: dies (fault plan)", self.number)
+            self.alive = False
+            self.flight.cut_motors()
+            return
+        if f.motor_failure_at_s is not None and sim_time_s >= f.motor_failure_at_s and not self.motor_failed:
+            self._fail_motor("motor failure")
+        self.gps_time_s = self.gnss.gps_time(true_gps_s)
+        fix = self.gnss.fix_type(true_gps_s)
+        if fix != self.fix_type:
+            self.fix_type = fix
+            h, v = self.gnss.accuracy_m(fix)
+            self.world.sigma_m[self.index] = (h, h, v)
+        if dt_s > 0:
+            self.acceleration_mps2 = (self.flight.velocity - self._previous_velocity) / dt_s
+        self._previous_velocity = self.flight.velocity.copy()
+        self._drain_battery(dt_s)
+        if self.motor_failed:
+            return
+        now_s = self.world.loop_time()
+        if self.armed and not self.airborne and self.PREFLIGHT_DISARM_PARAM:
+            timeout_s = self.params[self.PREFLIGHT_DISARM_PARAM]
+            if timeout_s > 0 and now_s - self._armed_at_s > timeout_s and not self._taking_off():
+                self.say("Disarmed: no takeoff", mavlink2.MAV_SEVERITY_INFO)
+                self.disarm()
+        self.fly(dt_s, now_s)
+
+    def _taking_off(self) -> bool:
+        """Autopilot model: a takeoff has been commanded and not flown yet (no auto-disarm then)."""
+        return False
+
+    def _fail_motor(self, reason: str) -> None:
+        self.motor_failed = True
+        self.say(reason, mavlink2.MAV_SEVERITY_EMERGENCY)
+        if self.airborne:
+            self.flight.cut_motors()
+        else:
+            self.armed = False
+
+    def _drain_battery(self, dt_s: float) -> None:
+        rate = (DRAIN_FLYING_PCT_PER_MIN if self.airborne else DRAIN_IDLE_PCT_PER_MIN) + self.faults.battery_drain_pct_per_min
+        self.battery_pct = max(0.0, self.battery_pct - rate * dt_s / 60.0)
+        self.consumed_mah += self.current_a * dt_s / 3.6
+        if self.battery_pct <= 0.0 and self.airborne and not self.motor_failed:
+            self._fail_motor("battery empty")
+
+    # ---- asyncio protocol ---------------------------------------------------------------------
+    def connection_made(self, transport) -> None:
+        self.transport = transport
+        self.port = transport.get_extra_info("sockname")[1]
+
+    def datagram_received(self, data: bytes, addr: Address) -> None:
+        if self.alive:
+            self.shaper.incoming(data, lambda d: self._handle_datagram(d, addr))
+
+    def error_received(self, exc: Exception) -> None:
+        log.debug("drone %d: socket error %s", self.number, exc)
+
+    def _handle_datagram(self, data: bytes, addr: Address) -> None:
+        if not self.alive:
+            return
+        for message in self.codec.parse_datagram(data):
+            self._peers[addr] = time.monotonic()
+            if len(self._peers) > MAX_PEERS:
+                del self._peers[min(self._peers, key=self._peers.get)]
+            handler = self._handlers.get(message.get_type())
+            if handler is None:
+                continue
+            try:
+                handler(message, addr)
+            except (ValueError, TypeError, OverflowError, IndexError) as exc:  # hostile field values
+                self.unusable += 1
+                log.warning("drone %d: unusable %s: %s", self.number, message.get_type(), exc)
+
+    def send(self, message: MAVLinkMessage, to: Address | None = None) -> None:
+        self.send_frame(self.codec.encode(message), to)
+
+    def send_frame(self, frame: bytes, to: Address | None = None) -> None:
+        """Send to ``to``, or to the ground station and every peer heard in the last PEER_MEMORY_S."""
+        if self.transport is None or not self.alive or self.transport.is_closing():
+            return
+        if to is not None:
+            targets = [to]
+        else:
+            now = time.monotonic()
+            targets = [self.gcs] + [a for a, seen in self._peers.items() if a != self.gcs and now - seen <= PEER_MEMORY_S]
+        for address in targets:
+            self.shaper.outgoing(frame, lambda d, a=address: self._sendto(d, a))
+
+    def _sendto(self, data: bytes, address: Address) -> None:
+        if not self.transport.is_closing():  # a delayed datagram may outlive the fleet
+            self.transport.sendto(data, address)
+
+    def send_stream(self, msg_id: int) -> None:
+        self.send(telemetry.BUILDERS[msg_id](self))
+
+    def _for_me(self, message: MAVLinkMessage) -> bool:
+        return getattr(message, "target_system", 0) in (0, self.system_id) and getattr(
+            message, "target_component", 0
+        ) in (0, AUTOPILOT_COMPONENT_ID)
+
+    # ---- commands -----------------------------------------------------------------------------
+    def _on_command(self, m: MAVLinkMessage, addr: Address) -> None:
+        if not self._for_me(m):
+            return
+        request = CommandRequest.from_message(m)
+        p = request.params
+        after: Callable[[Address], None] | None = None
+        if request.command == MavCmd.COMPONENT_ARM_DISARM:
+            result = self._cmd_arm(p)
+        elif request.command == MavCmd.DO_SET_MODE:
+            result = self.set_mode(_whole(p[0]) or 0, _whole(p[1]) or 0, _whole(p[2]) or 0)
+        elif request.command == MavCmd.NAV_TAKEOFF:
+            result = self.takeoff(p)
+        elif request.command == MavCmd.NAV_LAND:
+            result = self.land()
+        elif request.command == MavCmd.NAV_RETURN_TO_LAUNCH:
+            result = self.return_to_launch()
+        elif request.command == MavCmd.SET_MESSAGE_INTERVAL:
+            result = self._cmd_message_interval(p)
+        elif request.command in (MavCmd.REQUEST_MESSAGE, MavCmd.GET_MESSAGE_INTERVAL, MavCmd.REQUEST_AUTOPILOT_CAPABILITIES, GET_HOME_POSITION):
+            result, after = self._cmd_request(request.command, p)
+        else:
+            result = MavResult.UNSUPPORTED
+        self.send(command_ack(request, result, requester_system=m.get_srcSystem(), requester_component=m.get_srcComponent()), addr)
+        if after is not None:
+            after(addr)
+
+    def _cmd_arm(self, p) -> MavResult:
+        """COMPONENT_ARM_DISARM: a refused arming also goes out as a STATUSTEXT with its reason."""
+        force = _whole(p[1]) == ARM_FORCE_MAGIC
+        if p[0] >= 0.5:
+            result, reason = self.arm(force)
+            if reason is not None:
+                self.say(reason)
+            return result
+        if self.airborne and not force:
+            return self.DISARM_IN_AIR_RESULT
+        if self.armed:
+            self.disarm()
+        return MavResult.ACCEPTED
+
+    def _cmd_message_interval(self, p) -> MavResult:
+        msg_id, interval_us = _whole(p[0]), _whole(p[1])
+        now = self.world.loop_time()
+        if msg_id is None or interval_us is None or not self.world.scheduler.set_interval(self.index, msg_id, interval_us, now):
+            return MavResult.DENIED
+        return MavResult.ACCEPTED
+
+    def _cmd_request(self, command: int, p) -> tuple[MavResult, Callable[[Address], None] | None]:
+        """REQUEST_MESSAGE (and the older GET_MESSAGE_INTERVAL, REQUEST_AUTOPILOT_CAPABILITIES,
+        GET_HOME_POSITION): the message follows the ACCEPTED ack."""
+        if command == MavCmd.REQUEST_AUTOPILOT_CAPABILITIES:
+            msg_id = mavlink2.MAVLINK_MSG_ID_AUTOPILOT_VERSION
+        elif command == GET_HOME_POSITION:
+            msg_id = mavlink2.MAVLINK_MSG_ID_HOME_POSITION
+        elif command == MavCmd.GET_MESSAGE_INTERVAL:
+            msg_id, p = mavlink2.MAVLINK_MSG_ID_MESSAGE_INTERVAL, (0.0, p[0])
+        else:
+            msg_id = _whole(p[0])
+        if msg_id == mavlink2.MAVLINK_MSG_ID_MESSAGE_INTERVAL:
+            stream = _whole(p[1])
+            if stream is None or not 0 <= stream <= 0xFFFF:
+                return MavResult.DENIED, None
+            interval = self.world.scheduler.interval_us(self.index, stream)
+            return MavResult.ACCEPTED, lambda a: self.send(mavlink2.MAVLink_message_interval_message(stream, interval), a)
+        builder = telemetry.BUILDERS.get(msg_id)
+        if builder is None:
+            return MavResult.UNSUPPORTED, None
+        return MavResult.ACCEPTED, lambda a: self.send(builder(self), a)
+
+    def _on_set_mode(self, m: MAVLinkMessage, addr: Address) -> None:
+        """The SET_MODE message (deprecated for DO_SET_MODE, still sent by pymavlink's ``set_mode``)."""
+        if m.target_system != self.system_id:
+            return
+        custom, sub = self.decode_custom_mode(m.custom_mode)
+        result = self.set_mode(m.base_mode, custom, sub)
+        ack = mavlink2.MAVLink_command_ack_message(self.SET_MODE_ACK_COMMAND, int(result), 0, 0, m.get_srcSystem(), m.get_srcComponent())
+        self.send(ack, addr)
+
+    # ---- parameters ---------------------------------------------------------------------------
+    def _on_param_request_list(self, m, addr: Address) -> None:
+        if self._for_me(m):
+            for index in range(len(self.params)):
+                self.send_frame(self.params.encode_value(self.codec, index), addr)
+
+    def _on_param_request_read(self, m, addr: Address) -> None:
+        if not self._for_me(m):
+            return
+        if m.param_index >= 0:
+            index = m.param_index if m.param_index < len(self.params) else None
+        else:
+            name = m.param_id if isinstance(m.param_id, str) else m.param_id.decode("ascii", "replace")
+            index = self.params.index_of(name)
+        if index is not None:
+            self.send_frame(self.params.encode_value(self.codec, index), addr)
+
+    def _on_param_set(self, m, addr: Address) -> None:
+        """An unknown name is ignored; a refused value is answered with the value kept."""
+        if not self._for_me(m):
+            return
+        name, value = self.params.decode_set(m)
+        index = self.params.index_of(name)
+        if index is None:
+            return
+        if not self.params.write(name, value):
+            self.say(f"{name}: {value:g} out of range", mavlink2.MAV_SEVERITY_WARNING)
+        self.send_frame(self.params.encode_value(self.codec, index), addr)
+
+    # ---- setpoints, RTCM, time ------------------------------------------------------------------
+    def _on_position_target(self, m, addr: Address) -> None:
+        if not self._for_me(m):
+            return
+        setpoint = read_setpoint(m, self.world.loop_time())
+        if setpoint is None:
+            self.unusable += 1
+            return
+        if math.isfinite(setpoint.yaw_rad):
+            self.yaw_rad = setpoint.yaw_rad
+        self.on_setpoint(setpoint)
+
+    def _on_rtcm(self, m, addr: Address) -> None:
+        if self.faults.rtk_outage_at(self.world.sim_time_s()):
+            return
+        data = self.rtcm_reassembler.push_message(m)
+        if data is None:
+            return
+        for _frame in self.rtcm_parser.feed(data):  # only CRC-24Q-valid frames count as corrections
+            self.gnss.feed_rtcm(self.world.clock.true_gps_s())
+
+    def _on_timesync(self, m, addr: Address) -> None:
+        request = Timesync.decode(m)
+        if request.is_request and request.target_system in (0, self.system_id):
+            clock_ns = int((self.world.loop_time() - self._boot_s) * 1e9)
+            self.send_frame(request.answer(clock_ns, m.get_srcSystem(), m.get_srcComponent()).encode(self.codec), addr)
+
+
+def _whole(value: float) -> int | None:
+    """A command parameter as an integer, None when it is NaN or infinite."""
+    return round(value) if math.isfinite(value) else None

@@ -1,0 +1,107 @@
+"""The position controller a stock autopilot runs on one row of the fleet's physics.
+
+Holding, flying to a point at a speed, following an external setpoint, landing and cutting the
+motors: the primitives that PX4's and ArduPilot's modes are built from here.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sitl.physics import FleetPhysics, FlightMode
+from sitl.stock.setpoint import Setpoint
+
+ARRIVED_M = 0.3
+"""Distance from a ``goto`` target at which it counts as reached (the autopilots' acceptance radii are larger)."""
+MAX_SETPOINT_AGE_S = 0.5
+"""A setpoint is carried forward along its velocity and acceleration for at most this long."""
+
+
+class Flight:
+    """Drone ``index`` of ``physics``: ``position`` / ``velocity`` are the true state (3,), ENU."""
+
+    def __init__(self, physics: FleetPhysics, index: int) -> None:
+        self.physics = physics
+        self.index = index
+        self._carrot: np.ndarray | None = None  # where a goto's moving setpoint is now
+        self._goto_target: np.ndarray | None = None
+
+    @property
+    def position(self) -> np.ndarray:
+        return self.physics.position[self.index]
+
+    @property
+    def velocity(self) -> np.ndarray:
+        return self.physics.velocity[self.index]
+
+    @property
+    def mode(self) -> FlightMode:
+        return FlightMode(int(self.physics.mode[self.index]))
+
+    @property
+    def airborne(self) -> bool:
+        return self.mode != FlightMode.GROUND
+
+    @property
+    def height_m(self) -> float:
+        """Height above the ground under the drone."""
+        return float(self.position[2] - self.physics.ground_z[self.index])
+
+    def _write(self, position: np.ndarray, velocity: np.ndarray, acceleration: np.ndarray) -> None:
+        k = self.index
+        self.physics.mode[k] = FlightMode.TRACK
+        self.physics.setpoint_pos[k] = position
+        self.physics.setpoint_vel[k] = velocity
+        self.physics.setpoint_acc[k] = acceleration
+
+    def hold(self, point: np.ndarray) -> None:
+        """Hold still at ``point`` (3,)."""
+        self._goto_target = None
+        self._write(np.asarray(point, dtype=np.float64), np.zeros(3), np.zeros(3))
+
+    def goto(self, target: np.ndarray, speed_mps: float, dt_s: float) -> bool:
+        """Fly a straight line to ``target`` (3,) at ``speed_mps`` (call every step); True once there."""
+        target = np.asarray(target, dtype=np.float64)
+        if self._goto_target is None or not np.array_equal(target, self._goto_target):
+            self._goto_target = target.copy()
+            self._carrot = self.position.copy()
+        offset = target - self._carrot
+        distance = float(np.linalg.norm(offset))
+        step = speed_mps * dt_s
+        if distance <= step:
+            self._carrot = target.copy()
+            velocity = np.zeros(3)
+        else:
+            direction = offset / distance
+            self._carrot = self._carrot + direction * step
+            velocity = direction * speed_mps
+        self._write(self._carrot, velocity, np.zeros(3))
+        return distance <= step and float(np.linalg.norm(self.position - target)) < ARRIVED_M
+
+    def follow(self, setpoint: Setpoint, now_s: float) -> None:
+        """Track ``setpoint`` axis by axis: a position with its velocity and acceleration as feed-forward,
+        a velocity alone (no position error), or an acceleration alone.
+
+        The setpoint is carried from its arrival to ``now_s`` along its velocity and acceleration:
+        the physics steps at 25 Hz, where an autopilot's controller runs at 100 Hz or more on the
+        latest setpoint, so without this the simulated drone would trail by up to one step."""
+        self._goto_target = None
+        age = min(max(0.0, now_s - setpoint.received_s), MAX_SETPOINT_AGE_S)
+        p, v, a = setpoint.position, setpoint.velocity, setpoint.acceleration
+        has_p, has_v, has_a = np.isfinite(p), np.isfinite(v), np.isfinite(a)
+        acc = np.where(has_a, a, 0.0)
+        vel_ff = np.where(has_v, v, 0.0) + acc * age
+        velocity = np.where(has_v, vel_ff, np.where(has_a, self.velocity, 0.0))
+        position = np.where(has_p, np.where(has_p, p, 0.0) + vel_ff * age - acc * age**2 / 2, self.position)
+        self._write(position, velocity, acc)
+
+    def land(self) -> None:
+        """Descend vertically at the airframe's landing speed until touchdown."""
+        self._goto_target = None
+        if self.airborne:
+            self.physics.mode[self.index] = FlightMode.LAND
+
+    def cut_motors(self) -> None:
+        """No thrust: a drone in the air falls."""
+        self._goto_target = None
+        self.physics.mode[self.index] = FlightMode.FALL if self.airborne else FlightMode.GROUND
