@@ -186,12 +186,13 @@ class StockVehicle(asyncio.DatagramProtocol):
         return self.fix_type >= FixType.FIX_3D
 
     def landed_state(self) -> int:
+        """EXTENDED_SYS_STATE.landed_state: on the ground, taking off, landing or in the air."""
         mode = self.flight.mode
         if mode == FlightMode.GROUND:
             return mavlink2.MAV_LANDED_STATE_ON_GROUND
         if mode == FlightMode.LAND:
             return mavlink2.MAV_LANDED_STATE_LANDING
-        return mavlink2.MAV_LANDED_STATE_IN_AIR
+        return mavlink2.MAV_LANDED_STATE_TAKEOFF if self.stage == ShowStage.TAKEOFF else mavlink2.MAV_LANDED_STATE_IN_AIR
 
     def say(self, text: str, severity: int = mavlink2.MAV_SEVERITY_CRITICAL) -> None:
         log.info("drone %d: %s", self.number, text)

@@ -109,7 +109,7 @@ class Px4Vehicle(StockVehicle):
     # ---- what it reports ------------------------------------------------------------------------
     def heartbeat(self) -> MAVLinkMessage:
         base = mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink2.MAV_MODE_FLAG_STABILIZE_ENABLED | mavlink2.MAV_MODE_FLAG_GUIDED_ENABLED
-        if self.mode in (Px4Mode.TAKEOFF, Px4Mode.HOLD, Px4Mode.RTL, Px4Mode.LAND, Px4Mode.MISSION):
+        if self.nav_mode in (Px4Mode.TAKEOFF, Px4Mode.HOLD, Px4Mode.RTL, Px4Mode.LAND, Px4Mode.MISSION):
             base |= mavlink2.MAV_MODE_FLAG_AUTO_ENABLED
         if self.armed:
             base |= mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
@@ -117,7 +117,12 @@ class Px4Vehicle(StockVehicle):
             status = mavlink2.MAV_STATE_CRITICAL
         else:
             status = mavlink2.MAV_STATE_ACTIVE if self.armed else mavlink2.MAV_STATE_STANDBY
-        return mavlink2.MAVLink_heartbeat_message(mavlink2.MAV_TYPE_QUADROTOR, self.AUTOPILOT, base, self.mode.custom_mode, status, 3)
+        return mavlink2.MAVLink_heartbeat_message(mavlink2.MAV_TYPE_QUADROTOR, self.AUTOPILOT, base, self.nav_mode.custom_mode, status, 3)
+
+    @property
+    def nav_mode(self) -> Px4Mode:
+        """The mode flown now: the selected one, or Hold while a failsafe waits out COM_FAIL_ACT_T."""
+        return Px4Mode.HOLD if self.failsafe_since_s is not None else self.mode
 
     @property
     def stage(self) -> ShowStage:
@@ -126,7 +131,7 @@ class Px4Vehicle(StockVehicle):
         if not self.airborne:
             return ShowStage.IDLE
         return {Px4Mode.TAKEOFF: ShowStage.TAKEOFF, Px4Mode.OFFBOARD: ShowStage.SHOW, Px4Mode.LAND: ShowStage.LANDING,
-                Px4Mode.RTL: ShowStage.RTL}.get(self.mode, ShowStage.HOLD)  # fmt: skip
+                Px4Mode.RTL: ShowStage.RTL}.get(self.nav_mode, ShowStage.HOLD)  # fmt: skip
 
     def offboard_signal(self) -> bool:
         """Setpoints keep arriving: the latest is younger than COM_OF_LOSS_T."""

@@ -1,0 +1,104 @@
+"""What the MAVSDK tests of the stock-autopilot models share: one drone with MAVSDK as its peer,
+waiting on telemetry, real RTCM, and a moving setpoint streamed as an onboard agent streams it."""
+
+from __future__ import annotations
+
+import asyncio
+import base64
+import math
+from contextlib import asynccontextmanager
+from pathlib import Path
+
+import numpy as np
+from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+from mavsdk.asyncio.plugins.offboard import OffboardAsync
+from mavsdk.asyncio.plugins.rtk import RtkAsync
+from mavsdk.plugins.offboard import AccelerationNed, PositionNedYaw, VelocityNedYaw
+from mavsdk.plugins.rtk import RtcmData
+
+from fleet.mavlink.rtcm import RtcmStreamParser
+from sitl.fleet import SimFleet
+from sitl.gnss import GnssConfig
+
+RTCM_CAPTURE = Path(__file__).resolve().parents[1] / "data" / "rtcm" / "pygpsdata-RTCM3.log"
+FAST_RTK = GnssConfig(float_after_s=0.3, fixed_after_s=1.0, silence_s=2.0)
+DISCOVERY_TIMEOUT_S = 10.0
+SETPOINT_RATE_HZ = 25.0
+
+
+@asynccontextmanager
+async def stock_drone(autopilot: str, **fleet_options):
+    """(fleet, MAVSDK system) for one simulated stock-autopilot drone; MAVSDK sends to its port."""
+    async with SimFleet(1, gcs=("127.0.0.1", 9), gnss=FAST_RTK, autopilot=autopilot, **fleet_options) as fleet:
+        port = fleet.endpoints[0][1]
+        async with Mavsdk(Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER)) as sdk:
+            await sdk.add_any_connection(f"udpout://127.0.0.1:{port}")
+            system = await sdk.first_autopilot(timeout_s=DISCOVERY_TIMEOUT_S)
+            assert system is not None, f"MAVSDK did not discover the simulated {autopilot}"
+            yield fleet, system
+
+
+async def first(generator, timeout_s: float = 5.0, predicate=lambda item: True):
+    """The first item of an async generator that satisfies ``predicate``; TimeoutError after ``timeout_s``."""
+    async with asyncio.timeout(timeout_s):
+        async for item in generator:
+            if predicate(item):
+                return item
+
+
+def rtcm_frames() -> list[bytes]:
+    """The CRC-valid RTCM3 frames of the recorded capture that fit one GPS_RTCM_DATA sequence."""
+    return [frame.raw for frame in RtcmStreamParser().feed(RTCM_CAPTURE.read_bytes()) if len(frame.raw) <= 720]
+
+
+async def feed_rtcm(system, period_s: float = 0.05) -> None:
+    """Send the capture through MAVSDK's Rtk plugin, over and over (cancel to stop)."""
+    rtk = RtkAsync(system)
+    frames = rtcm_frames()
+    while True:
+        for frame in frames:
+            await rtk.send_rtcm_data(RtcmData(base64.b64encode(frame).decode()))
+            await asyncio.sleep(period_s)
+
+
+class Circle:
+    """A horizontal circle around ``centre`` (3,) world ENU, entered at its east-most point:
+    position, velocity and acceleration (each (3,) ENU) at ``t`` seconds."""
+
+    def __init__(self, centre: np.ndarray, radius_m: float, omega_radps: float) -> None:
+        self.centre = np.asarray(centre, dtype=np.float64)
+        self.radius_m = radius_m
+        self.omega = omega_radps
+
+    def state(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        r, w = self.radius_m, self.omega
+        c, s = math.cos(w * t), math.sin(w * t)
+        position = self.centre + (r * c, r * s, 0.0)
+        velocity = np.array([-r * w * s, r * w * c, 0.0])
+        return position, velocity, -w * w * (position - self.centre)
+
+
+async def send_setpoint(offboard: OffboardAsync, position: np.ndarray, velocity: np.ndarray, acceleration: np.ndarray) -> None:
+    """One SET_POSITION_TARGET_LOCAL_NED (position + velocity + acceleration) from ENU vectors."""
+    e, n, u = position.tolist()
+    ve, vn, vu = velocity.tolist()
+    ae, an, au = acceleration.tolist()
+    await offboard.set_position_velocity_acceleration_ned(
+        PositionNedYaw(n, e, -u, 0.0), VelocityNedYaw(vn, ve, -vu, 0.0), AccelerationNed(an, ae, -au)
+    )
+
+
+async def fly_circle(fleet, offboard: OffboardAsync, circle: Circle, duration_s: float, settle_s: float) -> float:
+    """Stream ``circle`` at SETPOINT_RATE_HZ against absolute time for ``duration_s``; return the largest
+    distance (m) between the physics' true position and the circle at the same instant, after ``settle_s``."""
+    loop = asyncio.get_running_loop()
+    start = loop.time()
+    worst = 0.0
+    tick = 0
+    while (elapsed := loop.time() - start) < duration_s:
+        await send_setpoint(offboard, *circle.state(elapsed))
+        if elapsed > settle_s:
+            worst = max(worst, float(np.linalg.norm(fleet.world.physics.position[0] - circle.state(elapsed)[0])))
+        tick += 1
+        await asyncio.sleep(max(0.0, start + tick / SETPOINT_RATE_HZ - loop.time()))
+    return worst
