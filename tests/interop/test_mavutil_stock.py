@@ -1,0 +1,137 @@
+"""pymavlink's mavutil as a second, independent peer of the simulated stock autopilots: the details of
+HEARTBEAT, modes (mavutil's own PX4 and ArduPilot mode tables), COMMAND_ACK results, parameter
+encodings and type_mask, checked against the physics' truth.
+
+mavutil blocks, so each of its calls runs in a thread while the fleet runs in the event loop.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import struct
+import time
+
+import numpy as np
+from pymavlink import mavutil
+
+from sitl.fleet import SimFleet
+from sitl.physics import FlightMode as PhysicsMode
+
+M = mavutil.mavlink
+TIMEOUT_S = 5.0
+IGNORE_POSITION, IGNORE_VELOCITY, IGNORE_ACCELERATION = 0b111, 0b111 << 3, 0b111 << 6
+IGNORE_YAW = M.POSITION_TARGET_TYPEMASK_YAW_IGNORE | M.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
+
+
+class Peer:
+    """One mavutil ground station on a drone's port (blocking calls: run them with ``asyncio.to_thread``)."""
+
+    def __init__(self, port: int) -> None:
+        self.master = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=255, source_component=190)
+        self.master.mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+        self.texts: list[str] = []
+        """Every STATUSTEXT seen so far."""
+
+    def receive(self, kind: str, predicate=lambda m: True, timeout_s: float = TIMEOUT_S):
+        deadline = time.monotonic() + timeout_s
+        while (remaining := deadline - time.monotonic()) > 0:
+            message = self.master.recv_match(blocking=True, timeout=remaining)
+            if message is not None and message.get_type() == "STATUSTEXT":
+                self.texts.append(message.text)
+            if message is not None and message.get_type() == kind and predicate(message):
+                return message
+        raise TimeoutError(f"no {kind} in {timeout_s} s")
+
+    def heartbeat(self, predicate=lambda m: True):
+        return self.receive("HEARTBEAT", predicate)
+
+    def command(self, command: int, *params: float):
+        """COMMAND_LONG and the COMMAND_ACK that answers it."""
+        p = [float(v) for v in params] + [0.0] * (7 - len(params))
+        self.master.mav.command_long_send(1, 1, command, 0, *p)
+        return self.receive("COMMAND_ACK", lambda a: a.command == command)
+
+    def position_target(self, type_mask: int, position=(0.0, 0.0, 0.0), velocity=(0.0, 0.0, 0.0)) -> None:
+        """One SET_POSITION_TARGET_LOCAL_NED (NED vectors)."""
+        self.master.mav.set_position_target_local_ned_send(0, 1, 1, M.MAV_FRAME_LOCAL_NED, type_mask, *position, *velocity, 0, 0, 0, 0, 0)
+
+    def param(self, name: str):
+        self.master.mav.param_request_read_send(1, 1, name.encode(), -1)
+        return self.receive("PARAM_VALUE", lambda p: p.param_id == name)
+
+
+async def run(call, *args):
+    return await asyncio.wait_for(asyncio.to_thread(call, *args), 2 * TIMEOUT_S)
+
+
+async def test_px4_heartbeat_modes_offboard_entry_and_a_velocity_only_setpoint():
+    async with SimFleet(1, gcs=("127.0.0.1", 9), autopilot="px4") as fleet:
+        peer = Peer(fleet.endpoints[0][1])
+        hb = await run(peer.heartbeat)
+        assert (hb.autopilot, hb.type, hb.system_status) == (M.MAV_AUTOPILOT_PX4, M.MAV_TYPE_QUADROTOR, M.MAV_STATE_STANDBY)
+        assert hb.base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and not hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
+        assert mavutil.mode_string_v10(hb) == "LOITER"  # PX4's Hold is AUTO_LOITER
+        assert (await run(peer.command, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION)).result == M.MAV_RESULT_ACCEPTED
+        version = await run(peer.receive, "AUTOPILOT_VERSION")
+        assert version.capabilities & M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+        # disarmed, PX4 takes any mode as the intention; arming in offboard needs the setpoint stream
+        offboard = (M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6, 0)
+        assert (await run(peer.command, M.MAV_CMD_DO_SET_MODE, *offboard)).result == M.MAV_RESULT_ACCEPTED
+        assert (await run(peer.command, M.MAV_CMD_COMPONENT_ARM_DISARM, 1)).result == M.MAV_RESULT_TEMPORARILY_REJECTED
+        assert any("offboard" in text for text in peer.texts)
+        await run(peer.master.set_mode, "LOITER")  # mavutil's PX4 mode table
+        assert (await run(peer.command, M.MAV_CMD_COMPONENT_ARM_DISARM, 1)).result == M.MAV_RESULT_ACCEPTED
+        assert (await run(peer.command, M.MAV_CMD_DO_SET_MODE, *offboard)).result == M.MAV_RESULT_TEMPORARILY_REJECTED
+        climb = IGNORE_POSITION | IGNORE_ACCELERATION | IGNORE_YAW
+        for _ in range(3):  # a stream, as PX4 needs before it enters offboard
+            await run(peer.position_target, climb, (0, 0, 0), (0.0, 0.0, -1.0))
+        assert (await run(peer.command, M.MAV_CMD_DO_SET_MODE, *offboard)).result == M.MAV_RESULT_ACCEPTED
+        hb = await run(peer.heartbeat, lambda h: mavutil.mode_string_v10(h) == "OFFBOARD")
+        assert hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED and hb.system_status == M.MAV_STATE_ACTIVE
+        await fleet.wait_until(lambda f: f.world.physics.position[0, 2] > 0.5, TIMEOUT_S)
+        assert abs(fleet.world.physics.velocity[0, 2] - 1.0) < 0.05  # velocity only: climbing at 1 m/s, no position hold
+        assert np.linalg.norm(fleet.world.physics.velocity[0, :2]) < 0.05
+        assert (await run(peer.command, M.MAV_CMD_COMPONENT_ARM_DISARM, 0)).result == M.MAV_RESULT_TEMPORARILY_REJECTED  # in the air
+        assert fleet.vehicles[0].armed
+
+
+async def test_px4_params_are_bytewise_and_arducopter_params_are_cast():
+    async with SimFleet(2, gcs=("127.0.0.1", 9), autopilot="px4") as px4, SimFleet(1, gcs=("127.0.0.1", 9), autopilot="ardupilot") as copter:
+        px4_peer, copter_peer = Peer(px4.endpoints[0][1]), Peer(copter.endpoints[0][1])
+        action = await run(px4_peer.param, "COM_OBL_RC_ACT")
+        assert action.param_type == M.MAV_PARAM_TYPE_INT32 and struct.pack("<f", action.param_value) == struct.pack("<i", 0)
+        rtl_alt = await run(copter_peer.param, "RTL_ALT")
+        assert rtl_alt.param_type == M.MAV_PARAM_TYPE_INT32 and rtl_alt.param_value == 1500.0
+        copter_peer.master.mav.param_set_send(1, 1, b"RTL_ALT", 2500.0, M.MAV_PARAM_TYPE_INT32)
+        assert (await run(copter_peer.receive, "PARAM_VALUE", lambda p: p.param_id == "RTL_ALT")).param_value == 2500.0
+        assert copter.vehicles[0].params["RTL_ALT"] == 2500
+        copter_peer.master.mav.param_set_send(1, 1, b"GUID_TIMEOUT", 99.0, M.MAV_PARAM_TYPE_REAL32)  # out of range: kept
+        assert (await run(copter_peer.receive, "PARAM_VALUE", lambda p: p.param_id == "GUID_TIMEOUT")).param_value == 3.0
+
+
+async def test_arducopter_heartbeat_set_mode_takeoff_only_in_guided_and_a_velocity_target_stops_after_guid_timeout():
+    async with SimFleet(1, gcs=("127.0.0.1", 9), autopilot="ardupilot") as fleet:
+        peer = Peer(fleet.endpoints[0][1])
+        hb = await run(peer.heartbeat)
+        assert (hb.autopilot, hb.type, hb.custom_mode) == (M.MAV_AUTOPILOT_ARDUPILOTMEGA, M.MAV_TYPE_QUADROTOR, 0)
+        assert mavutil.mode_string_v10(hb) == "STABILIZE"
+        assert (await run(peer.command, M.MAV_CMD_COMPONENT_ARM_DISARM, 1)).result == M.MAV_RESULT_ACCEPTED
+        assert (await run(peer.command, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 2.0)).result == M.MAV_RESULT_FAILED  # not GUIDED
+        peer.master.mav.set_mode_send(1, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4)  # the SET_MODE message, GUIDED
+        ack = await run(peer.receive, "COMMAND_ACK", lambda a: a.command == M.MAVLINK_MSG_ID_SET_MODE)
+        assert ack.result == M.MAV_RESULT_ACCEPTED
+        assert mavutil.mode_string_v10(await run(peer.heartbeat, lambda h: h.custom_mode == 4)) == "GUIDED"
+        assert (await run(peer.command, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 2.0)).result == M.MAV_RESULT_ACCEPTED
+        await fleet.wait_until(lambda f: abs(f.world.physics.position[0, 2] - 2.0) < 0.1, 10.0)
+        assert (await run(peer.command, M.MAV_CMD_COMPONENT_ARM_DISARM, 0)).result == M.MAV_RESULT_FAILED  # flying
+        peer.master.mav.param_set_send(1, 1, b"GUID_TIMEOUT", 1.0, M.MAV_PARAM_TYPE_REAL32)
+        await run(peer.receive, "PARAM_VALUE", lambda p: p.param_id == "GUID_TIMEOUT")
+        await run(peer.position_target, 0b110 | IGNORE_VELOCITY | IGNORE_ACCELERATION | IGNORE_YAW, (5.0, 0, 0))  # x alone
+        await run(peer.param, "GUID_TIMEOUT")  # answered after the target before it was handled
+        assert fleet.vehicles[0].guided_target is None  # ArduPilot takes a position on all three axes or none
+        await run(peer.position_target, IGNORE_POSITION | IGNORE_ACCELERATION | IGNORE_YAW, (0, 0, 0), (0.0, 1.0, 0.0))  # 1 m/s east
+        await fleet.wait_until(lambda f: abs(f.world.physics.velocity[0, 0] - 1.0) < 0.05, TIMEOUT_S)
+        moving_since = asyncio.get_running_loop().time()
+        await fleet.wait_until(lambda f: np.linalg.norm(f.world.physics.velocity[0]) < 0.05, TIMEOUT_S)
+        assert asyncio.get_running_loop().time() - moving_since < 2.0  # stopped GUID_TIMEOUT (1 s) after the target
+        assert fleet.world.physics.mode[0] == PhysicsMode.TRACK and abs(fleet.world.physics.position[0, 2] - 2.0) < 0.1
