@@ -11,6 +11,9 @@ import numpy as np
 from sitl.physics import FleetPhysics, FlightMode
 from sitl.stock.setpoint import Setpoint
 
+GOTO_ACCEL_MPS2 = 2.0
+"""How fast a ``goto`` speeds up and slows down (both autopilots' default horizontal and vertical
+acceleration limits for auto modes are 2-3 m/s^2)."""
 ARRIVED_M = 0.3
 """Distance from a ``goto`` target at which it counts as reached (the autopilots' acceptance radii are larger)."""
 MAX_SETPOINT_AGE_S = 0.5
@@ -24,6 +27,7 @@ class Flight:
         self.physics = physics
         self.index = index
         self._carrot: np.ndarray | None = None  # where a goto's moving setpoint is now
+        self._carrot_speed = 0.0
         self._goto_target: np.ndarray | None = None
 
     @property
@@ -60,21 +64,25 @@ class Flight:
         self._write(np.asarray(point, dtype=np.float64), np.zeros(3), np.zeros(3))
 
     def goto(self, target: np.ndarray, speed_mps: float, dt_s: float) -> bool:
-        """Fly a straight line to ``target`` (3,) at ``speed_mps`` (call every step); True once there."""
+        """Fly a straight line to ``target`` (3,) at up to ``speed_mps``, speeding up and slowing down at
+        GOTO_ACCEL_MPS2 (call every step); True once there."""
         target = np.asarray(target, dtype=np.float64)
         if self._goto_target is None or not np.array_equal(target, self._goto_target):
             self._goto_target = target.copy()
             self._carrot = self.position.copy()
+            self._carrot_speed = 0.0
         offset = target - self._carrot
         distance = float(np.linalg.norm(offset))
-        step = speed_mps * dt_s
-        if distance <= step:
+        braking_mps = (2.0 * GOTO_ACCEL_MPS2 * distance) ** 0.5
+        self._carrot_speed = min(speed_mps, self._carrot_speed + GOTO_ACCEL_MPS2 * dt_s, braking_mps)
+        step = self._carrot_speed * dt_s
+        if distance <= max(step, 1e-3):
             self._carrot = target.copy()
             velocity = np.zeros(3)
         else:
             direction = offset / distance
             self._carrot = self._carrot + direction * step
-            velocity = direction * speed_mps
+            velocity = direction * self._carrot_speed
         self._write(self._carrot, velocity, np.zeros(3))
         return distance <= step and float(np.linalg.norm(self.position - target)) < ARRIVED_M
 

@@ -122,7 +122,7 @@ async def test_arducopter_heartbeat_set_mode_takeoff_only_in_guided_and_a_veloci
         assert ack.result == M.MAV_RESULT_ACCEPTED
         assert mavutil.mode_string_v10(await run(peer.heartbeat, lambda h: h.custom_mode == 4)) == "GUIDED"
         assert (await run(peer.command, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 2.0)).result == M.MAV_RESULT_ACCEPTED
-        await fleet.wait_until(lambda f: abs(f.world.physics.position[0, 2] - 2.0) < 0.1, 10.0)
+        await fleet.wait_until(lambda f: abs(f.world.physics.position[0, 2] - 2.0) < 0.05 and abs(f.world.physics.velocity[0, 2]) < 0.05, 10.0)
         assert (await run(peer.command, M.MAV_CMD_COMPONENT_ARM_DISARM, 0)).result == M.MAV_RESULT_FAILED  # flying
         peer.master.mav.param_set_send(1, 1, b"GUID_TIMEOUT", 1.0, M.MAV_PARAM_TYPE_REAL32)
         await run(peer.receive, "PARAM_VALUE", lambda p: p.param_id == "GUID_TIMEOUT")
