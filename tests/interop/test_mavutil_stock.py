@@ -46,9 +46,12 @@ class Peer:
         return self.receive("HEARTBEAT", predicate)
 
     def command(self, command: int, *params: float):
-        """COMMAND_LONG and the COMMAND_ACK that answers it."""
+        """COMMAND_LONG to system 1 and the COMMAND_ACK that answers it."""
+        return self.command_to(1, command, *params)
+
+    def command_to(self, system_id: int, command: int, *params: float):
         p = [float(v) for v in params] + [0.0] * (7 - len(params))
-        self.master.mav.command_long_send(1, 1, command, 0, *p)
+        self.master.mav.command_long_send(system_id, 1, command, 0, *p)
         return self.receive("COMMAND_ACK", lambda a: a.command == command)
 
     def position_target(self, type_mask: int, position=(0.0, 0.0, 0.0), velocity=(0.0, 0.0, 0.0)) -> None:
@@ -135,3 +138,28 @@ async def test_arducopter_heartbeat_set_mode_takeoff_only_in_guided_and_a_veloci
         await fleet.wait_until(lambda f: np.linalg.norm(f.world.physics.velocity[0]) < 0.05, TIMEOUT_S)
         assert asyncio.get_running_loop().time() - moving_since < 2.0  # stopped GUID_TIMEOUT (1 s) after the target
         assert fleet.world.physics.mode[0] == PhysicsMode.TRACK and abs(fleet.world.physics.position[0, 2] - 2.0) < 0.1
+
+
+async def test_px4_motor_failure_keeps_talking_and_falls_while_a_dead_drone_goes_silent():
+    from sitl.faults import faults_from_dict
+
+    faults = faults_from_dict({"drones": {0: {"motor_failure_at_s": 6.0}, 1: {"die_at_s": 6.0}}})
+    async with SimFleet(2, gcs=("127.0.0.1", 9), autopilot="px4", faults=faults) as fleet:
+        peers = [Peer(port) for _, port in fleet.endpoints]
+        for system_id, peer in enumerate(peers, start=1):
+            peer.master.target_system = system_id
+            await run(peer.heartbeat)
+            await run(peer.command_to, system_id, M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+            assert (await run(peer.command_to, system_id, M.MAV_CMD_NAV_TAKEOFF, *[float("nan")] * 7)).result == M.MAV_RESULT_ACCEPTED
+        await fleet.wait_until(lambda f: (f.world.physics.position[:, 2] > 2.0).all(), 8.0)
+        await fleet.wait_until(lambda f: (f.world.physics.mode == PhysicsMode.GROUND).all(), 10.0)  # both fell
+        critical_and_disarmed = lambda h: h.system_status == M.MAV_STATE_CRITICAL and not h.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED  # noqa: E731
+        await run(peers[0].heartbeat, critical_and_disarmed)  # disarmed on the ground, still talking
+        status = await run(peers[0].receive, "SYS_STATUS")
+        assert not status.onboard_control_sensors_health & M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+        assert not status.onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK
+        assert "motor failure" in peers[0].texts
+        while peers[1].master.recv_match(blocking=False) is not None:  # drain what arrived before the death
+            pass
+        silent = await asyncio.to_thread(lambda: peers[1].master.recv_match(type="HEARTBEAT", blocking=True, timeout=2.0))
+        assert silent is None
