@@ -55,6 +55,8 @@ FLOWN_MODES = (CopterMode.STABILIZE, CopterMode.GUIDED, CopterMode.LOITER, Copte
 """The modes this model flies (STABILIZE on the ground only: flying it needs an RC)."""
 POSITION_MODES = (CopterMode.GUIDED, CopterMode.LOITER, CopterMode.RTL, CopterMode.BRAKE)
 """Modes that need a position estimate."""
+TAKEOFF_MODES = (CopterMode.GUIDED, CopterMode.LOITER)
+"""Modes with a user takeoff that navigates (ALT_HOLD, POSHOLD and others have one too, flown with an RC)."""
 NOT_ARMABLE = (CopterMode.RTL, CopterMode.LAND, CopterMode.BRAKE)
 FENCE_MODES = {1: CopterMode.RTL, 2: CopterMode.LAND, 3: CopterMode.RTL, 4: CopterMode.BRAKE, 5: CopterMode.RTL}
 """FENCE_ACTION: 0 report only, 1 RTL or Land, 2 Land, 3 SmartRTL or RTL, 4 Brake or Land, 5 SmartRTL or Land."""
@@ -180,9 +182,10 @@ class ArduCopterVehicle(StockVehicle):
             self.flight.land()
 
     def takeoff(self, p) -> MavResult:
-        """NAV_TAKEOFF in GUIDED, armed and landed: climb to param7 metres above home."""
+        """NAV_TAKEOFF in a mode with a user takeoff (GUIDED, LOITER), armed and landed: climb to
+        param7 metres above home."""
         altitude_m = float(p[6])
-        if self.mode != CopterMode.GUIDED or not self.armed or self.airborne or not altitude_m > 0:
+        if self.mode not in TAKEOFF_MODES or not self.armed or self.airborne or not altitude_m > 0:
             return FAILED
         self._takeoff_z = float(self.home[2]) + altitude_m
         self._target = np.array([self.position[0], self.position[1], self._takeoff_z])
@@ -195,13 +198,21 @@ class ArduCopterVehicle(StockVehicle):
         return self._change_mode(CopterMode.RTL)
 
     def on_setpoint(self, setpoint: Setpoint) -> None:
-        """Taken in GUIDED only, with each of position, velocity and acceleration on all axes or none."""
-        if self.mode != CopterMode.GUIDED or not setpoint.complete_groups():
+        """Taken in GUIDED only. A group with an axis ignored is ignored; position + velocity
+        (+ acceleration), velocity (+ acceleration), acceleration or position alone is flown once
+        airborne (a target ends a takeoff in progress); any other combination stops the drone."""
+        if self.mode != CopterMode.GUIDED:
+            return
+        setpoint = setpoint.whole_groups()
+        has_p, has_v, has_a = (bool(np.isfinite(v).all()) for v in (setpoint.position, setpoint.velocity, setpoint.acceleration))
+        if (has_p and has_a and not has_v) or setpoint.is_empty:
+            self.guided_target = None  # "input is not valid so stop"
+            self._target = None
             return
         self.setpoint = setpoint
         if self.airborne:
             self.guided_target = setpoint
-            self._takeoff_z = None  # a target ends a takeoff in progress
+            self._takeoff_z = None
 
     def _taking_off(self) -> bool:
         return self._takeoff_z is not None

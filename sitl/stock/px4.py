@@ -51,6 +51,9 @@ class Px4Mode(Enum):
 FLOWN_MODES = (Px4Mode.TAKEOFF, Px4Mode.HOLD, Px4Mode.RTL, Px4Mode.LAND, Px4Mode.OFFBOARD)
 """The modes this model flies; the manual ones need an RC, which the simulation has none of."""
 
+PREVENTS_ARMING = (Px4Mode.LAND, Px4Mode.RTL)
+NOT_AFTER_DISARM = (Px4Mode.TAKEOFF, *PREVENTS_ARMING)
+"""Modes PX4 does not return to on disarm (Takeoff can be armed in, and takes off then)."""
 OFFBOARD_LOSS_MODES = {3: Px4Mode.RTL, 4: Px4Mode.LAND}
 """COM_OBL_RC_ACT: 0 Position, 1 Altitude, 2 Manual (without an RC: Hold), 3 Return, 4 Land, 5 Hold,
 6 Terminate, 7 Disarm (6 and 7 stop the motors)."""
@@ -98,6 +101,8 @@ class Px4Vehicle(StockVehicle):
         super().__init__(*args, **kwargs)
         self.mode = Px4Mode.HOLD
         """The mode the user selected (PX4's user intention)."""
+        self._mode_after_disarm = Px4Mode.HOLD
+        """The last selected mode that allows arming (not Takeoff, Land or Return): PX4 returns to it on disarm."""
         self.failsafe_since_s: float | None = None
         """Loop time the offboard signal was lost while in offboard (Hold until COM_FAIL_ACT_T, then the action)."""
         self._rtl_phase = "climb"
@@ -146,7 +151,7 @@ class Px4Vehicle(StockVehicle):
             return TEMPORARILY_REJECTED, "Arming denied: not landed"
         if not self.has_position:
             return TEMPORARILY_REJECTED, "Arming denied: no valid global position"
-        if self.mode in (Px4Mode.LAND, Px4Mode.RTL) or self.mode not in FLOWN_MODES:
+        if self.mode in PREVENTS_ARMING:
             return TEMPORARILY_REJECTED, f"Arming denied: {self.mode.name} mode not armable"
         if self.mode == Px4Mode.OFFBOARD and not self.offboard_signal():
             return TEMPORARILY_REJECTED, "Arming denied: no offboard signal"
@@ -176,6 +181,8 @@ class Px4Vehicle(StockVehicle):
             if mode == Px4Mode.OFFBOARD and not self.offboard_signal():
                 return TEMPORARILY_REJECTED
         self._enter(mode)
+        if mode not in NOT_AFTER_DISARM:
+            self._mode_after_disarm = mode
         return MavResult.ACCEPTED
 
     def _enter(self, mode: Px4Mode) -> None:
@@ -188,8 +195,6 @@ class Px4Vehicle(StockVehicle):
 
     def takeoff(self, p) -> MavResult:
         """NAV_TAKEOFF: switch to Takeoff; param7, when set, is the altitude AMSL, else MIS_TAKEOFF_ALT above home."""
-        if not self.has_position:
-            return TEMPORARILY_REJECTED
         result = self._change_mode(Px4Mode.TAKEOFF)
         if result == MavResult.ACCEPTED:
             self._takeoff_altitude_m = float(p[6]) - self.world.origin[2] if np.isfinite(p[6]) else None
@@ -202,15 +207,15 @@ class Px4Vehicle(StockVehicle):
         return self._change_mode(Px4Mode.RTL)
 
     def on_setpoint(self, setpoint: Setpoint) -> None:
-        self.setpoint = setpoint  # every setpoint is an offboard signal, whatever the mode
+        """Every setpoint that sets something is an offboard signal, whatever the mode."""
+        if not setpoint.is_empty:
+            self.setpoint = setpoint
 
     def _taking_off(self) -> bool:
         return self.mode in (Px4Mode.TAKEOFF, Px4Mode.OFFBOARD)
 
     def on_disarmed(self) -> None:
-        self.failsafe_since_s = None
-        if self.mode in (Px4Mode.LAND, Px4Mode.RTL, Px4Mode.TAKEOFF):
-            self.mode = Px4Mode.HOLD
+        self._enter(self._mode_after_disarm)
 
     def on_landed(self) -> None:
         """Disarm COM_DISARM_LAND seconds after touchdown (never when it is -1)."""

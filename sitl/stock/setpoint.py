@@ -51,10 +51,19 @@ class Setpoint:
     def has_velocity_or_acceleration(self) -> bool:
         return bool(np.isfinite(self.velocity).any() or np.isfinite(self.acceleration).any())
 
-    def complete_groups(self) -> bool:
-        """Each of position, velocity and acceleration is given on all three axes or on none
-        (ArduPilot's rule; PX4 also takes mixed axes)."""
-        return all(np.isfinite(v).all() or not np.isfinite(v).any() for v in (self.position, self.velocity, self.acceleration))
+    @property
+    def is_empty(self) -> bool:
+        """Every field ignored."""
+        return not (self.has_position or self.has_velocity_or_acceleration)
+
+    def whole_groups(self) -> "Setpoint":
+        """Position, velocity and acceleration each kept only when given on all three axes
+        (ArduPilot ignores a group with any of its axes ignored; PX4 takes single axes)."""
+
+        def whole(vector: np.ndarray) -> np.ndarray:
+            return vector if np.isfinite(vector).all() else np.full(3, np.nan)
+
+        return Setpoint(whole(self.position), whole(self.velocity), whole(self.acceleration), self.yaw_rad, self.received_s)
 
     def without_feedforward(self) -> "Setpoint":
         """The position alone (what ArduPilot keeps once GUID_TIMEOUT passes without an update)."""
@@ -63,8 +72,8 @@ class Setpoint:
 
 
 def read_setpoint(message: MAVLinkMessage, received_s: float) -> Setpoint | None:
-    """The setpoint in a SET_POSITION_TARGET_LOCAL_NED, or None when it sets nothing this model flies
-    (another frame than MAV_FRAME_LOCAL_NED, the FORCE_SET bit, or every field ignored)."""
+    """The setpoint in a SET_POSITION_TARGET_LOCAL_NED (perhaps with every field ignored), or None
+    for what this model does not fly: another frame than MAV_FRAME_LOCAL_NED, or the FORCE_SET bit."""
     mask = message.type_mask
     if message.coordinate_frame != LOCAL_NED or mask & FORCE_SET:
         return None
@@ -76,7 +85,5 @@ def read_setpoint(message: MAVLinkMessage, received_s: float) -> Setpoint | None
     position = group((message.x, message.y, message.z), 0)
     velocity = group((message.vx, message.vy, message.vz), 3)
     acceleration = group((message.afx, message.afy, message.afz), 6)
-    if not (np.isfinite(position).any() or np.isfinite(velocity).any() or np.isfinite(acceleration).any()):
-        return None
     yaw = float(message.yaw) if not mask & YAW_IGNORE else float("nan")
     return Setpoint(position, velocity, acceleration, yaw, received_s)

@@ -131,7 +131,7 @@ async def test_arducopter_heartbeat_set_mode_takeoff_only_in_guided_and_a_veloci
         await run(peer.receive, "PARAM_VALUE", lambda p: p.param_id == "GUID_TIMEOUT")
         await run(peer.position_target, 0b110 | IGNORE_VELOCITY | IGNORE_ACCELERATION | IGNORE_YAW, (5.0, 0, 0))  # x alone
         await run(peer.param, "GUID_TIMEOUT")  # answered after the target before it was handled
-        assert fleet.vehicles[0].guided_target is None  # ArduPilot takes a position on all three axes or none
+        assert fleet.vehicles[0].guided_target is None  # a position with an axis ignored is ignored: nothing to fly
         await run(peer.position_target, IGNORE_POSITION | IGNORE_ACCELERATION | IGNORE_YAW, (0, 0, 0), (0.0, 1.0, 0.0))  # 1 m/s east
         await fleet.wait_until(lambda f: abs(f.world.physics.velocity[0, 0] - 1.0) < 0.05, TIMEOUT_S)
         moving_since = asyncio.get_running_loop().time()
