@@ -253,7 +253,24 @@ class ArduCopterVehicle(StockVehicle):
                 self._target = None
                 self._hold()
                 return
-        self.flight.follow(target, now_s)
+        if target.has_velocity_or_acceleration:
+            self.flight.follow(target, now_s)
+        else:
+            self.flight.goto(target.position, self._waypoint_speed(target.position), dt_s)
+
+    def _waypoint_speed(self, destination: np.ndarray) -> float:
+        """The speed along the line to ``destination`` within WPNAV_SPEED horizontally and
+        WPNAV_SPEED_UP / WPNAV_SPEED_DN vertically (how GUIDED flies a position target alone)."""
+        p = self.params
+        offset = destination - self.position
+        distance = float(np.linalg.norm(offset))
+        if distance < 1e-6:
+            return p["WPNAV_SPEED"] / 100
+        vertical = abs(float(offset[2])) / distance
+        horizontal = float(np.hypot(offset[0], offset[1])) / distance
+        vertical_limit = (p["WPNAV_SPEED_UP"] if offset[2] > 0 else p["WPNAV_SPEED_DN"]) / 100
+        limits = [p["WPNAV_SPEED"] / 100 / horizontal if horizontal > 1e-6 else np.inf, vertical_limit / vertical if vertical > 1e-6 else np.inf]
+        return float(min(limits))
 
     def _hold(self) -> None:
         if self._target is None:
@@ -280,7 +297,7 @@ class ArduCopterVehicle(StockVehicle):
                 self.flight.land()
 
     def _check_fence(self) -> None:
-        """FENCE_ENABLE: the altitude ceiling and circle around home of FENCE_TYPE; FENCE_ACTION on a breach."""
+        """FENCE_ENABLE: the altitude ceiling and circle around home of FENCE_TYPE; FENCE_ACTION once per breach."""
         p = self.params
         if p["FENCE_ENABLE"] != 1:
             return
@@ -289,7 +306,9 @@ class ArduCopterVehicle(StockVehicle):
         breached = (fence_type & FENCE_ALT_MAX_BIT and float(offset[2]) > p["FENCE_ALT_MAX"]) or (
             fence_type & FENCE_CIRCLE_BIT and float(np.hypot(offset[0], offset[1])) > p["FENCE_RADIUS"]
         )
+        if not self.fence.breached_now(bool(breached)):
+            return
+        self.say("Fence breached")
         action = FENCE_MODES.get(int(p["FENCE_ACTION"]))
-        if breached and action is not None and self.mode not in (action, CopterMode.LAND):
-            self.say("Fence breached")
+        if action is not None and self.mode != CopterMode.LAND:
             self._enter(action)

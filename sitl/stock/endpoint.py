@@ -49,6 +49,21 @@ HOVER_CURRENT_A, IDLE_CURRENT_A = 12.0, 0.5
 GET_HOME_POSITION = mavlink2.MAV_CMD_GET_HOME_POSITION  # 410, deprecated for REQUEST_MESSAGE(242)
 
 
+class Fence:
+    """Whether the drone is outside its geofence; a breach is acted on once, when it begins."""
+
+    def __init__(self) -> None:
+        self.outside = False
+        self.breaches = 0
+
+    def breached_now(self, outside: bool) -> bool:
+        """Note whether the drone is outside now; True only on the step it crosses out."""
+        crossed = outside and not self.outside
+        self.outside = outside
+        self.breaches += crossed
+        return crossed
+
+
 class StockVehicle(asyncio.DatagramProtocol):
     """Row ``index`` of a simulated fleet (``world``), drone ``number`` of the show, system id ``number % 250 + 1``.
 
@@ -84,6 +99,7 @@ class StockVehicle(asyncio.DatagramProtocol):
         self.rtcm_parser = RtcmStreamParser()
         self.params = StockParams(self.PARAMS, self.PARAM_BYTEWISE)
         self.flight = Flight(world.physics, index)
+        self.fence = Fence()
         self.transport: asyncio.DatagramTransport | None = None
         self.port = 0
         self.alive = True

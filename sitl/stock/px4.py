@@ -288,12 +288,14 @@ class Px4Vehicle(StockVehicle):
         self._enter(OFFBOARD_LOSS_MODES.get(action, Px4Mode.HOLD))
 
     def _check_geofence(self) -> None:
-        """The cylinder around home (GF_MAX_HOR_DIST, GF_MAX_VER_DIST; 0 disables) and GF_ACTION on its breach."""
+        """The cylinder around home (GF_MAX_HOR_DIST, GF_MAX_VER_DIST; 0 disables): GF_ACTION once per breach."""
         horizontal, vertical = self.params["GF_MAX_HOR_DIST"], self.params["GF_MAX_VER_DIST"]
         offset = self.position - self.home
         breached = (horizontal > 0 and float(np.hypot(offset[0], offset[1])) > horizontal) or (vertical > 0 and float(offset[2]) > vertical)
+        if not self.fence.breached_now(breached):
+            return
         action = int(self.params["GF_ACTION"])
-        if not breached or action == 0 or self.mode in (GEOFENCE_MODES.get(action), Px4Mode.LAND):
+        if action == 0:
             return
         self.say("Geofence breached")
         if action == 4:

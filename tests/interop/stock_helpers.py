@@ -90,15 +90,17 @@ async def send_setpoint(offboard: OffboardAsync, position: np.ndarray, velocity:
 
 async def fly_circle(fleet, offboard: OffboardAsync, circle: Circle, duration_s: float, settle_s: float) -> float:
     """Stream ``circle`` at SETPOINT_RATE_HZ against absolute time for ``duration_s``; return the largest
-    distance (m) between the physics' true position and the circle at the same instant, after ``settle_s``."""
+    distance (m) between the physics' true position and the circle at the instant that position
+    belongs to (the last physics step, ``fleet.physics_gps_s``), after ``settle_s``."""
     loop = asyncio.get_running_loop()
     start = loop.time()
     worst = 0.0
     tick = 0
     while (elapsed := loop.time() - start) < duration_s:
         await send_setpoint(offboard, *circle.state(elapsed))
-        if elapsed > settle_s:
-            worst = max(worst, float(np.linalg.norm(fleet.world.physics.position[0] - circle.state(elapsed)[0])))
+        truth_elapsed = elapsed - (fleet.world.clock.true_gps_s() - fleet.physics_gps_s)
+        if truth_elapsed > settle_s:
+            worst = max(worst, float(np.linalg.norm(fleet.world.physics.position[0] - circle.state(truth_elapsed)[0])))
         tick += 1
         await asyncio.sleep(max(0.0, start + tick / SETPOINT_RATE_HZ - loop.time()))
     return worst

@@ -163,3 +163,52 @@ async def test_px4_motor_failure_keeps_talking_and_falls_while_a_dead_drone_goes
             pass
         silent = await asyncio.to_thread(lambda: peers[1].master.recv_match(type="HEARTBEAT", blocking=True, timeout=2.0))
         assert silent is None
+
+
+async def stream_targets(peer: Peer, type_mask: int, position_ned, period_s: float = 0.1) -> None:
+    """The same SET_POSITION_TARGET_LOCAL_NED every ``period_s`` (cancel to stop), as an agent would."""
+    while True:
+        await run(peer.position_target, type_mask, position_ned)
+        await asyncio.sleep(period_s)
+
+
+async def test_px4_geofence_holds_once_the_drone_crosses_gf_max_hor_dist_though_setpoints_lead_on():
+    async with SimFleet(1, gcs=("127.0.0.1", 9), autopilot="px4") as fleet:
+        peer = Peer(fleet.endpoints[0][1])
+        await run(peer.heartbeat)
+        peer.master.mav.param_set_send(1, 1, b"GF_MAX_HOR_DIST", 5.0, M.MAV_PARAM_TYPE_REAL32)
+        await run(peer.receive, "PARAM_VALUE", lambda p: p.param_id == "GF_MAX_HOR_DIST")
+        await run(peer.command, M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        await run(peer.command, M.MAV_CMD_NAV_TAKEOFF, *[float("nan")] * 7)
+        await fleet.wait_until(lambda f: f.world.physics.position[0, 2] > 2.3, 8.0)
+        position_only = IGNORE_VELOCITY | IGNORE_ACCELERATION | IGNORE_YAW
+        streamer = asyncio.create_task(stream_targets(peer, position_only, (0.0, 12.0, -2.5)))  # 12 m east
+        try:
+            await asyncio.sleep(0.3)  # a stream before the mode change, as PX4 needs
+            assert (await run(peer.command, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6)).result == M.MAV_RESULT_ACCEPTED
+            await run(peer.heartbeat, lambda h: mavutil.mode_string_v10(h) == "LOITER" and h.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
+            await fleet.wait_until(lambda f: np.linalg.norm(f.world.physics.velocity[0]) < 0.05, TIMEOUT_S)
+        finally:
+            streamer.cancel()
+        east = float(fleet.world.physics.position[0, 0])
+        assert 5.0 < east < 8.5, f"held {east:.2f} m east (GF_MAX_HOR_DIST 5 m; braking from 6 m/s at 6 m/s^2 takes 3 m)"
+        assert fleet.vehicles[0].fence.breaches == 1 and "Geofence breached" in peer.texts
+
+
+async def test_arducopter_fence_ceiling_brakes_a_guided_climb():
+    async with SimFleet(1, gcs=("127.0.0.1", 9), autopilot="ardupilot") as fleet:
+        peer = Peer(fleet.endpoints[0][1])
+        await run(peer.heartbeat)
+        for name, value in ((b"FENCE_ENABLE", 1.0), (b"FENCE_ACTION", 4.0), (b"FENCE_ALT_MAX", 10.0)):  # BRAKE at 10 m
+            peer.master.mav.param_set_send(1, 1, name, value, M.MAV_PARAM_TYPE_REAL32)
+            await run(peer.receive, "PARAM_VALUE", lambda p, n=name.decode(): p.param_id == n)
+        await run(peer.master.set_mode_apm, "GUIDED")  # mavutil's ArduCopter mode table
+        await run(peer.heartbeat, lambda h: mavutil.mode_string_v10(h) == "GUIDED")
+        await run(peer.command, M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        await run(peer.command, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 2.0)
+        await fleet.wait_until(lambda f: f.world.physics.position[0, 2] > 1.9, 8.0)
+        await run(peer.position_target, IGNORE_VELOCITY | IGNORE_ACCELERATION | IGNORE_YAW, (0.0, 0.0, -20.0))
+        await run(peer.heartbeat, lambda h: mavutil.mode_string_v10(h) == "BRAKE")
+        await fleet.wait_until(lambda f: np.linalg.norm(f.world.physics.velocity[0]) < 0.05, TIMEOUT_S)
+        assert 10.0 < fleet.world.physics.position[0, 2] < 11.0  # climbing at WPNAV_SPEED_UP (2.5 m/s), braked at 10 m
+        assert "Fence breached" in peer.texts
