@@ -20,7 +20,7 @@ from fleet.mavlink import params as P
 from fleet.mavlink.codec import MAVLinkMessage, mavlink2
 from fleet.mavlink.commands import MavResult
 from fleet.stage import ShowStage
-from sitl.stock.endpoint import StockVehicle
+from sitl.stock.endpoint import COMMON_CAPABILITIES, StockVehicle
 from sitl.stock.params import StockParam
 from sitl.stock.setpoint import Setpoint
 
@@ -83,12 +83,8 @@ class ArduCopterVehicle(StockVehicle):
 
     AUTOPILOT = mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA
     CAPABILITIES = (
-        mavlink2.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT | mavlink2.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
-        | mavlink2.MAV_PROTOCOL_CAPABILITY_MISSION_INT | mavlink2.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-        | mavlink2.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST | mavlink2.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
-        | mavlink2.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT | mavlink2.MAV_PROTOCOL_CAPABILITY_FLIGHT_TERMINATION
-        | mavlink2.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mavlink2.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
-        | mavlink2.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY | mavlink2.MAV_PROTOCOL_CAPABILITY_FTP
+        COMMON_CAPABILITIES | mavlink2.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST | mavlink2.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+        | mavlink2.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
     )  # fmt: skip
     FLIGHT_SW_VERSION = (4 << 24) | (5 << 16) | (7 << 8) | 255  # 4.5.7 official
     PARAMS = PARAMS
@@ -117,11 +113,7 @@ class ArduCopterVehicle(StockVehicle):
             base |= mavlink2.MAV_MODE_FLAG_AUTO_ENABLED
         if self.armed:
             base |= mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
-        if self.motor_failed:
-            status = mavlink2.MAV_STATE_CRITICAL
-        else:
-            status = mavlink2.MAV_STATE_ACTIVE if self.armed else mavlink2.MAV_STATE_STANDBY
-        return mavlink2.MAVLink_heartbeat_message(mavlink2.MAV_TYPE_QUADROTOR, self.AUTOPILOT, base, int(self.mode), status, 3)
+        return mavlink2.MAVLink_heartbeat_message(mavlink2.MAV_TYPE_QUADROTOR, self.AUTOPILOT, base, int(self.mode), self.system_status(), 3)
 
     @property
     def stage(self) -> ShowStage:

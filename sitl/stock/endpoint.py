@@ -47,6 +47,14 @@ DRAIN_FLYING_PCT_PER_MIN = 4.0
 DRAIN_IDLE_PCT_PER_MIN = 0.1
 HOVER_CURRENT_A, IDLE_CURRENT_A = 12.0, 0.5
 GET_HOME_POSITION = mavlink2.MAV_CMD_GET_HOME_POSITION  # 410, deprecated for REQUEST_MESSAGE(242)
+COMMON_CAPABILITIES = (
+    mavlink2.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mavlink2.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+    | mavlink2.MAV_PROTOCOL_CAPABILITY_COMMAND_INT | mavlink2.MAV_PROTOCOL_CAPABILITY_FTP
+    | mavlink2.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED | mavlink2.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
+    | mavlink2.MAV_PROTOCOL_CAPABILITY_FLIGHT_TERMINATION | mavlink2.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+    | mavlink2.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
+)  # fmt: skip
+"""AUTOPILOT_VERSION capabilities that PX4 and ArduPilot both report."""
 
 
 class Fence:
@@ -209,6 +217,12 @@ class StockVehicle(asyncio.DatagramProtocol):
         if mode == FlightMode.LAND:
             return mavlink2.MAV_LANDED_STATE_LANDING
         return mavlink2.MAV_LANDED_STATE_TAKEOFF if self.stage == ShowStage.TAKEOFF else mavlink2.MAV_LANDED_STATE_IN_AIR
+
+    def system_status(self, failsafe: bool = False) -> int:
+        """HEARTBEAT.system_status: CRITICAL in a failsafe or after a motor failure, ACTIVE armed, else STANDBY."""
+        if self.motor_failed or failsafe:
+            return mavlink2.MAV_STATE_CRITICAL
+        return mavlink2.MAV_STATE_ACTIVE if self.armed else mavlink2.MAV_STATE_STANDBY
 
     def say(self, text: str, severity: int = mavlink2.MAV_SEVERITY_CRITICAL) -> None:
         log.info("drone %d: %s", self.number, text)

@@ -19,7 +19,7 @@ from fleet.mavlink import params as P
 from fleet.mavlink.codec import MAVLinkMessage, mavlink2
 from fleet.mavlink.commands import MavResult
 from fleet.stage import ShowStage
-from sitl.stock.endpoint import StockVehicle
+from sitl.stock.endpoint import COMMON_CAPABILITIES, StockVehicle
 from sitl.stock.params import StockParam
 from sitl.stock.setpoint import Setpoint
 
@@ -84,13 +84,8 @@ class Px4Vehicle(StockVehicle):
 
     AUTOPILOT = mavlink2.MAV_AUTOPILOT_PX4
     CAPABILITIES = (
-        mavlink2.MAV_PROTOCOL_CAPABILITY_MISSION_INT | mavlink2.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-        | mavlink2.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE | mavlink2.MAV_PROTOCOL_CAPABILITY_FTP
-        | mavlink2.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET | mavlink2.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
-        | mavlink2.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT | mavlink2.MAV_PROTOCOL_CAPABILITY_FLIGHT_TERMINATION
-        | mavlink2.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mavlink2.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
-        | mavlink2.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
-    )  # fmt: skip
+        COMMON_CAPABILITIES | mavlink2.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE | mavlink2.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+    )
     FLIGHT_SW_VERSION = (1 << 24) | (15 << 16) | (4 << 8) | 255  # 1.15.4 official
     PARAMS = PARAMS
     PARAM_BYTEWISE = True
@@ -118,10 +113,7 @@ class Px4Vehicle(StockVehicle):
             base |= mavlink2.MAV_MODE_FLAG_AUTO_ENABLED
         if self.armed:
             base |= mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
-        if self.motor_failed or self.failsafe_since_s is not None:
-            status = mavlink2.MAV_STATE_CRITICAL
-        else:
-            status = mavlink2.MAV_STATE_ACTIVE if self.armed else mavlink2.MAV_STATE_STANDBY
+        status = self.system_status(failsafe=self.failsafe_since_s is not None)
         return mavlink2.MAVLink_heartbeat_message(mavlink2.MAV_TYPE_QUADROTOR, self.AUTOPILOT, base, self.nav_mode.custom_mode, status, 3)
 
     @property

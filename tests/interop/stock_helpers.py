@@ -11,14 +11,18 @@ from pathlib import Path
 
 import numpy as np
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.offboard import OffboardAsync
 from mavsdk.asyncio.plugins.rtk import RtkAsync
+from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 from mavsdk.plugins.offboard import AccelerationNed, PositionNedYaw, VelocityNedYaw
 from mavsdk.plugins.rtk import RtcmData
+from mavsdk.plugins.telemetry import FixType
 
 from fleet.mavlink.rtcm import RtcmStreamParser
 from sitl.fleet import SimFleet
 from sitl.gnss import GnssConfig
+from sitl.physics import FlightMode
 
 RTCM_CAPTURE = Path(__file__).resolve().parents[1] / "data" / "rtcm" / "pygpsdata-RTCM3.log"
 FAST_RTK = GnssConfig(float_after_s=0.3, fixed_after_s=1.0, silence_s=2.0)
@@ -104,3 +108,32 @@ async def fly_circle(fleet, offboard: OffboardAsync, circle: Circle, duration_s:
         tick += 1
         await asyncio.sleep(max(0.0, start + tick / SETPOINT_RATE_HZ - loop.time()))
     return worst
+
+
+async def reach_rtk_fixed(fleet, system) -> None:
+    """Feed the recorded RTCM through MAVSDK until its gps_info says RTK fixed; every frame got through intact."""
+    feeder = asyncio.create_task(feed_rtcm(system))
+    try:
+        gps = await first(TelemetryAsync(system).subscribe_gps_info(), 10.0, lambda g: g.fix_type == FixType.RTK_FIXED)
+    finally:
+        feeder.cancel()
+    assert gps.fix_type == FixType.RTK_FIXED
+    parser = fleet.vehicles[0].rtcm_parser
+    assert parser.good_frames > 0 and parser.bad_frames == 0
+
+
+async def fly_away_and_return(fleet, system, return_height_m: float) -> None:
+    """From a hover: offboard 8 m east and 4 m north, then MAVSDK's return_to_launch; the true track climbs
+    to ``return_height_m`` above home, lands within 0.3 m of home, and the autopilot disarms."""
+    offboard = OffboardAsync(system)
+    physics = fleet.world.physics
+    away = physics.position[0] + (8.0, 4.0, 0.0)
+    await send_setpoint(offboard, away, np.zeros(3), np.zeros(3))
+    await offboard.start()
+    await fleet.wait_until(lambda f: np.linalg.norm(physics.position[0] - away) < 0.2, 10.0)
+    await ActionAsync(system).return_to_launch()
+    home = physics.home[0]
+    await fleet.wait_until(lambda f: physics.position[0, 2] > home[2] + return_height_m - 0.2, 10.0)
+    await fleet.wait_until(lambda f: physics.mode[0] == FlightMode.GROUND, 30.0)
+    assert np.linalg.norm(physics.position[0, :2] - home[:2]) < 0.3
+    assert await first(TelemetryAsync(system).subscribe_armed(), 5.0, lambda armed: not armed) is False

@@ -27,7 +27,7 @@ from sitl.physics import FlightMode as PhysicsMode  # noqa: E402
 from sitl.stock.ardupilot import CopterMode  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from stock_helpers import Circle, feed_rtcm, first, fly_circle, send_setpoint, stock_drone  # noqa: E402
+from stock_helpers import Circle, first, fly_away_and_return, fly_circle, reach_rtk_fixed, send_setpoint, stock_drone  # noqa: E402
 
 FOLLOW_ERROR_M = 0.15
 """Largest distance between the true position and a moving pos+vel+acc setpoint (3 m circle at 2.4 m/s)."""
@@ -68,12 +68,7 @@ async def test_discovery_and_telemetry_of_an_arducopter_on_the_ground(copter):
 
 async def test_rtk_fixed_once_mavsdk_sends_real_rtcm(copter):
     fleet, system = copter
-    feeder = asyncio.create_task(feed_rtcm(system))
-    try:
-        gps = await first(TelemetryAsync(system).subscribe_gps_info(), 10.0, lambda g: g.fix_type == FixType.RTK_FIXED)
-    finally:
-        feeder.cancel()
-    assert gps.fix_type == FixType.RTK_FIXED and fleet.vehicles[0].rtcm_parser.bad_frames == 0
+    await reach_rtk_fixed(fleet, system)
 
 
 async def test_guided_takeoff_then_land_disarms_on_touchdown(copter):
@@ -125,14 +120,4 @@ async def test_return_to_launch_at_rtl_alt_lands_at_home(copter):
     await param.set_param_int("RTL_ALT", 600)  # cm
     await param.set_param_int("RTL_LOIT_TIME", 1000)  # ms
     await take_off(fleet, system, 3.0)
-    offboard = OffboardAsync(system)
-    away = fleet.world.physics.position[0] + (8.0, 4.0, 0.0)
-    await send_setpoint(offboard, away, np.zeros(3), np.zeros(3))
-    await offboard.start()
-    await fleet.wait_until(lambda f: np.linalg.norm(f.world.physics.position[0] - away) < 0.2, 10.0)
-    await ActionAsync(system).return_to_launch()
-    home = fleet.world.physics.home[0]
-    await fleet.wait_until(lambda f: f.world.physics.position[0, 2] > home[2] + 5.8, 10.0)
-    await fleet.wait_until(lambda f: f.world.physics.mode[0] == PhysicsMode.GROUND, 30.0)
-    assert np.linalg.norm(fleet.world.physics.position[0, :2] - home[:2]) < 0.3
-    assert await first(TelemetryAsync(system).subscribe_armed(), 5.0, lambda armed: not armed) is False
+    await fly_away_and_return(fleet, system, 6.0)

@@ -28,7 +28,7 @@ from sitl.physics import FlightMode as PhysicsMode  # noqa: E402
 from sitl.stock.px4 import Px4Mode  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from stock_helpers import Circle, feed_rtcm, first, fly_circle, send_setpoint, stock_drone  # noqa: E402
+from stock_helpers import Circle, first, fly_away_and_return, fly_circle, reach_rtk_fixed, send_setpoint, stock_drone  # noqa: E402
 
 FOLLOW_ERROR_M = 0.15
 """Largest distance between the true position and a moving pos+vel+acc setpoint (3 m circle at 2.4 m/s)."""
@@ -71,14 +71,7 @@ async def test_discovery_and_telemetry_of_a_px4_on_the_ground(px4):
 
 async def test_rtk_fixed_once_mavsdk_sends_real_rtcm(px4):
     fleet, system = px4
-    feeder = asyncio.create_task(feed_rtcm(system))
-    try:
-        gps = await first(TelemetryAsync(system).subscribe_gps_info(), 10.0, lambda g: g.fix_type == FixType.RTK_FIXED)
-    finally:
-        feeder.cancel()
-    assert gps.fix_type == FixType.RTK_FIXED
-    vehicle = fleet.vehicles[0]
-    assert vehicle.rtcm_parser.good_frames > 0 and vehicle.rtcm_parser.bad_frames == 0
+    await reach_rtk_fixed(fleet, system)
 
 
 async def test_params_in_px4_encoding_and_takeoff_to_mis_takeoff_alt_then_land_and_auto_disarm(px4):
@@ -144,17 +137,6 @@ async def test_offboard_loss_holds_for_com_fail_act_t_then_lands_by_com_obl_rc_a
 
 async def test_return_to_launch_at_rtl_return_alt_lands_at_home(px4):
     fleet, system = px4
-    action = ActionAsync(system)
-    await action.set_return_to_launch_altitude(6.0)  # MAVSDK writes RTL_RETURN_ALT
+    await ActionAsync(system).set_return_to_launch_altitude(6.0)  # MAVSDK writes RTL_RETURN_ALT
     await take_off(fleet, system)
-    offboard = OffboardAsync(system)
-    away = fleet.world.physics.position[0] + (8.0, 4.0, 0.0)
-    await send_setpoint(offboard, away, np.zeros(3), np.zeros(3))
-    await offboard.start()
-    await fleet.wait_until(lambda f: np.linalg.norm(f.world.physics.position[0] - away) < 0.2, 10.0)
-    await action.return_to_launch()
-    home = fleet.world.physics.home[0]
-    await fleet.wait_until(lambda f: f.world.physics.position[0, 2] > home[2] + 5.8, 10.0)  # climbed to RTL_RETURN_ALT
-    await fleet.wait_until(lambda f: f.world.physics.mode[0] == PhysicsMode.GROUND, 30.0)
-    assert np.linalg.norm(fleet.world.physics.position[0, :2] - home[:2]) < 0.3
-    assert await first(TelemetryAsync(system).subscribe_armed(), 5.0, lambda armed: not armed) is False
+    await fly_away_and_return(fleet, system, 6.0)
