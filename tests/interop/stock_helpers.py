@@ -92,21 +92,35 @@ async def send_setpoint(offboard: OffboardAsync, position: np.ndarray, velocity:
     )
 
 
+STALL_RECOVERY_S = 1.0
+"""Samples this soon after the sender itself ran a period late (a starved test process, not the
+autopilot) are not measured."""
+
+
 async def fly_circle(fleet, offboard: OffboardAsync, circle: Circle, duration_s: float, settle_s: float) -> float:
     """Stream ``circle`` at SETPOINT_RATE_HZ against absolute time for ``duration_s``; return the largest
     distance (m) between the physics' true position and the circle at the instant that position
-    belongs to (the last physics step, ``fleet.physics_gps_s``), after ``settle_s``."""
+    belongs to (the last physics step, ``fleet.physics_gps_s``), after ``settle_s``.
+
+    At least half the samples must have been measured (see STALL_RECOVERY_S)."""
     loop = asyncio.get_running_loop()
+    period_s = 1.0 / SETPOINT_RATE_HZ
     start = loop.time()
     worst = 0.0
-    tick = 0
+    tick = measured = 0
+    stalled_at = -math.inf
     while (elapsed := loop.time() - start) < duration_s:
+        if elapsed - tick * period_s > period_s:
+            stalled_at = elapsed
         await send_setpoint(offboard, *circle.state(elapsed))
         truth_elapsed = elapsed - (fleet.world.clock.true_gps_s() - fleet.physics_gps_s)
-        if truth_elapsed > settle_s:
+        if truth_elapsed > settle_s and elapsed - stalled_at > STALL_RECOVERY_S:
             worst = max(worst, float(np.linalg.norm(fleet.world.physics.position[0] - circle.state(truth_elapsed)[0])))
+            measured += 1
         tick += 1
-        await asyncio.sleep(max(0.0, start + tick / SETPOINT_RATE_HZ - loop.time()))
+        await asyncio.sleep(max(0.0, start + tick * period_s - loop.time()))
+    expected = (duration_s - settle_s) * SETPOINT_RATE_HZ
+    assert measured >= expected / 2, f"only {measured} of {expected:.0f} samples measured: the test process was starved"
     return worst
 
 
@@ -137,3 +151,17 @@ async def fly_away_and_return(fleet, system, return_height_m: float) -> None:
     await fleet.wait_until(lambda f: physics.mode[0] == FlightMode.GROUND, 30.0)
     assert np.linalg.norm(physics.position[0, :2] - home[:2]) < 0.3
     assert await first(TelemetryAsync(system).subscribe_armed(), 5.0, lambda armed: not armed) is False
+
+
+FOLLOW_ERROR_M = 0.15
+"""Largest distance between the true position and a moving pos+vel+acc setpoint (3 m circle at 2.4 m/s)."""
+
+
+async def follow_circle(fleet, system) -> float:
+    """From a hover: start offboard (GUIDED on ArduPilot) on a 3 m circle at 0.8 rad/s through the hover
+    point, stream it for 8 s; the largest error (m) of the true position after 3 s."""
+    offboard = OffboardAsync(system)
+    circle = Circle(fleet.world.physics.position[0] - (3.0, 0.0, 0.0), 3.0, 0.8)
+    await send_setpoint(offboard, *circle.state(0.0))
+    await offboard.start()
+    return await fly_circle(fleet, offboard, circle, duration_s=8.0, settle_s=3.0)

@@ -27,11 +27,7 @@ from sitl.physics import FlightMode as PhysicsMode  # noqa: E402
 from sitl.stock.ardupilot import CopterMode  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from stock_helpers import Circle, first, fly_away_and_return, fly_circle, reach_rtk_fixed, send_setpoint, stock_drone  # noqa: E402
-
-FOLLOW_ERROR_M = 0.15
-"""Largest distance between the true position and a moving pos+vel+acc setpoint (3 m circle at 2.4 m/s)."""
-
+from stock_helpers import FOLLOW_ERROR_M, first, fly_away_and_return, follow_circle, reach_rtk_fixed, send_setpoint, stock_drone  # noqa: E402
 
 @pytest.fixture
 async def copter():
@@ -87,13 +83,9 @@ async def test_guided_takeoff_then_land_disarms_on_touchdown(copter):
 async def test_guided_follows_a_moving_position_velocity_acceleration_setpoint(copter):
     fleet, system = copter
     await take_off(fleet, system, 3.0)
-    offboard = OffboardAsync(system)
-    hover = fleet.world.physics.position[0].copy()
-    circle = Circle(hover - (3.0, 0.0, 0.0), 3.0, 0.8)
-    await send_setpoint(offboard, *circle.state(0.0))
-    await offboard.start()  # MAVSDK's offboard is GUIDED on ArduPilot
-    worst_m = await fly_circle(fleet, offboard, circle, duration_s=8.0, settle_s=3.0)
+    worst_m = await follow_circle(fleet, system)  # MAVSDK's offboard is GUIDED on ArduPilot
     assert worst_m < FOLLOW_ERROR_M, f"followed the circle within {worst_m:.3f} m"
+    assert fleet.vehicles[0].mode == CopterMode.GUIDED
 
 
 async def test_guided_keeps_the_last_position_after_guid_timeout_when_the_agent_goes_silent(copter):

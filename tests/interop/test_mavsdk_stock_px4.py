@@ -28,11 +28,7 @@ from sitl.physics import FlightMode as PhysicsMode  # noqa: E402
 from sitl.stock.px4 import Px4Mode  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from stock_helpers import Circle, first, fly_away_and_return, fly_circle, reach_rtk_fixed, send_setpoint, stock_drone  # noqa: E402
-
-FOLLOW_ERROR_M = 0.15
-"""Largest distance between the true position and a moving pos+vel+acc setpoint (3 m circle at 2.4 m/s)."""
-
+from stock_helpers import FOLLOW_ERROR_M, first, fly_away_and_return, follow_circle, reach_rtk_fixed, send_setpoint, stock_drone  # noqa: E402
 
 @pytest.fixture
 async def px4():
@@ -98,14 +94,10 @@ async def test_offboard_needs_setpoints_then_follows_a_moving_position_velocity_
     with pytest.raises(OffboardError, match="NO_SETPOINT_SET"):
         await offboard.start()
     await take_off(fleet, system)
-    hover = fleet.world.physics.position[0].copy()
-    circle = Circle(hover - (3.0, 0.0, 0.0), 3.0, 0.8)
-    await send_setpoint(offboard, *circle.state(0.0))
-    await offboard.start()
+    worst_m = await follow_circle(fleet, system)
+    assert worst_m < FOLLOW_ERROR_M, f"followed the circle within {worst_m:.3f} m"
     telemetry = TelemetryAsync(system)
     assert await first(telemetry.subscribe_flight_mode(), 5.0, lambda m: m == FlightMode.OFFBOARD) == FlightMode.OFFBOARD
-    worst_m = await fly_circle(fleet, offboard, circle, duration_s=8.0, settle_s=3.0)
-    assert worst_m < FOLLOW_ERROR_M, f"followed the circle within {worst_m:.3f} m"
     await offboard.stop()
     assert await first(telemetry.subscribe_flight_mode(), 5.0, lambda m: m == FlightMode.HOLD) == FlightMode.HOLD
 
