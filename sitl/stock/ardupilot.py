@@ -246,7 +246,8 @@ class ArduCopterVehicle(StockVehicle):
                 self._hold()
                 return
         if target.has_velocity_or_acceleration:
-            self.flight.follow(target, now_s)
+            if self.flight.follow(target, now_s):
+                self.on_landed()
         else:
             self.flight.goto(target.position, self._waypoint_speed(target.position), dt_s)
 

@@ -14,6 +14,8 @@ from sitl.stock.setpoint import Setpoint
 GOTO_ACCEL_MPS2 = 2.0
 """How fast a ``goto`` speeds up and slows down (both autopilots' default horizontal and vertical
 acceleration limits for auto modes are 2-3 m/s^2)."""
+ON_GROUND_M = 0.05
+"""Height below which a slow drone whose setpoint does not climb counts as landed (a land detector)."""
 ARRIVED_M = 0.3
 """Distance from a ``goto`` target at which it counts as reached (the autopilots' acceptance radii are larger)."""
 MAX_SETPOINT_AGE_S = 0.5
@@ -86,13 +88,16 @@ class Flight:
         self._write(self._carrot, velocity, np.zeros(3))
         return distance <= step and float(np.linalg.norm(self.position - target)) < ARRIVED_M
 
-    def follow(self, setpoint: Setpoint, now_s: float) -> None:
+    def follow(self, setpoint: Setpoint, now_s: float) -> bool:
         """Track ``setpoint`` axis by axis: a position with its velocity and acceleration as feed-forward,
         a velocity alone (no position error), or an acceleration alone.
 
         The setpoint is carried from its arrival to ``now_s`` along its velocity and acceleration:
         the physics steps at 25 Hz, where an autopilot's controller runs at 100 Hz or more on the
-        latest setpoint, so without this the simulated drone would trail by up to one step."""
+        latest setpoint, so without this the simulated drone would trail by up to one step.
+
+        A drone on the ground stays there until the setpoint climbs; one that comes down onto the
+        ground under a setpoint that does not climb is set down (True: it landed now)."""
         self._goto_target = None
         age = min(max(0.0, now_s - setpoint.received_s), MAX_SETPOINT_AGE_S)
         p, v, a = setpoint.position, setpoint.velocity, setpoint.acceleration
@@ -101,7 +106,16 @@ class Flight:
         vel_ff = np.where(has_v, v, 0.0) + acc * age
         velocity = np.where(has_v, vel_ff, np.where(has_a, self.velocity, 0.0))
         position = np.where(has_p, np.where(has_p, p, 0.0) + vel_ff * age - acc * age**2 / 2, self.position)
+        ground_z = float(self.physics.ground_z[self.index])
+        climbs = position[2] > ground_z + ON_GROUND_M or velocity[2] > 0.0 or acc[2] > 0.0
+        if not self.airborne and not climbs:
+            return False
+        if self.airborne and not climbs and self.height_m < ON_GROUND_M and float(np.linalg.norm(self.velocity)) < 0.1:
+            self.physics.mode[self.index] = FlightMode.GROUND
+            self.physics.velocity[self.index] = 0.0
+            return True
         self._write(position, velocity, acc)
+        return False
 
     def land(self) -> None:
         """Descend vertically at the airframe's landing speed until touchdown."""

@@ -204,7 +204,8 @@ class Px4Vehicle(StockVehicle):
             self.setpoint = setpoint
 
     def _taking_off(self) -> bool:
-        return self.mode in (Px4Mode.TAKEOFF, Px4Mode.OFFBOARD)
+        """Takeoff leaves the ground at once; in Offboard on the ground COM_DISARM_PRFLT runs, as on PX4."""
+        return self.mode == Px4Mode.TAKEOFF
 
     def on_disarmed(self) -> None:
         self._enter(self._mode_after_disarm)
@@ -219,19 +220,24 @@ class Px4Vehicle(StockVehicle):
     def fly(self, dt_s: float, now_s: float) -> None:
         if not self.armed:
             return
-        if not self.airborne:
-            self._on_ground(now_s)
-            if not self.armed or self.mode not in (Px4Mode.TAKEOFF, Px4Mode.OFFBOARD):
+        if self.airborne:
+            self._landed_at_s = None
+        else:
+            delay_s = self.params["COM_DISARM_LAND"]
+            if self._landed_at_s is not None and delay_s >= 0 and now_s - self._landed_at_s >= delay_s:
+                self.disarm()
                 return
-        self._landed_at_s = None
+            if self.mode not in (Px4Mode.TAKEOFF, Px4Mode.OFFBOARD):
+                return
         self._check_offboard_loss(now_s)
         self._check_geofence()
         mode = self.mode
         if mode == Px4Mode.OFFBOARD:
-            if self.failsafe_since_s is None:
-                self.flight.follow(self.setpoint, now_s)
-            else:
-                self._hold()
+            if self.failsafe_since_s is not None:
+                if self.airborne:
+                    self._hold()
+            elif self.flight.follow(self.setpoint, now_s):
+                self.on_landed()
         elif mode == Px4Mode.TAKEOFF:
             if self._target is None:  # straight up from where it stands
                 altitude = self._takeoff_altitude_m
@@ -244,11 +250,6 @@ class Px4Vehicle(StockVehicle):
             self._hold()
         elif mode == Px4Mode.RTL:
             self._return(dt_s)
-
-    def _on_ground(self, now_s: float) -> None:
-        delay_s = self.params["COM_DISARM_LAND"]
-        if self._landed_at_s is not None and delay_s >= 0 and now_s - self._landed_at_s >= delay_s:
-            self.disarm()
 
     def _hold(self) -> None:
         if self._target is None:

@@ -6,7 +6,6 @@ Truth comes from the simulator's physics, never from what the model reports.
 
 from __future__ import annotations
 
-import asyncio
 import sys
 from pathlib import Path
 
@@ -100,7 +99,9 @@ async def test_guided_keeps_the_last_position_after_guid_timeout_when_the_agent_
     await send_setpoint(offboard, target, drift, np.zeros(3))
     await offboard.start()
     fleet.vehicles[0].shaper.faults = LinkFaults(loss_up=1.0)
-    await asyncio.sleep(4.0)  # past GUID_TIMEOUT, with nothing more arriving
+    vehicle = fleet.vehicles[0]
+    # GUID_TIMEOUT after the last target arrived, its velocity is dropped and its position kept
+    await fleet.wait_until(lambda f: vehicle.guided_target is not None and not vehicle.guided_target.has_velocity_or_acceleration, 5.0)
     await fleet.wait_until(lambda f: np.linalg.norm(f.world.physics.velocity[0]) < 0.05, 5.0)
     assert np.linalg.norm(fleet.world.physics.position[0] - target) < 0.1
     assert fleet.world.physics.mode[0] == PhysicsMode.TRACK and fleet.vehicles[0].mode == CopterMode.GUIDED

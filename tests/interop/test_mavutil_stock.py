@@ -165,10 +165,11 @@ async def test_px4_motor_failure_keeps_talking_and_falls_while_a_dead_drone_goes
         assert silent is None
 
 
-async def stream_targets(peer: Peer, type_mask: int, position_ned, period_s: float = 0.1) -> None:
-    """The same SET_POSITION_TARGET_LOCAL_NED every ``period_s`` (cancel to stop), as an agent would."""
+async def stream_targets(peer: Peer, type_mask: int, position_ned: list[float], period_s: float = 0.1) -> None:
+    """SET_POSITION_TARGET_LOCAL_NED to ``position_ned`` (read each time: change it to move the target)
+    every ``period_s`` (cancel to stop), as an agent would."""
     while True:
-        await run(peer.position_target, type_mask, position_ned)
+        await run(peer.position_target, type_mask, tuple(position_ned))
         await asyncio.sleep(period_s)
 
 
@@ -182,9 +183,9 @@ async def test_px4_geofence_holds_once_the_drone_crosses_gf_max_hor_dist_though_
         await run(peer.command, M.MAV_CMD_NAV_TAKEOFF, *[float("nan")] * 7)
         await fleet.wait_until(lambda f: f.world.physics.position[0, 2] > 2.3, 8.0)
         position_only = IGNORE_VELOCITY | IGNORE_ACCELERATION | IGNORE_YAW
-        streamer = asyncio.create_task(stream_targets(peer, position_only, (0.0, 12.0, -2.5)))  # 12 m east
+        streamer = asyncio.create_task(stream_targets(peer, position_only, [0.0, 12.0, -2.5]))  # 12 m east
         try:
-            await asyncio.sleep(0.3)  # a stream before the mode change, as PX4 needs
+            await fleet.wait_until(lambda f: f.vehicles[0].offboard_signal(), TIMEOUT_S)  # the stream PX4 needs first
             assert (await run(peer.command, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6)).result == M.MAV_RESULT_ACCEPTED
             await run(peer.heartbeat, lambda h: mavutil.mode_string_v10(h) == "LOITER" and h.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
             await fleet.wait_until(lambda f: np.linalg.norm(f.world.physics.velocity[0]) < 0.05, TIMEOUT_S)
@@ -193,6 +194,31 @@ async def test_px4_geofence_holds_once_the_drone_crosses_gf_max_hor_dist_though_
         east = float(fleet.world.physics.position[0, 0])
         assert 5.0 < east < 8.5, f"held {east:.2f} m east (GF_MAX_HOR_DIST 5 m; braking from 6 m/s at 6 m/s^2 takes 3 m)"
         assert fleet.vehicles[0].fence.breaches == 1 and "Geofence breached" in peer.texts
+
+
+async def test_px4_offboard_from_the_ground_stays_down_until_the_setpoint_climbs_and_disarms_after_landing_on_it():
+    async with SimFleet(1, gcs=("127.0.0.1", 9), autopilot="px4") as fleet:
+        peer = Peer(fleet.endpoints[0][1])
+        await run(peer.heartbeat)
+        target = [0.0, 0.0, 0.0]  # NED: on the ground where it stands
+        position_only = IGNORE_VELOCITY | IGNORE_ACCELERATION | IGNORE_YAW
+        streamer = asyncio.create_task(stream_targets(peer, position_only, target))
+        physics = fleet.world.physics
+        try:
+            await fleet.wait_until(lambda f: f.vehicles[0].offboard_signal(), TIMEOUT_S)  # the stream PX4 needs first
+            await run(peer.command, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6)
+            assert (await run(peer.command, M.MAV_CMD_COMPONENT_ARM_DISARM, 1)).result == M.MAV_RESULT_ACCEPTED
+            state = await run(peer.receive, "EXTENDED_SYS_STATE")
+            assert state.landed_state == M.MAV_LANDED_STATE_ON_GROUND and physics.mode[0] == PhysicsMode.GROUND
+            target[2] = -3.0
+            await fleet.wait_until(lambda f: abs(physics.position[0, 2] - 3.0) < 0.1, 8.0)
+            target[2] = 0.0
+            await fleet.wait_until(lambda f: physics.mode[0] == PhysicsMode.GROUND, 8.0)
+            landed_s = asyncio.get_running_loop().time()
+            await fleet.wait_until(lambda f: not f.vehicles[0].armed, 4.0)  # COM_DISARM_LAND, 2 s
+            assert asyncio.get_running_loop().time() - landed_s > 1.8
+        finally:
+            streamer.cancel()
 
 
 async def test_arducopter_fence_ceiling_brakes_a_guided_climb():
