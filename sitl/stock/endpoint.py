@@ -118,14 +118,11 @@ class StockVehicle(asyncio.DatagramProtocol):
         self.fix_type = FixType.FIX_3D
         self.gps_time_s = world.clock.true_gps_s()
         self.home = world.physics.home[index].copy()
-        """Home (3,), world ENU: the takeoff spot, moved to where the drone arms."""
         self.setpoint: Setpoint | None = None
         """The latest SET_POSITION_TARGET_LOCAL_NED addressed to this drone."""
         self.yaw_rad = 0.0
-        self.acceleration_mps2 = np.zeros(3)
         self.unusable = 0
         self._armed_at_s = 0.0
-        self._previous_velocity = np.zeros(3)
         self._boot_s = world.loop_time()
         self._peers: dict[Address, float] = {}
         self._handlers: dict[str, Callable[[MAVLinkMessage, Address], None]] = {
@@ -239,6 +236,17 @@ class StockVehicle(asyncio.DatagramProtocol):
         self.home = self.position.copy()
         return MavResult.ACCEPTED, None
 
+    @property
+    def home(self) -> np.ndarray:
+        """Home (3,), world ENU: the takeoff spot, moved to where the drone arms (``home_geodetic``:
+        latitude, longitude in degrees and altitude in metres, for HOME_POSITION)."""
+        return self._home
+
+    @home.setter
+    def home(self, point: np.ndarray) -> None:
+        self._home = point
+        self.home_geodetic = tuple(self.world.to_geodetic(point[None, :])[0].tolist())
+
     def disarm(self) -> None:
         """Disarm now; in the air the motors stop and it falls."""
         self.armed = False
@@ -276,9 +284,6 @@ class StockVehicle(asyncio.DatagramProtocol):
             self.fix_type = fix
             h, v = self.gnss.accuracy_m(fix)
             self.world.sigma_m[self.index] = (h, h, v)
-        if dt_s > 0:
-            self.acceleration_mps2 = (self.flight.velocity - self._previous_velocity) / dt_s
-        self._previous_velocity = self.flight.velocity.copy()
         self._drain_battery(dt_s)
         if self.motor_failed:
             return

@@ -6,6 +6,8 @@ motors: the primitives that PX4's and ArduPilot's modes are built from here.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from sitl.physics import FleetPhysics, FlightMode
@@ -100,21 +102,25 @@ class Flight:
         ground under a setpoint that does not climb is set down (True: it landed now)."""
         self._goto_target = None
         age = min(max(0.0, now_s - setpoint.received_s), MAX_SETPOINT_AGE_S)
-        p, v, a = setpoint.position, setpoint.velocity, setpoint.acceleration
-        has_p, has_v, has_a = np.isfinite(p), np.isfinite(v), np.isfinite(a)
-        acc = np.where(has_a, a, 0.0)
-        vel_ff = np.where(has_v, v, 0.0) + acc * age
-        velocity = np.where(has_v, vel_ff, np.where(has_a, self.velocity, 0.0))
-        position = np.where(has_p, np.where(has_p, p, 0.0) + vel_ff * age - acc * age**2 / 2, self.position)
+        here, moving = self.position.tolist(), self.velocity.tolist()
+        position, velocity, acceleration = [0.0] * 3, [0.0] * 3, [0.0] * 3
+        # per axis, in plain floats: this runs for every drone at every physics step
+        for axis, (p, v, a) in enumerate(zip(setpoint.position.tolist(), setpoint.velocity.tolist(), setpoint.acceleration.tolist())):
+            has_a = not math.isnan(a)
+            acc = a if has_a else 0.0
+            vel_ff = (v if not math.isnan(v) else 0.0) + acc * age
+            acceleration[axis] = acc
+            velocity[axis] = vel_ff if not math.isnan(v) else (moving[axis] if has_a else 0.0)
+            position[axis] = p + vel_ff * age - acc * age * age / 2 if not math.isnan(p) else here[axis]
         ground_z = float(self.physics.ground_z[self.index])
-        climbs = position[2] > ground_z + ON_GROUND_M or velocity[2] > 0.0 or acc[2] > 0.0
+        climbs = position[2] > ground_z + ON_GROUND_M or velocity[2] > 0.0 or acceleration[2] > 0.0
         if not self.airborne and not climbs:
             return False
-        if self.airborne and not climbs and self.height_m < ON_GROUND_M and float(np.linalg.norm(self.velocity)) < 0.1:
+        if self.airborne and not climbs and self.height_m < ON_GROUND_M and math.hypot(*moving) < 0.1:
             self.physics.mode[self.index] = FlightMode.GROUND
             self.physics.velocity[self.index] = 0.0
             return True
-        self._write(position, velocity, acc)
+        self._write(position, velocity, acceleration)
         return False
 
     def land(self) -> None:

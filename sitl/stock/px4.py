@@ -283,6 +283,8 @@ class Px4Vehicle(StockVehicle):
     def _check_geofence(self) -> None:
         """The cylinder around home (GF_MAX_HOR_DIST, GF_MAX_VER_DIST; 0 disables): GF_ACTION once per breach."""
         horizontal, vertical = self.params["GF_MAX_HOR_DIST"], self.params["GF_MAX_VER_DIST"]
+        if horizontal <= 0 and vertical <= 0:
+            return
         offset = self.position - self.home
         breached = (horizontal > 0 and float(np.hypot(offset[0], offset[1])) > horizontal) or (vertical > 0 and float(offset[2]) > vertical)
         if not self.fence.breached_now(breached):

@@ -49,7 +49,7 @@ def extended_sys_state(v) -> MAVLinkMessage:
 
 
 def home_position(v) -> MAVLinkMessage:
-    lat, lon, alt = v.world.to_geodetic(v.home[None, :])[0].tolist()
+    lat, lon, alt = v.home_geodetic
     north, east, down = enu_to_ned(v.home).tolist()
     return mavlink2.MAVLink_home_position_message(
         round(lat * 1e7), round(lon * 1e7), round(alt * 1000), north, east, down, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0,
@@ -66,8 +66,8 @@ def gps_global_origin(v) -> MAVLinkMessage:
 
 
 def attitude(v) -> MAVLinkMessage:
-    """Roll and pitch that produce the drone's horizontal acceleration, and the last yaw setpoint."""
-    east, north, up = v.acceleration_mps2.tolist()
+    """Roll and pitch that produce the acceleration the drone is commanded (its feed-forward), and the last yaw setpoint."""
+    east, north, up = v.world.physics.setpoint_acc[v.index].tolist() if v.airborne else (0.0, 0.0, 0.0)
     thrust = GRAVITY_MPS2 + up
     roll = math.atan2(east, thrust)
     pitch = -math.atan2(north, thrust)

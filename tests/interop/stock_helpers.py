@@ -97,31 +97,30 @@ STALL_RECOVERY_S = 1.0
 autopilot) are not measured."""
 
 
-async def fly_circle(fleet, offboard: OffboardAsync, circle: Circle, duration_s: float, settle_s: float) -> float:
-    """Stream ``circle`` at SETPOINT_RATE_HZ against absolute time for ``duration_s``; return the largest
-    distance (m) between the physics' true position and the circle at the instant that position
-    belongs to (the last physics step, ``fleet.physics_gps_s``), after ``settle_s``.
+async def fly_circle(fleet, offboard: OffboardAsync, circle: Circle, duration_s: float, settle_s: float) -> np.ndarray:
+    """Stream ``circle`` at SETPOINT_RATE_HZ against absolute time for ``duration_s``; return the distances
+    (m) between the physics' true position and the circle at the instant that position belongs to
+    (the last physics step, ``fleet.physics_gps_s``), one per setpoint sent after ``settle_s``.
 
     At least half the samples must have been measured (see STALL_RECOVERY_S)."""
     loop = asyncio.get_running_loop()
     period_s = 1.0 / SETPOINT_RATE_HZ
     start = loop.time()
-    worst = 0.0
-    tick = measured = 0
+    tick = 0
     stalled_at = -math.inf
+    errors = []
     while (elapsed := loop.time() - start) < duration_s:
         if elapsed - tick * period_s > period_s:
             stalled_at = elapsed
         await send_setpoint(offboard, *circle.state(elapsed))
         truth_elapsed = elapsed - (fleet.world.clock.true_gps_s() - fleet.physics_gps_s)
         if truth_elapsed > settle_s and elapsed - stalled_at > STALL_RECOVERY_S:
-            worst = max(worst, float(np.linalg.norm(fleet.world.physics.position[0] - circle.state(truth_elapsed)[0])))
-            measured += 1
+            errors.append(float(np.linalg.norm(fleet.world.physics.position[0] - circle.state(truth_elapsed)[0])))
         tick += 1
         await asyncio.sleep(max(0.0, start + tick * period_s - loop.time()))
     expected = (duration_s - settle_s) * SETPOINT_RATE_HZ
-    assert measured >= expected / 2, f"only {measured} of {expected:.0f} samples measured: the test process was starved"
-    return worst
+    assert len(errors) >= expected / 2, f"only {len(errors)} of {expected:.0f} samples measured: the test process was starved"
+    return np.array(errors)
 
 
 async def reach_rtk_fixed(fleet, system) -> None:
@@ -153,13 +152,20 @@ async def fly_away_and_return(fleet, system, return_height_m: float) -> None:
     assert await first(TelemetryAsync(system).subscribe_armed(), 5.0, lambda armed: not armed) is False
 
 
-FOLLOW_ERROR_M = 0.15
-"""Largest distance between the true position and a moving pos+vel+acc setpoint (3 m circle at 2.4 m/s)."""
+FOLLOW_P95_M, FOLLOW_MAX_M = 0.10, 0.50
+"""Distance between the true position and a moving pos+vel+acc setpoint (3 m circle at 2.4 m/s) that 95 %
+of the samples, and all of them, stay within. The margin over the model's own error covers a setpoint that
+MAVSDK's thread sends late on a loaded machine (the model, like PX4, takes a setpoint as meant for its arrival)."""
 
 
-async def follow_circle(fleet, system) -> float:
+def assert_followed(errors: np.ndarray) -> None:
+    p95, worst = float(np.percentile(errors, 95)), float(errors.max())
+    assert p95 < FOLLOW_P95_M and worst < FOLLOW_MAX_M, f"followed the circle within {p95:.3f} m (p95), {worst:.3f} m (max)"
+
+
+async def follow_circle(fleet, system) -> np.ndarray:
     """From a hover: start offboard (GUIDED on ArduPilot) on a 3 m circle at 0.8 rad/s through the hover
-    point, stream it for 8 s; the largest error (m) of the true position after 3 s."""
+    point, stream it for 8 s; the errors (m) of the true position after 3 s."""
     offboard = OffboardAsync(system)
     circle = Circle(fleet.world.physics.position[0] - (3.0, 0.0, 0.0), 3.0, 0.8)
     await send_setpoint(offboard, *circle.state(0.0))

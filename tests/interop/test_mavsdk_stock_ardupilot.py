@@ -26,7 +26,7 @@ from sitl.physics import FlightMode as PhysicsMode  # noqa: E402
 from sitl.stock.ardupilot import CopterMode  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from stock_helpers import FOLLOW_ERROR_M, first, fly_away_and_return, follow_circle, reach_rtk_fixed, send_setpoint, stock_drone  # noqa: E402
+from stock_helpers import assert_followed, first, fly_away_and_return, follow_circle, reach_rtk_fixed, send_setpoint, stock_drone  # noqa: E402
 
 @pytest.fixture
 async def copter():
@@ -82,8 +82,7 @@ async def test_guided_takeoff_then_land_disarms_on_touchdown(copter):
 async def test_guided_follows_a_moving_position_velocity_acceleration_setpoint(copter):
     fleet, system = copter
     await take_off(fleet, system, 3.0)
-    worst_m = await follow_circle(fleet, system)  # MAVSDK's offboard is GUIDED on ArduPilot
-    assert worst_m < FOLLOW_ERROR_M, f"followed the circle within {worst_m:.3f} m"
+    assert_followed(await follow_circle(fleet, system))  # MAVSDK's offboard is GUIDED on ArduPilot
     assert fleet.vehicles[0].mode == CopterMode.GUIDED
 
 

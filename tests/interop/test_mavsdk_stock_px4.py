@@ -28,7 +28,7 @@ from sitl.physics import FlightMode as PhysicsMode  # noqa: E402
 from sitl.stock.px4 import Px4Mode  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from stock_helpers import FOLLOW_ERROR_M, first, fly_away_and_return, follow_circle, reach_rtk_fixed, send_setpoint, stock_drone  # noqa: E402
+from stock_helpers import assert_followed, first, fly_away_and_return, follow_circle, reach_rtk_fixed, send_setpoint, stock_drone  # noqa: E402
 
 @pytest.fixture
 async def px4():
@@ -94,8 +94,7 @@ async def test_offboard_needs_setpoints_then_follows_a_moving_position_velocity_
     with pytest.raises(OffboardError, match="NO_SETPOINT_SET"):
         await offboard.start()
     await take_off(fleet, system)
-    worst_m = await follow_circle(fleet, system)
-    assert worst_m < FOLLOW_ERROR_M, f"followed the circle within {worst_m:.3f} m"
+    assert_followed(await follow_circle(fleet, system))
     telemetry = TelemetryAsync(system)
     assert await first(telemetry.subscribe_flight_mode(), 5.0, lambda m: m == FlightMode.OFFBOARD) == FlightMode.OFFBOARD
     await offboard.stop()
