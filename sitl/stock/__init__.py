@@ -6,12 +6,12 @@ telemetry schedule of a fleet of them, at the autopilot's default rates.
 
 from __future__ import annotations
 
+from fleet.drone.streams import StreamScheduler
 from fleet.mavlink.codec import mavlink2
 from sitl.stock.ardupilot import ArduCopterVehicle
 from sitl.stock.endpoint import StockVehicle
 from sitl.stock.px4 import Px4Vehicle
 from sitl.stock.telemetry import STREAM_IDS
-from sitl.streams import StreamScheduler
 
 AUTOPILOTS: dict[str, type[StockVehicle]] = {"px4": Px4Vehicle, "ardupilot": ArduCopterVehicle}
 

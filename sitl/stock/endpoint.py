@@ -20,21 +20,21 @@ from collections.abc import Callable
 
 import numpy as np
 
+from fleet.drone.autopilot import Activity, FixType
+from fleet.drone.telemetry import statustext
 from fleet.mavlink.codec import AUTOPILOT_COMPONENT_ID, MAVLinkMessage, MavCodec, mavlink2
 from fleet.mavlink.commands import ARM_FORCE_MAGIC, CommandRequest, MavCmd, MavResult, command_ack
 from fleet.mavlink.rtcm import RtcmReassembler, RtcmStreamParser
 from fleet.mavlink.signing import enable_signing
 from fleet.mavlink.timesync import Timesync
 from fleet.stage import ShowStage
+from sitl.autopilot import SimAutopilot
 from sitl.faults import DroneFaults
-from sitl.gnss import FixType, GnssReceiver
 from sitl.link_shaper import LinkShaper
-from sitl.physics import FlightMode
 from sitl.stock import telemetry
 from sitl.stock.flight import Flight
 from sitl.stock.params import StockParam, StockParams
 from sitl.stock.setpoint import Setpoint, read_setpoint
-from sitl.telemetry import statustext
 
 log = logging.getLogger(__name__)
 
@@ -43,9 +43,6 @@ Address = tuple[str, int]
 PEER_MEMORY_S = 10.0
 """A peer silent this long gets no more streams (the ground station always does)."""
 MAX_PEERS = 8
-DRAIN_FLYING_PCT_PER_MIN = 4.0
-DRAIN_IDLE_PCT_PER_MIN = 0.1
-HOVER_CURRENT_A, IDLE_CURRENT_A = 12.0, 0.5
 GET_HOME_POSITION = mavlink2.MAV_CMD_GET_HOME_POSITION  # 410, deprecated for REQUEST_MESSAGE(242)
 COMMON_CAPABILITIES = (
     mavlink2.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mavlink2.MAV_PROTOCOL_CAPABILITY_MISSION_INT
@@ -102,20 +99,18 @@ class StockVehicle(asyncio.DatagramProtocol):
         if signing_key is not None:
             enable_signing(self.codec.mav, signing_key)
         self.shaper = LinkShaper(faults.link, seed=self.number)
-        self.gnss = GnssReceiver(world.gnss_config, faults.clock_offset_s)
         self.rtcm_reassembler = RtcmReassembler()
         self.rtcm_parser = RtcmStreamParser()
         self.params = StockParams(self.PARAMS, self.PARAM_BYTEWISE)
-        self.flight = Flight(world.physics, index)
+        self.autopilot = SimAutopilot(index, world, faults.clock_offset_s, faults.battery_drain_pct_per_min)
+        """Row ``index`` of the physics with its GNSS receiver and battery (what the telemetry builders read)."""
+        self.flight = Flight(self.autopilot)
         self.fence = Fence()
         self.transport: asyncio.DatagramTransport | None = None
         self.port = 0
         self.alive = True
         self.armed = False
         self.motor_failed = False
-        self.battery_pct = 100.0
-        self.consumed_mah = 0.0
-        self.fix_type = FixType.FIX_3D
         self.gps_time_s = world.clock.true_gps_s()
         self.home = world.physics.home[index].copy()
         self.setpoint: Setpoint | None = None
@@ -189,8 +184,17 @@ class StockVehicle(asyncio.DatagramProtocol):
         return self.flight.position
 
     @property
-    def current_a(self) -> float:
-        return HOVER_CURRENT_A if self.airborne else IDLE_CURRENT_A
+    def gnss(self):
+        """The simulated GNSS receiver (``sitl.gnss.GnssReceiver``)."""
+        return self.autopilot.gnss
+
+    @property
+    def fix_type(self) -> FixType:
+        return self.autopilot.fix_type
+
+    @property
+    def battery_pct(self) -> float:
+        return self.autopilot.battery_pct
 
     @property
     def time_boot_ms(self) -> int:
@@ -208,10 +212,10 @@ class StockVehicle(asyncio.DatagramProtocol):
 
     def landed_state(self) -> int:
         """EXTENDED_SYS_STATE.landed_state: on the ground, taking off, landing or in the air."""
-        mode = self.flight.mode
-        if mode == FlightMode.GROUND:
+        activity = self.flight.activity
+        if activity == Activity.GROUND:
             return mavlink2.MAV_LANDED_STATE_ON_GROUND
-        if mode == FlightMode.LAND:
+        if activity == Activity.LANDING:
             return mavlink2.MAV_LANDED_STATE_LANDING
         return mavlink2.MAV_LANDED_STATE_TAKEOFF if self.stage == ShowStage.TAKEOFF else mavlink2.MAV_LANDED_STATE_IN_AIR
 
@@ -266,7 +270,7 @@ class StockVehicle(asyncio.DatagramProtocol):
         self.disarm()
 
     # ---- the physics step -----------------------------------------------------------------------
-    def tick(self, true_gps_s: float, sim_time_s: float, dt_s: float) -> None:
+    def advance(self, true_gps_s: float, sim_time_s: float, dt_s: float) -> None:
         """Faults, GNSS, battery, auto-disarm, then the autopilot's modes (before physics moves)."""
         if not self.alive:
             return
@@ -279,12 +283,9 @@ class StockVehicle(asyncio.DatagramProtocol):
         if f.motor_failure_at_s is not None and sim_time_s >= f.motor_failure_at_s and not self.motor_failed:
             self._fail_motor("motor failure")
         self.gps_time_s = self.gnss.gps_time(true_gps_s)
-        fix = self.gnss.fix_type(true_gps_s)
-        if fix != self.fix_type:
-            self.fix_type = fix
-            h, v = self.gnss.accuracy_m(fix)
-            self.world.sigma_m[self.index] = (h, h, v)
-        self._drain_battery(dt_s)
+        self.autopilot.update(true_gps_s, dt_s)  # the GNSS fix and the battery
+        if self.battery_pct <= 0.0 and self.airborne and not self.motor_failed:
+            self._fail_motor("battery empty")
         if self.motor_failed:
             return
         now_s = self.world.loop_time()
@@ -306,13 +307,6 @@ class StockVehicle(asyncio.DatagramProtocol):
             self.flight.cut_motors()
         else:
             self.armed = False
-
-    def _drain_battery(self, dt_s: float) -> None:
-        rate = (DRAIN_FLYING_PCT_PER_MIN if self.airborne else DRAIN_IDLE_PCT_PER_MIN) + self.faults.battery_drain_pct_per_min
-        self.battery_pct = max(0.0, self.battery_pct - rate * dt_s / 60.0)
-        self.consumed_mah += self.current_a * dt_s / 3.6
-        if self.battery_pct <= 0.0 and self.airborne and not self.motor_failed:
-            self._fail_motor("battery empty")
 
     # ---- asyncio protocol ---------------------------------------------------------------------
     def connection_made(self, transport) -> None:
@@ -495,8 +489,8 @@ class StockVehicle(asyncio.DatagramProtocol):
         data = self.rtcm_reassembler.push_message(m)
         if data is None:
             return
-        for _frame in self.rtcm_parser.feed(data):  # only CRC-24Q-valid frames count as corrections
-            self.gnss.feed_rtcm(self.world.clock.true_gps_s())
+        for frame in self.rtcm_parser.feed(data):  # only CRC-24Q-valid frames count as corrections
+            self.autopilot.feed_rtcm(frame.raw)
 
     def _on_timesync(self, m, addr: Address) -> None:
         request = Timesync.decode(m)

@@ -1,7 +1,8 @@
-"""The position controller a stock autopilot runs on one row of the fleet's physics.
+"""The position controller a stock autopilot runs on the simulated autopilot (``sitl.autopilot.SimAutopilot``).
 
 Holding, flying to a point at a speed, following an external setpoint, landing and cutting the
-motors: the primitives that PX4's and ArduPilot's modes are built from here.
+motors: the primitives that PX4's and ArduPilot's modes are built from here. Setpoints go into
+the fleet physics through ``SimAutopilot.track``.
 """
 
 from __future__ import annotations
@@ -10,7 +11,8 @@ import math
 
 import numpy as np
 
-from sitl.physics import FleetPhysics, FlightMode
+from fleet.drone.autopilot import Activity
+from sitl.autopilot import SimAutopilot
 from sitl.stock.setpoint import Setpoint
 
 GOTO_ACCEL_MPS2 = 2.0
@@ -22,50 +24,43 @@ ARRIVED_M = 0.3
 """Distance from a ``goto`` target at which it counts as reached (the autopilots' acceptance radii are larger)."""
 MAX_SETPOINT_AGE_S = 0.5
 """A setpoint is carried forward along its velocity and acceleration for at most this long."""
+_STILL = (0.0, 0.0, 0.0)
 
 
 class Flight:
-    """Drone ``index`` of ``physics``: ``position`` / ``velocity`` are the true state (3,), ENU."""
+    """The controller of one drone on ``autopilot``; ``position`` / ``velocity`` are the true state (3,), ENU."""
 
-    def __init__(self, physics: FleetPhysics, index: int) -> None:
-        self.physics = physics
-        self.index = index
+    def __init__(self, autopilot: SimAutopilot) -> None:
+        self.autopilot = autopilot
         self._carrot: np.ndarray | None = None  # where a goto's moving setpoint is now
         self._carrot_speed = 0.0
         self._goto_target: np.ndarray | None = None
 
     @property
     def position(self) -> np.ndarray:
-        return self.physics.position[self.index]
+        return self.autopilot.position
 
     @property
     def velocity(self) -> np.ndarray:
-        return self.physics.velocity[self.index]
+        return self.autopilot.velocity
 
     @property
-    def mode(self) -> FlightMode:
-        return FlightMode(int(self.physics.mode[self.index]))
+    def activity(self) -> Activity:
+        return self.autopilot.activity
 
     @property
     def airborne(self) -> bool:
-        return self.mode != FlightMode.GROUND
+        return self.autopilot.activity != Activity.GROUND
 
     @property
     def height_m(self) -> float:
         """Height above the ground under the drone."""
-        return float(self.position[2] - self.physics.ground_z[self.index])
-
-    def _write(self, position: np.ndarray, velocity: np.ndarray, acceleration: np.ndarray) -> None:
-        k = self.index
-        self.physics.mode[k] = FlightMode.TRACK
-        self.physics.setpoint_pos[k] = position
-        self.physics.setpoint_vel[k] = velocity
-        self.physics.setpoint_acc[k] = acceleration
+        return float(self.position[2]) - self.autopilot.ground_z
 
     def hold(self, point: np.ndarray) -> None:
         """Hold still at ``point`` (3,)."""
         self._goto_target = None
-        self._write(np.asarray(point, dtype=np.float64), np.zeros(3), np.zeros(3))
+        self.autopilot.track(point, _STILL, _STILL)
 
     def goto(self, target: np.ndarray, speed_mps: float, dt_s: float) -> bool:
         """Fly a straight line to ``target`` (3,) at up to ``speed_mps``, speeding up and slowing down at
@@ -87,7 +82,7 @@ class Flight:
             direction = offset / distance
             self._carrot = self._carrot + direction * step
             velocity = direction * self._carrot_speed
-        self._write(self._carrot, velocity, np.zeros(3))
+        self.autopilot.track(self._carrot, velocity, _STILL)
         return distance <= step and float(np.linalg.norm(self.position - target)) < ARRIVED_M
 
     def follow(self, setpoint: Setpoint, now_s: float) -> bool:
@@ -112,24 +107,21 @@ class Flight:
             acceleration[axis] = acc
             velocity[axis] = vel_ff if not math.isnan(v) else (moving[axis] if has_a else 0.0)
             position[axis] = p + vel_ff * age - acc * age * age / 2 if not math.isnan(p) else here[axis]
-        ground_z = float(self.physics.ground_z[self.index])
-        climbs = position[2] > ground_z + ON_GROUND_M or velocity[2] > 0.0 or acceleration[2] > 0.0
+        climbs = position[2] > self.autopilot.ground_z + ON_GROUND_M or velocity[2] > 0.0 or acceleration[2] > 0.0
         if not self.airborne and not climbs:
             return False
         if self.airborne and not climbs and self.height_m < ON_GROUND_M and math.hypot(*moving) < 0.1:
-            self.physics.mode[self.index] = FlightMode.GROUND
-            self.physics.velocity[self.index] = 0.0
+            self.autopilot.stop_motors()  # that close to the ground it stays where it is
             return True
-        self._write(position, velocity, acceleration)
+        self.autopilot.track(position, velocity, acceleration)
         return False
 
     def land(self) -> None:
         """Descend vertically at the airframe's landing speed until touchdown."""
         self._goto_target = None
-        if self.airborne:
-            self.physics.mode[self.index] = FlightMode.LAND
+        self.autopilot.land()
 
     def cut_motors(self) -> None:
         """No thrust: a drone in the air falls."""
         self._goto_target = None
-        self.physics.mode[self.index] = FlightMode.FALL if self.airborne else FlightMode.GROUND
+        self.autopilot.stop_motors()

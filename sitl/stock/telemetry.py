@@ -1,8 +1,8 @@
 """The telemetry a stock autopilot streams, built from a ``sitl.stock.endpoint.StockVehicle``.
 
 GPS_RAW_INT, GLOBAL_POSITION_INT, LOCAL_POSITION_NED, BATTERY_STATUS and SYSTEM_TIME are the
-simulated fleet's own builders (``sitl.telemetry``): both autopilots send them with the same
-fields. HEARTBEAT comes from the autopilot model (its type, modes and states).
+drone side's own builders (``fleet.drone.telemetry``, reading the vehicle's ``autopilot``): both
+autopilots send them with the same fields. HEARTBEAT comes from the autopilot model (its type, modes and states).
 """
 
 from __future__ import annotations
@@ -10,9 +10,9 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 
+from fleet.drone import telemetry as common
+from fleet.drone.autopilot import FixType
 from fleet.mavlink.codec import MAVLinkMessage, mavlink2
-from sitl import telemetry as common
-from sitl.gnss import FixType
 from sitl.stock.setpoint import enu_to_ned
 
 GRAVITY_MPS2 = 9.81
@@ -40,7 +40,7 @@ def sys_status(v) -> MAVLinkMessage:
         healthy |= mavlink2.MAV_SYS_STATUS_PREARM_CHECK
     return mavlink2.MAVLink_sys_status_message(
         present, present, healthy, 250, round(common.battery_voltage_v(v.battery_pct) * 1000),
-        round(v.current_a * 100), int(v.battery_pct), 0, min(v.rejected, common.UINT16_MAX), 0, 0, 0, 0,
+        round(v.autopilot.current_a * 100), int(v.battery_pct), 0, min(v.rejected, common.UINT16_MAX), 0, 0, 0, 0,
     )  # fmt: skip
 
 
