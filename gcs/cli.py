@@ -28,6 +28,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "provision": ("gcs.cli_provision", "give every drone of a fleet the fleet file's signing key (SETUP_SIGNING)"),
     "preview": ("gcs.cli_preview", "write an interactive 3D preview (HTML) or still frames of a show or plan"),
     "replay": ("gcs.cli_replay", "play a flight log back through the dashboard and rebuild the report"),
+    "export": ("gcs.cli_export", "write a planned show as Skybrush files: a .skyb per drone and a .skyc"),
+    "import": ("gcs.cli_import", "turn a Skybrush show (.skyc, or .skyb files) into a SHOWDIR, verified"),
 }
 
 
