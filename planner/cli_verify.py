@@ -1,4 +1,5 @@
-"""``droneshow verify PLAN.npz --start START.csv --end END.csv``: check a plan, print its figures, exit 1 on any violation."""
+"""``droneshow verify PLAN.npz --start START.csv --end END.csv`` or ``droneshow verify SHOWDIR``: check a plan or a
+show, print its figures, exit 1 on any violation."""
 
 from __future__ import annotations
 
@@ -17,9 +18,9 @@ PLAN_KEYS = ("positions", "dt", "assignment")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("plan", help="PLAN.npz written by droneshow plan")
-    parser.add_argument("--start", required=True, help="start formation CSV")
-    parser.add_argument("--end", required=True, help="end formation CSV")
+    parser.add_argument("plan", help="PLAN.npz written by droneshow plan, or a SHOWDIR (every breach, per drone and moment)")
+    parser.add_argument("--start", help="start formation CSV (required for a PLAN.npz)")
+    parser.add_argument("--end", help="end formation CSV (required for a PLAN.npz)")
     parser.add_argument("--json", action="store_true", help="print the figures and violations as JSON")
     parser.add_argument("--plot", metavar="DIR", help="write PNG figures (paths, speed, acceleration, distance)")
     parser.add_argument("--config", help="planner YAML whose limits apply (default: the shipped one)")
@@ -55,6 +56,12 @@ def _format_value(value) -> str:
 
 def run(args: argparse.Namespace) -> int:
     limits = load_planner_config(args.config).limits
+    if Path(args.plan).is_dir():
+        from planner.cli_verify_show import verify_showdir
+
+        return verify_showdir(args.plan, limits, args.json)
+    if not (args.start and args.end):
+        raise InputError(f"{args.plan}: a plan needs --start and --end (the formations it joins)")
     positions, dt = load_plan_arrays(args.plan)
     start, end = load_formation(args.start), load_formation(args.end)
     report = verify_plan(positions, dt, start.points, end.points, limits)

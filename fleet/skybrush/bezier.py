@@ -81,8 +81,9 @@ class FitSegment:
 
 
 HOLD_QUANTA = 1
+"""An axis whose control points in a span are all within this many quanta of the first is stored constant."""
 INITIAL_SPAN_S = 4.0
-"""The first guess of a segment's length; spans that miss the tolerance are halved until they hit it."""
+"""The longest first guess of a segment between breaks; spans that miss the tolerance are halved."""
 
 
 def fit(
@@ -99,11 +100,11 @@ def fit(
     The segments are the spans of one least-squares spline of that degree (scipy's
     ``make_lsq_spline``), so the path and its first ``degree - 1`` derivatives are continuous up to
     the rounding of the control points. Knots sit on samples, so every duration is a whole number
-    of samples; a span whose rounded path misses a sample by more than ``tolerance_m`` is halved,
-    until every span hits or is one sample long. Spans are at most ``max_samples`` long, and a
-    span whose control points exceed +-``limit_quanta`` is halved too. On an axis that holds
-    still over a span (every sample within a quarter of the tolerance of its start) the span is
-    constant, which the files store in one coordinate.
+    of samples: first where the plan changes its ``degree``-th derivative (a jerk-limited plan is
+    piecewise cubic, so a cubic spline with these knots nearly reproduces it), and at most
+    INITIAL_SPAN_S apart; then a span whose rounded path misses a sample by more than
+    ``tolerance_m``, or whose control points exceed +-``limit_quanta``, is halved until every span
+    hits. Spans are at most ``max_samples`` long. ValueError if a one-sample span still misses.
     """
     positions = np.asarray(positions, dtype=np.float64)
     steps = positions.shape[0]
@@ -143,17 +144,17 @@ def _breaks(positions: np.ndarray, dt: float, degree: int) -> np.ndarray:
     return np.array([int(round(run.mean())) + (degree + 1) // 2 for run in runs], dtype=np.int64).clip(0, positions.shape[0] - 1)
 
 
-MIN_SPAN_SAMPLES = 6
+MIN_SPAN_SAMPLES = 3
 """Breaks closer than this are merged: the rounding of a short span's control points moves its
-acceleration by about 18 quanta / T^2 (0.07 m/s^2 for 1 mm at 0.5 s, 11 m/s^2 at one 25 Hz sample)."""
+acceleration by about 18 quanta / T^2 (0.07 m/s^2 for 1 mm at 0.5 s, 1.2 m/s^2 at 3 samples of 25 Hz)."""
 
 
 def _initial_knots(steps: int, breaks: np.ndarray, span: int) -> np.ndarray:
-    """The path's ends and its breaks (merged when closer than MIN_SPAN_SAMPLES), with gaps longer
-    than ``span`` samples divided evenly."""
+    """The path's ends and its breaks (dropped when closer than MIN_SPAN_SAMPLES to the previous
+    knot), with gaps longer than ``span`` samples divided evenly."""
     knots = [0]
     for b in np.unique(breaks):
-        if b - knots[-1] >= MIN_SPAN_SAMPLES and steps - 1 - b >= MIN_SPAN_SAMPLES:
+        if b - knots[-1] >= MIN_SPAN_SAMPLES and steps - 1 - b >= 1:
             knots.append(int(b))
     knots.append(steps - 1)
     filled = [knots[0]]
