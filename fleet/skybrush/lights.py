@@ -125,7 +125,7 @@ class Program:
         durations = np.array([s.duration_ms for s in self.steps], dtype=np.float64)
         first = np.array([s.start for s in self.steps], dtype=np.float64)
         last = np.array([s.end for s in self.steps], dtype=np.float64)
-        index = np.searchsorted(starts, t_ms, side="right") - 1
+        index = np.searchsorted(starts, t_ms, side="right") - 1  # a command shows from its start on
         valid = index >= 0
         k = np.clip(index, 0, len(starts) - 1)
         ratio = np.where(durations[k] > 0, np.clip((t_ms - starts[k]) / np.where(durations[k] > 0, durations[k], 1), 0, 1), 1.0)

@@ -125,10 +125,6 @@ def decode(data: bytes, name: str) -> DroneFile:
         if features & FEATURE_CRC32:
             if len(data) < 10:
                 raise SkybError(f"{name}: truncated header (no CRC32)")
-            stored = struct.unpack_from("<I", data, CRC_OFFSET)[0]
-            actual = skyb_crc32(data[:CRC_OFFSET] + bytes(4) + data[CRC_OFFSET + 4 :])
-            if stored != actual:
-                raise SkybError(f"{name}: CRC32 mismatch (header {stored:#010x}, contents {actual:#010x}): corrupt file")
             offset = 10
     blocks: dict[int, bytes] = {}
     index = 0
@@ -143,6 +139,11 @@ def decode(data: bytes, name: str) -> DroneFile:
             raise SkybError(f"{name}: block {index} ({label}) truncated: {length} bytes declared, {len(data) - offset} present")
         blocks.setdefault(kind, data[offset : offset + length])
         offset += length
+    if version == 2 and data[5] & FEATURE_CRC32:  # after the blocks, so that a cut file says "truncated"
+        stored = struct.unpack_from("<I", data, CRC_OFFSET)[0]
+        actual = skyb_crc32(data[:CRC_OFFSET] + bytes(4) + data[CRC_OFFSET + 4 :])
+        if stored != actual:
+            raise SkybError(f"{name}: CRC32 mismatch (header {stored:#010x}, contents {actual:#010x}): corrupt file")
     if BlockType.TRAJECTORY not in blocks:
         raise SkybError(f"{name}: no trajectory block")
     return DroneFile(version, decode_trajectory(blocks[BlockType.TRAJECTORY], name), blocks.get(BlockType.LIGHT_PROGRAM))

@@ -77,7 +77,16 @@ int main(int argc, char** argv)
             xyz[1] = position.y / 1000.0f;
             xyz[2] = position.z / 1000.0f;
             if (has_lights) {
-                sb_rgb_color_t color = sb_light_player_get_color_at(&light_player, (unsigned long)(t * 1000.0 + 0.5));
+                /* The player runs one due command per call; the firmware calls it every few
+                 * milliseconds, so where several commands fall due at this very instant (a loop's
+                 * end, then a colour) call it until all of them have run. */
+                unsigned long ms = (unsigned long)(t * 1000.0 + 0.5);
+                sb_rgb_color_t color;
+                int settle;
+                for (settle = 0; settle < 15; settle++) {
+                    sb_light_player_get_color_at(&light_player, ms);
+                }
+                color = sb_light_player_get_color_at(&light_player, ms);
                 rgb[0] = color.red;
                 rgb[1] = color.green;
                 rgb[2] = color.blue;

@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import contextlib
+import io
 import subprocess
-import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 
-REPO = Path(__file__).parents[2]
 RECORD = np.dtype([("xyz", "<f4", 3), ("rgb", "u1", 4)])
 """One sample as sbsample.c writes it: x, y, z float32 metres, r, g, b, has_lights uint8."""
 
@@ -22,6 +23,15 @@ def sample_with_libskybrush(sampler: Path, files: list[Path], dt: float, steps: 
             records["rgb"][:, 0, 3].astype(bool))  # fmt: skip
 
 
-def droneshow(*args: str, timeout: float = 240) -> subprocess.CompletedProcess:
-    """Run the droneshow command line from the repository, as a user would."""
-    return subprocess.run([sys.executable, "-m", "gcs.cli", *args], cwd=REPO, capture_output=True, text=True, timeout=timeout)
+def droneshow(*args: str) -> SimpleNamespace:
+    """Run the droneshow command line in this process (its start-up is most of a small import's time);
+    ``returncode``, ``stdout`` and ``stderr`` as from a subprocess."""
+    from gcs.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            code = main(list(args))
+        except SystemExit as exc:  # argparse
+            code = exc.code if isinstance(exc.code, int) else 2
+    return SimpleNamespace(returncode=code, stdout=out.getvalue(), stderr=err.getvalue())
