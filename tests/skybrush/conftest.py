@@ -3,52 +3,15 @@ built from ``../shared/peers/libskybrush`` with cmake, and ``sbsample.c`` linked
 
 from __future__ import annotations
 
-import fcntl
-import hashlib
-import os
 import shutil
 import subprocess
-import tempfile
+import sys
 from pathlib import Path
 
 import pytest
 
-REPO = Path(__file__).parents[2]
-SAMPLER_SOURCE = Path(__file__).with_name("sbsample.c")
-
-
-def libskybrush_source() -> Path | None:
-    """$LIBSKYBRUSH_SRC, else shared/peers/libskybrush beside the clone or beside any parent of it."""
-    if os.environ.get("LIBSKYBRUSH_SRC"):
-        return Path(os.environ["LIBSKYBRUSH_SRC"])
-    for parent in REPO.parents:
-        candidate = parent / "shared" / "peers" / "libskybrush"
-        if (candidate / "CMakeLists.txt").is_file():
-            return candidate
-    return None
-
-
-def _build(source: Path) -> Path:
-    """Build libskybrush and the sampler once per source tree (cached in the temp dir, locked across workers)."""
-    key = hashlib.sha1(f"{source.resolve()}:{SAMPLER_SOURCE.read_bytes().hex()}".encode()).hexdigest()[:12]
-    root = Path(tempfile.gettempdir()) / f"droneshow-libskybrush-{key}"
-    root.mkdir(parents=True, exist_ok=True)
-    sampler = root / "sbsample"
-    with open(root / ".lock", "w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
-        if not sampler.is_file():
-            build = root / "build"
-            for command in (
-                ["cmake", "-S", str(source), "-B", str(build), "-DCMAKE_BUILD_TYPE=Release"],
-                ["cmake", "--build", str(build), "--target", "skybrush", "-j2"],
-                ["cc", "-O1", "-I", str(source / "include"), "-o", str(sampler) + ".tmp", str(SAMPLER_SOURCE),
-                 str(build / "src" / "libskybrush.a"), "-lstdc++", "-lm"],
-            ):  # fmt: skip
-                run = subprocess.run(command, capture_output=True, text=True, timeout=600)
-                if run.returncode != 0:
-                    raise RuntimeError(f"{' '.join(command[:3])}: {(run.stderr or run.stdout)[-500:]}")
-            os.replace(str(sampler) + ".tmp", sampler)
-    return sampler
+sys.path.insert(0, str(Path(__file__).parent))
+from skybrushkit import build_sampler, libskybrush_source  # noqa: E402
 
 
 @pytest.fixture(scope="session")
@@ -61,6 +24,6 @@ def libskybrush_sampler() -> Path:
     if missing:
         pytest.skip(f"libskybrush peer not built: {', '.join(missing)} not installed")
     try:
-        return _build(source)
+        return build_sampler(source)
     except (RuntimeError, OSError, subprocess.TimeoutExpired) as exc:
         pytest.skip(f"libskybrush peer could not be built: {exc}")

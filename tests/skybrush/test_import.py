@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))
-from conftest import libskybrush_source  # noqa: E402
+from skybrushkit import libskybrush_source  # noqa: E402
 from skybrushkit import droneshow, sample_with_libskybrush  # noqa: E402
 
 SOURCE = libskybrush_source()
