@@ -4,7 +4,8 @@
 
 For each fleet size the demo show is planned (not timed), then written both ways in the same run:
 ``droneshow export``'s .skyb files and .skyc (gcs.cli_export.export_skyb) and droneshow's own show
-files (gcs.assets.assets_from_plan, the baseline). libskybrush (tests/skybrush's peer, built with
+files (gcs.assets.assets_from_plan, the baseline), timed by the wall clock and in CPU seconds
+(this process and its workers, which the machine's load does not inflate). libskybrush (tests/skybrush's peer, built with
 cmake) plays every .skyb at every 25 Hz sample; the table gives the worst distance from the plan,
 the worst colour step, the worst distance of the .skyc read back by ``droneshow import``, and the
 sizes. Without cmake or the libskybrush source the .skyb column falls back to droneshow's own
@@ -14,6 +15,7 @@ reader and says so.
 from __future__ import annotations
 
 import argparse
+import resource
 import shutil
 import sys
 import tempfile
@@ -55,6 +57,11 @@ def _played(files: list[Path], plan, sampler) -> tuple[np.ndarray, np.ndarray]:
     return positions[:steps], colors[:steps].astype(np.int64)
 
 
+def _cpu_s() -> float:
+    """CPU seconds of this process and its finished children (the export's pool): load does not inflate it."""
+    return sum(getattr(resource.getrusage(who), f) for who in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN) for f in ("ru_utime", "ru_stime"))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--drones", default="100,1000")
@@ -62,17 +69,17 @@ def main() -> None:
     sampler = _peer()
     reader = "libskybrush" if sampler is not None else "droneshow (libskybrush not built)"
     print(f".skyb played by {reader}; every 25 Hz sample of every drone")
-    print(f"{'drones':>6} {'steps':>6} {'.skyb kB':>9} {'.skyc kB':>9} {'own kB':>8} {'export s':>9} {'own s':>6} "
+    print(f"{'drones':>6} {'steps':>6} {'.skyb kB':>9} {'.skyc kB':>9} {'own kB':>8} {'export s (cpu)':>15} {'own s (cpu)':>12} "
           f"{'worst .skyb m':>14} {'colour':>6} {'worst .skyc m':>14} {'mm/unit':>8}")  # fmt: skip
     for n in (int(d) for d in args.drones.split(",")):
         plan = plan_show(config_path("shows", "demo.yaml"), n)
         with tempfile.TemporaryDirectory() as tmp:
-            began = time.perf_counter()
+            began, cpu = time.perf_counter(), _cpu_s()
             written = export_skyb(plan, Path(tmp))
-            export_s = time.perf_counter() - began
-            began = time.perf_counter()
+            export_s, export_cpu = time.perf_counter() - began, _cpu_s() - cpu
+            began, cpu = time.perf_counter(), _cpu_s()
             own = assets_from_plan(plan).files
-            own_s = time.perf_counter() - began
+            own_s, own_cpu = time.perf_counter() - began, _cpu_s() - cpu
             files = [p for p in written if p.suffix == ".skyb"]
             positions, colors = _played(files, plan, sampler)
             worst_skyb = float(np.linalg.norm(positions - plan.positions, axis=2).max())
@@ -84,7 +91,7 @@ def main() -> None:
             scales = sorted({p.read_bytes()[10 + skyb.BLOCK_HEADER.size] & 0x7F for p in files})
             skyc_kb = written[-1].stat().st_size / 1000
         own_kb = sum(len(f) for f in own) / 1000
-        print(f"{n:6} {plan.positions.shape[0]:6} {skyb_kb:9.1f} {skyc_kb:9.1f} {own_kb:8.1f} {export_s:9.1f} {own_s:6.1f} "
+        print(f"{n:6} {plan.positions.shape[0]:6} {skyb_kb:9.1f} {skyc_kb:9.1f} {own_kb:8.1f} {export_s:7.1f} ({export_cpu:5.1f}) {own_s:5.1f} ({own_cpu:4.1f}) "
               f"{worst_skyb:14.4f} {worst_colour:6} {worst_skyc:14.4f} {','.join(map(str, scales)):>8}", flush=True)  # fmt: skip
     print(f"contract: within 0.02 m and 1 colour step; fit tolerance {convert.TOLERANCE_M} m; mm/unit: the .skyb files' scales")
 

@@ -104,7 +104,9 @@ def fit(
     piecewise cubic, so a cubic spline with these knots nearly reproduces it), and at most
     INITIAL_SPAN_S apart; then a span whose rounded path misses a sample by more than
     ``tolerance_m``, or whose control points exceed +-``limit_quanta``, is halved until every span
-    hits. Spans are at most ``max_samples`` long. ValueError if a one-sample span still misses.
+    hits. A one-sample span that still misses (a kink in the path: a velocity step) becomes a
+    straight segment between its two samples. Spans are at most ``max_samples`` long. ValueError if
+    the path leaves +-``limit_quanta``.
     """
     positions = np.asarray(positions, dtype=np.float64)
     steps = positions.shape[0]
@@ -206,6 +208,11 @@ def _bad_spans(positions, knots, points, quantum_m, tolerance_m, limit_quanta) -
             continue
         error = _basis(int(b - a), degree) @ (control * quantum_m) - window
         bad[s] = np.linalg.norm(error, axis=1).max() > tolerance_m
+        if bad[s] and b - a == 1:  # a kink the spline cannot follow: a straight segment between the samples
+            control[:] = control[0] + np.outer(np.arange(degree + 1) / degree, np.rint(window[-1] / quantum_m) - control[0])
+            control[:] = np.rint(control)
+            error = _basis(1, degree) @ (control * quantum_m) - window
+            bad[s] = np.abs(control).max() > limit_quanta or np.linalg.norm(error, axis=1).max() > tolerance_m
     return bad
 
 

@@ -36,9 +36,11 @@ def from_skybrush(points: np.ndarray) -> np.ndarray:
 
 
 def fit_path(positions_sb: np.ndarray, dt: float, quantum_m: float, limit_quanta: int = 2**62) -> list[bezier.FitSegment]:
-    """Cubic segments within TOLERANCE_M of ``positions_sb`` (steps, 3), Skybrush frame, in quanta."""
+    """Cubic segments of ``positions_sb`` (steps, 3), Skybrush frame, in quanta: within TOLERANCE_M of
+    every sample, or within one quantum where that is coarser (a .skyb reaching beyond 131 m from its
+    origin stores 5 mm units or coarser; rounding alone moves a point by up to 0.87 quantum)."""
     max_samples = int(skyb.MAX_SEGMENT_MS // round(dt * 1000))
-    return bezier.fit(positions_sb, dt, SEGMENT_DEGREE, quantum_m, TOLERANCE_M, max_samples, limit_quanta)
+    return bezier.fit(positions_sb, dt, SEGMENT_DEGREE, quantum_m, max(TOLERANCE_M, quantum_m), max_samples, limit_quanta)
 
 
 def path_of(segments: list[bezier.FitSegment], dt: float, quantum_m: float) -> bezier.Path:

@@ -167,3 +167,17 @@ def test_a_bundle_without_origin_asks_for_one(tmp_path):
     (tmp_path / "a.skyb").write_bytes(_hover_skyb())
     run = droneshow("import", str(tmp_path), "-o", str(tmp_path / "show"))
     assert run.returncode == 2 and "--origin" in run.stderr and len(run.stderr.strip().splitlines()) == 1
+
+
+@needs_fixtures
+def test_a_foreign_show_with_velocity_steps_exports_back_within_2_cm(tmp_path, libskybrush_sampler):
+    """real_show.skyb turns sharp corners 180 m from its origin (6 mm units): the cubic spline cannot
+    follow a corner, so the export falls back to straight segments there."""
+    assert droneshow("import", str(FIXTURES / "real_show.skyb"), "--origin", "47.4,8.5,500", "-o", str(tmp_path / "show")).returncode == 0
+    show = load(tmp_path / "show")
+    assert json.loads((tmp_path / "show" / "report.json").read_text())["figures"]["max_accel_mps2"] > 10  # corners
+    run = droneshow("export", str(tmp_path / "show"), "-o", str(tmp_path / "out"))
+    assert run.returncode == 0, run.stderr
+    peer, colors, _ = sample_with_libskybrush(libskybrush_sampler, [tmp_path / "out" / "drone_0000.skyb"], show.dt, show.positions.shape[0])
+    assert np.linalg.norm(peer - skybrush_frame(show.positions), axis=2).max() <= 0.02
+    assert np.abs(colors - show.colors.astype(np.int64)).max() <= 1
