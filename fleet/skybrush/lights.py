@@ -57,44 +57,63 @@ def varint(value: int) -> bytes:
             return bytes(out)
 
 
-def encode(colors: np.ndarray, dt: float, tolerance: float = 0.5) -> bytes:
+FADE_BELOW = 0.9
+FADE_ABOVE = 1.5
+"""A fade's line may pass this far below and above a sample's channel value: the firmware truncates
+the line to an integer, so the shown value stays within one step (a margin of 0.1 and 0.5 steps
+for single-precision arithmetic), and a planned fade rounded per sample stays one command."""
+
+
+def encode(colors: np.ndarray, dt: float) -> bytes:
     """The program that shows ``colors`` (steps, 3) uint8, one row every ``dt`` s from time 0.
 
-    Sample k is at round(k dt / 20 ms) units. Runs of equal colours become one set command; other
-    runs become one fade, as long as the straight line between its ends stays within
-    ``tolerance`` of every sample (0.5: after truncation each channel is within one step).
+    Sample k is at round(k dt / 20 ms) units. From each sample the longest straight fade whose line
+    stays within FADE_BELOW and FADE_ABOVE of every sample it spans becomes one command: a
+    set-and-hold where its ends are equal, else a fade.
     """
     colors = np.asarray(colors, dtype=np.int64)
     steps = colors.shape[0]
     units = np.rint(np.arange(steps) * dt * 1000 / UNIT_MS).astype(np.int64)
     out = bytearray()
-    i = 0
-    current = None
+    i, current = 0, None
     while i < steps - 1:
-        j = i + 1
-        if (colors[j] == colors[i]).all():
-            while j + 1 < steps and (colors[j + 1] == colors[i]).all():
-                j += 1
-            out += bytes([Command.SET_COLOR, *colors[i].tolist()]) + varint(int(units[j] - units[i]))
+        j = _longest_fade(colors, units, i)
+        duration = varint(int(units[j] - units[i]))
+        if (colors[i : j + 1] == colors[i]).all():
+            out += bytes([Command.SET_COLOR, *colors[i].tolist()]) + duration
         else:
-            while j + 1 < steps and _fade_fits(colors, units, i, j + 1, tolerance):
-                j += 1
             if current is None or (current != colors[i]).any():
                 out += bytes([Command.SET_COLOR, *colors[i].tolist()]) + varint(0)
-            out += bytes([Command.FADE_TO_COLOR, *colors[j].tolist()]) + varint(int(units[j] - units[i]))
-        current = colors[j]
-        i = j
+            out += bytes([Command.FADE_TO_COLOR, *colors[j].tolist()]) + duration
+        current, i = colors[j], j
     out += bytes([Command.SET_COLOR, *colors[-1].tolist()]) + varint(0) + bytes([Command.END])
     return bytes(out)
 
 
-def _fade_fits(colors: np.ndarray, units: np.ndarray, i: int, j: int, tolerance: float) -> bool:
+def _longest_fade(colors: np.ndarray, units: np.ndarray, i: int) -> int:
+    """The last sample j > i such that the fade from sample i to j fits: by doubling, then bisection."""
+    last = colors.shape[0] - 1
+    good, step = i + 1, 1
+    while good + step <= last and _fade_fits(colors, units, i, good + step):
+        good += step
+        step *= 2
+    bad = min(good + step, last + 1)
+    while bad - good > 1:
+        middle = (good + bad) // 2
+        if _fade_fits(colors, units, i, middle):
+            good = middle
+        else:
+            bad = middle
+    return good
+
+
+def _fade_fits(colors: np.ndarray, units: np.ndarray, i: int, j: int) -> bool:
     span = units[j] - units[i]
     if span <= 0:
         return False
     ratio = (units[i : j + 1] - units[i]) / span
-    line = colors[i] + ratio[:, None] * (colors[j] - colors[i])
-    return bool(np.abs(line - colors[i : j + 1]).max() <= tolerance)
+    offset = colors[i] + ratio[:, None] * (colors[j] - colors[i]) - colors[i : j + 1]
+    return bool(offset.min() >= -FADE_BELOW and offset.max() <= FADE_ABOVE)
 
 
 @dataclass(frozen=True)

@@ -91,3 +91,10 @@ def test_the_folder_of_skyb_files_imports_as_libskybrush_reads_it(demo, tmp_path
     assert np.abs(skybrush_frame(back.positions) - peer).max() <= 0.001  # our decoder against libskybrush's, float32
     assert np.abs(back.colors.astype(np.int64) - peer_colors).max() <= 1
     assert back.origin == (47.4, 8.5, 500.0) and back.heading_deg == 30.0
+
+
+def test_verify_finds_no_breach_in_the_planned_show(demo):
+    _, root = demo
+    run = droneshow("verify", str(root / "show"))
+    assert run.returncode == 0, run.stdout
+    assert run.stdout.splitlines()[-1].split() == ["verdict", "OK"]
