@@ -17,6 +17,7 @@ import binascii
 import io
 import json
 import zipfile
+from pathlib import PurePath
 
 import numpy as np
 
@@ -94,7 +95,8 @@ def decode(data: bytes, name: str) -> convert.ForeignShow:
         settings = _get(drone, ("settings",), dict, name, f"swarm.drones[{k}]")
         paths.append(_trajectory(_get(settings, ("trajectory",), dict, name, where), name, f"{where}.trajectory"))
         programs.append(_lights(settings.get("lights"), name, f"{where}.lights"))
-    result = convert.ForeignShow(name=str(show.get("meta", {}).get("title") or name), paths=paths, programs=programs)
+    meta = show.get("meta") if isinstance(show.get("meta"), dict) else {}
+    result = convert.ForeignShow(name=str(meta.get("title") or PurePath(name).stem), paths=paths, programs=programs)
     location = show.get("environment", {}).get("location") if isinstance(show.get("environment"), dict) else None
     if isinstance(location, dict) and isinstance(location.get("origin"), list) and len(location["origin"]) >= 2:
         lon, lat, *alt = location["origin"]
