@@ -53,10 +53,6 @@ class Path:
     def total_s(self) -> float:
         return float(self.duration_s.sum())
 
-    @property
-    def end(self) -> np.ndarray:
-        return self.coeffs[-1].sum(axis=0) if len(self.duration_s) else self.start
-
     def position_at(self, t_s) -> np.ndarray:
         """Positions (N, 3) metres at times ``t_s`` (N,) seconds from the path's start."""
         t = np.atleast_1d(np.asarray(t_s, dtype=np.float64))

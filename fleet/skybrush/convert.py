@@ -43,14 +43,6 @@ def fit_path(positions_sb: np.ndarray, dt: float, quantum_m: float, limit_quanta
     return bezier.fit(positions_sb, dt, SEGMENT_DEGREE, quantum_m, max(TOLERANCE_M, quantum_m), max_samples, limit_quanta)
 
 
-def path_of(segments: list[bezier.FitSegment], dt: float, quantum_m: float) -> bezier.Path:
-    """The :class:`bezier.Path` (metres) that ``segments`` describe."""
-    start = segments[0].points[0] * quantum_m if segments else np.zeros(3)
-    return bezier.Path.from_bezier(
-        start, [(s.samples * dt, [s.points[:, axis] * quantum_m for axis in range(3)]) for s in segments]
-    )
-
-
 def drone_skyb(positions: np.ndarray, colors: np.ndarray, dt: float) -> bytes:
     """One drone's ``.skyb`` from its planned ``positions`` (steps, 3) m, show frame, and ``colors`` (steps, 3)."""
     positions_sb = to_skybrush(positions)
