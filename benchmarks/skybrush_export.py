@@ -1,8 +1,9 @@
 """Skybrush export of the demo show: worst error as libskybrush plays the files, and sizes against droneshow's own.
 
-    python benchmarks/skybrush_export.py [--drones 100,1000]
+    python benchmarks/skybrush_export.py [--drones 100,1000] [--showdir SHOWDIR ...]
 
-For each fleet size the demo show is planned (not timed), then written both ways in the same run:
+For each fleet size the demo show is planned (not timed; ``--showdir`` takes shows planned before
+by ``droneshow plan-show`` instead), then written both ways in the same run:
 ``droneshow export``'s .skyb files and .skyc (gcs.cli_export.export_skyb) and droneshow's own show
 files (gcs.assets.assets_from_plan, the baseline), timed by the wall clock and in CPU seconds
 (this process and its workers, which the machine's load does not inflate). libskybrush (tests/skybrush's peer, built with
@@ -32,7 +33,7 @@ from config import config_path  # noqa: E402
 from fleet.skybrush import convert, skyb, skyc  # noqa: E402
 from gcs.assets import assets_from_plan  # noqa: E402
 from gcs.cli_export import export_skyb  # noqa: E402
-from planner.show import plan_show  # noqa: E402
+from planner.show import load_show, plan_show  # noqa: E402
 from skybrushkit import build_sampler, libskybrush_source, sample_with_libskybrush  # noqa: E402
 
 
@@ -65,14 +66,17 @@ def _cpu_s() -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--drones", default="100,1000")
+    parser.add_argument("--showdir", nargs="+", type=Path, help="planned SHOWDIRs to use instead of planning the demo")
     args = parser.parse_args()
     sampler = _peer()
     reader = "libskybrush" if sampler is not None else "droneshow (libskybrush not built)"
     print(f".skyb played by {reader}; every 25 Hz sample of every drone")
     print(f"{'drones':>6} {'steps':>6} {'.skyb kB':>9} {'.skyc kB':>9} {'own kB':>8} {'export s (cpu)':>15} {'own s (cpu)':>12} "
           f"{'worst .skyb m':>14} {'colour':>6} {'worst .skyc m':>14} {'mm/unit':>8}")  # fmt: skip
-    for n in (int(d) for d in args.drones.split(",")):
-        plan = plan_show(config_path("shows", "demo.yaml"), n)
+    plans = (load_show(d) for d in args.showdir) if args.showdir else (
+        plan_show(config_path("shows", "demo.yaml"), int(n)) for n in args.drones.split(","))
+    for plan in plans:
+        n = plan.positions.shape[1]
         with tempfile.TemporaryDirectory() as tmp:
             began, cpu = time.perf_counter(), _cpu_s()
             written = export_skyb(plan, Path(tmp))
