@@ -10,6 +10,7 @@ the station's own clock never decides when the drones start.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
 import time
 from collections.abc import Awaitable, Callable
@@ -206,6 +207,7 @@ class ShowWorkflow:
         """Several stations: sends a continue (True) or pause (False) at a GPS instant (ms), and whether the
         operator asked for it, to every station, this one included; each applies it by :meth:`fleet_pause`."""
         self._fleet_pauses: list[tuple[bool, int]] = []
+        self._clock_changed = asyncio.Event()
         self._show_monitor: ShowMonitor | None = None
         self.monitored: list[DroneId] = []
         """The drones the monitor watches (in :attr:`last_sample`'s order), once the show is flying."""
@@ -514,7 +516,8 @@ class ShowWorkflow:
 
     async def pause_show(self, drones: list[DroneId], sample: MonitorSample, resume: bool, by_operator: bool = False) -> None:
         """Pause (or continue) the show's time on every flying drone in step, from the instant PAUSE_LEAD_S
-        from now (:meth:`apply_pause`); with several stations (:attr:`share_pause`) on every station's drones."""
+        from now (:meth:`apply_pause`); with several stations (:attr:`share_pause`) on every station's drones,
+        returning once this station's clock has it (at most PAUSE_LEAD_S later)."""
         at_gps_ms = round((self.fleet_gps_now_s(drones) + PAUSE_LEAD_S) * 1000)
         if self.share_pause is None:
             await self.apply_pause(drones, sample, resume, at_gps_ms)
@@ -523,6 +526,10 @@ class ShowWorkflow:
         else:
             self.show_held = not resume
             self.share_pause(resume, at_gps_ms, by_operator)
+            with contextlib.suppress(TimeoutError):
+                async with asyncio.timeout(PAUSE_LEAD_S):
+                    while self.show_clock.target_rate != float(resume):
+                        await self._clock_changed.wait()
 
     def _say_unchanged(self, resume: bool) -> None:
         self.say(f"{'continue' if resume else 'pause'}: the show is {'not paused' if resume else 'already paused'}")
@@ -543,6 +550,8 @@ class ShowWorkflow:
         if not self.show_clock.change_rate(at_s, float(resume)):
             self._say_unchanged(resume)
             return
+        self._clock_changed.set()  # wakes every pause_show waiting for it
+        self._clock_changed.clear()
         self.show_held = not resume
         flying = [d for d, armed, done in zip(drones, sample.armed, sample.done) if armed and not done]
         for _ in range(PAUSE_EXTRA_COPIES):
