@@ -10,7 +10,8 @@ in both. Station A's operator types ``hold`` so that the pause begins at show ti
 (the middle of the first transition by default) and ``continue`` ``--pause-s`` later. From the
 simulators' merged ground truth it prints, per run: how many drones were in HOLD, the spread of their
 first HOLD step (one 40 ms physics step is "in the same step"), the smallest distance between two
-airborne drones while any was held and over the whole flight, and how many landed.
+airborne drones while any was held and over the whole flight (and when, from the first HOLD), how
+many landed, and the simulators' late steps (a starved simulator flies coarse steps, off its plan).
 """
 
 from __future__ import annotations
@@ -94,7 +95,8 @@ def figures(run: dict) -> dict:
     truth = run["truth"]
     if truth is None or not run["started"]:
         return {"held": 0, "drones": run["report"].get("drones", 0), "spread_ms": float("nan"), "spread_steps": -1,
-                "sep_paused_m": float("nan"), "sep_flight_m": float("nan"), "landed": run["report"].get("landed", 0),
+                "sep_paused_m": float("nan"), "sep_flight_m": float("nan"), "sep_flight_from_pause_s": float("nan"),
+                "landed": run["report"].get("landed", 0),
                 "exit": run["returncode"], "late_steps": run["report"].get("extra", {}).get("sim_late_steps", -1)}
     stages, positions, times = truth["stages"], truth["positions"], truth["gps_time_s"]
     held = stages == ShowStage.HOLD
@@ -109,6 +111,7 @@ def figures(run: dict) -> dict:
         "spread_steps": int(first.max() - first.min()) if first.size else -1,
         "sep_paused_m": float(distances[paused].min()) if paused.any() else float("nan"),
         "sep_flight_m": float(distances.min()),
+        "sep_flight_from_pause_s": float(times[int(np.argmin(distances))] - times[first.min()]) if first.size else float("nan"),
         "landed": run["report"].get("landed", 0),
         "exit": run["returncode"],
         "late_steps": run["report"].get("extra", {}).get("sim_late_steps", -1),
@@ -147,11 +150,12 @@ def main() -> None:
                 subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force", str(root / "baseline")],
                                check=True, capture_output=True)
     print(f"{'stations code':<26} {'in HOLD':>9} {'first HOLD spread':>18} {'min sep paused':>15} {'min sep flight':>15} "
-          f"{'landed':>7} {'exit':>4} {'sim late steps':>14}")
+          f"{'(s from pause)':>14} {'landed':>7} {'exit':>4} {'sim late steps':>14}")
     for label, f in rows:
         spread = f"{f['spread_ms']:.0f} ms / {f['spread_steps']} st" if f["spread_steps"] >= 0 else "-"
         print(f"{label:<26} {f['held']:>4}/{f['drones']:<4} {spread:>18} {f['sep_paused_m']:>13.2f} m "
-              f"{f['sep_flight_m']:>13.2f} m {f['landed']:>7} {f['exit']:>4} {f['late_steps']:>14}")
+              f"{f['sep_flight_m']:>13.2f} m {f['sep_flight_from_pause_s']:>+14.1f} {f['landed']:>7} {f['exit']:>4} "
+              f"{f['late_steps']:>14}")
 
 
 if __name__ == "__main__":
