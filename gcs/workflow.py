@@ -322,6 +322,12 @@ class ShowWorkflow:
             raise RuntimeError("no drone reports GNSS time (SYSTEM_TIME)")
         return self.unix_to_gps(time.monotonic() + offset_s)
 
+    async def gnss_time_known(self, drones: list[DroneId]) -> bool:
+        """Whether the fleet's GNSS time can be estimated; SYSTEM_TIME is asked for once (bounded retries) if not yet."""
+        if fleet_clock_offset_s([self.link.fleet[d] for d in drones]) is None:
+            await self.commands.command_fleet(drones, MavCmd.REQUEST_MESSAGE, (mavlink2.MAVLINK_MSG_ID_SYSTEM_TIME,))
+        return fleet_clock_offset_s([self.link.fleet[d] for d in drones]) is not None
+
     async def set_start_time(self, drones: list[DroneId], lead_s: float = 0.0) -> float:
         """Set the GPS start time (fleet time now + countdown + ``lead_s``) on ``drones``, each read back."""
         self.phase = "start"
@@ -685,6 +691,12 @@ class ShowWorkflow:
             return self.result
         upload = await self.upload(mapping)
         ready = await self.set_show_params(upload.verified)
+        if not ready:
+            self.say("NO-GO: no drone took its show file and show parameters")
+            return self.result
+        if not await self.gnss_time_known(ready):
+            self.say("NO-GO: no drone reports GNSS time (SYSTEM_TIME), so there is no clock to start the show on")
+            return self.result
         start_gps_s = await self.set_start_time(ready)
         report = await self.preflight(mapping)
         if report.rebooted:

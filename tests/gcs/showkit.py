@@ -97,11 +97,12 @@ async def station(
     key: bytes | None = None,
     rtk: bool = True,
     takeoff_shift: dict | None = None,
+    stream_rates_hz: dict[int, float] | None = None,
 ):
     """A link (signed with ``key`` when given), ``n`` simulated drones on the show's takeoff spots
     (holding ``key``, suffering ``faults``: a dict or a config/faults file name; slot → (dx, dy) m in
-    ``takeoff_shift`` moves a drone off its spot), and RTK forwarding (unless ``rtk`` is False: then
-    start :func:`forwarding_rtk` yourself)."""
+    ``takeoff_shift`` moves a drone off its spot; telemetry rates by message id in ``stream_rates_hz``),
+    and RTK forwarding (unless ``rtk`` is False: then start :func:`forwarding_rtk` yourself)."""
     _, assets = small_assets(n, policy)
     takeoff = assets.takeoff.copy()
     for slot, shift in (takeoff_shift or {}).items():
@@ -112,7 +113,8 @@ async def station(
         fault_plan = faults_from_dict(faults) if faults else None
     async with MavlinkLink(bind=("127.0.0.1", 0), signing=key) as link:
         async with SimFleet(
-            n, gcs=link.local_address, takeoff=takeoff, origin=assets.origin, faults=fault_plan, signing_key=key
+            n, gcs=link.local_address, takeoff=takeoff, origin=assets.origin, faults=fault_plan, signing_key=key,
+            stream_rates_hz=stream_rates_hz,
         ) as sim:
             if not rtk:
                 yield link, sim, assets

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from fleet.mavlink.codec import mavlink2
 from fleet.stage import ShowStage
 from gcs.flown import start_shifts_s
 from gcs.upload import upload_file
@@ -34,6 +35,16 @@ async def test_the_whole_workflow_flies_and_lands_every_drone():
         truth = sim.recorder.arrays()
         assert truth["positions"][:, :, 2].max(axis=0).min() > 2.5  # every drone really flew its 3 m hover
         assert result.rtk_fixed_fraction > 0.9
+
+
+async def test_a_fleet_that_streams_no_system_time_is_asked_for_it_before_the_start_is_chosen():
+    n = 3
+    async with station(n, stream_rates_hz={mavlink2.MAVLINK_MSG_ID_SYSTEM_TIME: 0.0}) as (link, sim, assets):
+        flow = workflow(link, assets, n)
+        async with asyncio.timeout(90):
+            result = await flow.run()
+        assert result.go, result.failures
+        assert sorted(result.landed) == sorted(result.flying) and len(result.flying) == n
 
 
 async def test_mapping_by_position_follows_where_the_drones_stand():
