@@ -114,7 +114,7 @@ class StockVehicle(asyncio.DatagramProtocol):
         self.gps_time_s = world.clock.true_gps_s()
         self.home = world.physics.home[index].copy()
         self.setpoint: Setpoint | None = None
-        """The latest SET_POSITION_TARGET_LOCAL_NED addressed to this drone."""
+        """The latest SET_POSITION_TARGET_LOCAL_NED the model took (PX4: any; ArduPilot: in GUIDED)."""
         self.yaw_rad = 0.0
         self.unusable = 0
         self._armed_at_s = 0.0

@@ -110,8 +110,9 @@ async def fly_circle(fleet, offboard: OffboardAsync, circle: Circle, duration_s:
     stalled_at = -math.inf
     errors = []
     while (elapsed := loop.time() - start) < duration_s:
-        if elapsed - tick * period_s > period_s:
+        if elapsed - tick * period_s > period_s:  # a period late: skip what was missed, measure again once recovered
             stalled_at = elapsed
+            tick = int(elapsed / period_s)
         await send_setpoint(offboard, *circle.state(elapsed))
         truth_elapsed = elapsed - (fleet.world.clock.true_gps_s() - fleet.physics_gps_s)
         if truth_elapsed > settle_s and elapsed - stalled_at > STALL_RECOVERY_S:

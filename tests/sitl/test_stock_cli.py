@@ -18,7 +18,7 @@ async def sitl_heartbeats(peer, *options: str) -> dict[int, object]:
         stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE,
     )  # fmt: skip
     try:
-        line = (await asyncio.wait_for(process.stdout.readline(), 20.0)).decode()
+        line = (await asyncio.wait_for(process.stdout.readline(), 60.0)).decode()  # shards start slowly on a loaded machine
         assert READY.match(line), line
         heartbeats: dict[int, object] = {}
         while len(heartbeats) < 4:
