@@ -209,6 +209,13 @@ class ArduCopterVehicle(StockVehicle):
     def _taking_off(self) -> bool:
         return self._takeoff_z is not None
 
+    def on_landed(self) -> None:
+        """LAND and RTL disarm on touchdown; brought down by GUIDED targets, it disarms DISARM_DELAY later."""
+        if self.mode in (CopterMode.LAND, CopterMode.RTL):
+            self.disarm()
+        else:
+            self._grounded_since_s = self.world.loop_time()
+
     def on_disarmed(self) -> None:
         """The mode stays (after a landing: LAND or RTL, which refuse arming until changed)."""
         self.guided_target = None

@@ -117,7 +117,7 @@ class StockVehicle(asyncio.DatagramProtocol):
         """The latest SET_POSITION_TARGET_LOCAL_NED the model took (PX4: any; ArduPilot: in GUIDED)."""
         self.yaw_rad = 0.0
         self.unusable = 0
-        self._armed_at_s = 0.0
+        self._grounded_since_s = 0.0  # loop time it armed, or last landed armed: the auto-disarm's start
         self._boot_s = world.loop_time()
         self._peers: dict[Address, float] = {}
         self._handlers: dict[str, Callable[[MAVLinkMessage, Address], None]] = {
@@ -236,7 +236,7 @@ class StockVehicle(asyncio.DatagramProtocol):
         if refusal is not None:
             return refusal
         self.armed = True
-        self._armed_at_s = self.world.loop_time()
+        self._grounded_since_s = self.world.loop_time()
         self.home = self.position.copy()
         return MavResult.ACCEPTED, None
 
@@ -291,7 +291,7 @@ class StockVehicle(asyncio.DatagramProtocol):
         now_s = self.world.loop_time()
         if self.armed and not self.airborne and self.PREFLIGHT_DISARM_PARAM:
             timeout_s = self.params[self.PREFLIGHT_DISARM_PARAM]
-            if timeout_s > 0 and now_s - self._armed_at_s > timeout_s and not self._taking_off():
+            if timeout_s > 0 and now_s - self._grounded_since_s > timeout_s and not self._taking_off():
                 self.say("Disarmed: no takeoff", mavlink2.MAV_SEVERITY_INFO)
                 self.disarm()
         self.fly(dt_s, now_s)

@@ -238,3 +238,27 @@ async def test_arducopter_fence_ceiling_brakes_a_guided_climb():
         await fleet.wait_until(lambda f: np.linalg.norm(f.world.physics.velocity[0]) < 0.05, TIMEOUT_S)
         assert 10.0 < fleet.world.physics.position[0, 2] < 11.0  # climbing at WPNAV_SPEED_UP (2.5 m/s), braked at 10 m
         assert "Fence breached" in peer.texts
+
+
+async def test_arducopter_brought_down_by_guided_targets_disarms_disarm_delay_after_landing():
+    async with SimFleet(1, gcs=("127.0.0.1", 9), autopilot="ardupilot") as fleet:
+        peer = Peer(fleet.endpoints[0][1])
+        await run(peer.heartbeat)
+        peer.master.mav.param_set_send(1, 1, b"DISARM_DELAY", 2.0, M.MAV_PARAM_TYPE_INT8)
+        assert (await run(peer.receive, "PARAM_VALUE", lambda p: p.param_id == "DISARM_DELAY")).param_value == 2.0
+        await run(peer.master.set_mode_apm, "GUIDED")
+        await run(peer.heartbeat, lambda h: mavutil.mode_string_v10(h) == "GUIDED")
+        await run(peer.command, M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        await run(peer.command, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 2.0)
+        physics = fleet.world.physics
+        await fleet.wait_until(lambda f: physics.position[0, 2] > 1.9, 8.0)
+        down = [physics.position[0, 1], physics.position[0, 0], 0.0]  # NED, onto the ground where it is
+        streamer = asyncio.create_task(stream_targets(peer, IGNORE_YAW, down))  # position + zero velocity and acceleration
+        try:
+            await fleet.wait_until(lambda f: physics.mode[0] == PhysicsMode.GROUND, 10.0)
+            landed_s = asyncio.get_running_loop().time()
+            assert fleet.vehicles[0].armed
+            await fleet.wait_until(lambda f: not f.vehicles[0].armed, 4.0)
+            assert asyncio.get_running_loop().time() - landed_s > 1.8  # DISARM_DELAY, not at once
+        finally:
+            streamer.cancel()
