@@ -83,7 +83,7 @@ class StockVehicle(asyncio.DatagramProtocol):
     SET_MODE_ACK_COMMAND: int = MavCmd.DO_SET_MODE
     """The command id a SET_MODE message is acknowledged with."""
     PREFLIGHT_DISARM_PARAM: str = ""
-    """Seconds armed on the ground without taking off before the autopilot disarms by itself."""
+    """Seconds armed on the ground without taking off (``_grounded_since_s``) before the autopilot disarms by itself."""
 
     def __init__(
         self, index: int, world, gcs: Address, faults: DroneFaults = DroneFaults(), signing_key: bytes | None = None,
@@ -117,7 +117,9 @@ class StockVehicle(asyncio.DatagramProtocol):
         """The latest SET_POSITION_TARGET_LOCAL_NED the model took (PX4: any; ArduPilot: in GUIDED)."""
         self.yaw_rad = 0.0
         self.unusable = 0
-        self._grounded_since_s = 0.0  # loop time it armed, or last landed armed: the auto-disarm's start
+        self._grounded_since_s: float | None = None
+        """Loop time it armed (or the model restarted the count after a landing): PREFLIGHT_DISARM_PARAM
+        counts from it; None once it has flown."""
         self._boot_s = world.loop_time()
         self._peers: dict[Address, float] = {}
         self._handlers: dict[str, Callable[[MAVLinkMessage, Address], None]] = {
@@ -289,7 +291,9 @@ class StockVehicle(asyncio.DatagramProtocol):
         if self.motor_failed:
             return
         now_s = self.world.loop_time()
-        if self.armed and not self.airborne and self.PREFLIGHT_DISARM_PARAM:
+        if self.airborne:
+            self._grounded_since_s = None
+        elif self.armed and self._grounded_since_s is not None and self.PREFLIGHT_DISARM_PARAM:
             timeout_s = self.params[self.PREFLIGHT_DISARM_PARAM]
             if timeout_s > 0 and now_s - self._grounded_since_s > timeout_s and not self._taking_off():
                 self.say("Disarmed: no takeoff", mavlink2.MAV_SEVERITY_INFO)

@@ -200,6 +200,8 @@ async def test_px4_offboard_from_the_ground_stays_down_until_the_setpoint_climbs
     async with SimFleet(1, gcs=("127.0.0.1", 9), autopilot="px4") as fleet:
         peer = Peer(fleet.endpoints[0][1])
         await run(peer.heartbeat)
+        peer.master.mav.param_set_send(1, 1, b"COM_DISARM_PRFLT", 3.0, M.MAV_PARAM_TYPE_REAL32)  # shorter than the flight
+        await run(peer.receive, "PARAM_VALUE", lambda p: p.param_id == "COM_DISARM_PRFLT")
         target = [0.0, 0.0, 0.0]  # NED: on the ground where it stands
         position_only = IGNORE_VELOCITY | IGNORE_ACCELERATION | IGNORE_YAW
         streamer = asyncio.create_task(stream_targets(peer, position_only, target))
@@ -215,8 +217,8 @@ async def test_px4_offboard_from_the_ground_stays_down_until_the_setpoint_climbs
             target[2] = 0.0
             await fleet.wait_until(lambda f: physics.mode[0] == PhysicsMode.GROUND, 8.0)
             landed_s = asyncio.get_running_loop().time()
-            await fleet.wait_until(lambda f: not f.vehicles[0].armed, 4.0)  # COM_DISARM_LAND, 2 s
-            assert asyncio.get_running_loop().time() - landed_s > 1.8
+            await fleet.wait_until(lambda f: not f.vehicles[0].armed, 4.0)
+            assert asyncio.get_running_loop().time() - landed_s > 1.8  # COM_DISARM_LAND (2 s), not COM_DISARM_PRFLT: it flew
         finally:
             streamer.cancel()
 
