@@ -192,7 +192,8 @@ class ArduCopterVehicle(StockVehicle):
     def on_setpoint(self, setpoint: Setpoint) -> None:
         """Taken in GUIDED only. A group with an axis ignored is ignored; position + velocity
         (+ acceleration), velocity (+ acceleration), acceleration or position alone is flown once
-        airborne (a target ends a takeoff in progress); any other combination stops the drone."""
+        airborne (a target ends a takeoff in progress); any other combination stops the drone. A
+        position beyond the enabled fence is refused."""
         if self.mode != CopterMode.GUIDED:
             return
         setpoint = setpoint.whole_groups()
@@ -201,6 +202,8 @@ class ArduCopterVehicle(StockVehicle):
             self.guided_target = None  # "input is not valid so stop"
             self._target = None
             return
+        if has_p and self._outside_fence(setpoint.position):
+            return  # a destination beyond the fence is refused
         self.setpoint = setpoint
         if self.airborne:
             self.guided_target = setpoint
@@ -296,19 +299,21 @@ class ArduCopterVehicle(StockVehicle):
                 self._rtl_phase = "land"
                 self.flight.land()
 
-    def _check_fence(self) -> None:
-        """FENCE_ENABLE: the altitude ceiling and circle around home of FENCE_TYPE; FENCE_ACTION once per breach."""
+    def _outside_fence(self, point: np.ndarray) -> bool:
+        """``point`` (3,) is beyond the enabled fence: FENCE_TYPE's altitude ceiling or circle around home."""
         p = self.params
         if p["FENCE_ENABLE"] != 1:
-            return
+            return False
         fence_type = int(p["FENCE_TYPE"])
-        offset = self.position - self.home
-        breached = (fence_type & FENCE_ALT_MAX_BIT and float(offset[2]) > p["FENCE_ALT_MAX"]) or (
-            fence_type & FENCE_CIRCLE_BIT and float(np.hypot(offset[0], offset[1])) > p["FENCE_RADIUS"]
-        )
-        if not self.fence.breached_now(bool(breached)):
+        offset = point - self.home
+        above = bool(fence_type & FENCE_ALT_MAX_BIT) and float(offset[2]) > p["FENCE_ALT_MAX"]
+        return above or (bool(fence_type & FENCE_CIRCLE_BIT) and float(np.hypot(offset[0], offset[1])) > p["FENCE_RADIUS"])
+
+    def _check_fence(self) -> None:
+        """FENCE_ACTION once per breach of the fence."""
+        if not self.fence.breached_now(self._outside_fence(self.position)):
             return
         self.say("Fence breached")
-        action = FENCE_MODES.get(int(p["FENCE_ACTION"]))
+        action = FENCE_MODES.get(int(self.params["FENCE_ACTION"]))
         if action is not None and self.mode != CopterMode.LAND:
             self._enter(action)

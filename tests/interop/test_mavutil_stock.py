@@ -165,11 +165,11 @@ async def test_px4_motor_failure_keeps_talking_and_falls_while_a_dead_drone_goes
         assert silent is None
 
 
-async def stream_targets(peer: Peer, type_mask: int, position_ned: list[float], period_s: float = 0.1) -> None:
+async def stream_targets(peer: Peer, type_mask: int, position_ned: list[float], velocity_ned=(0.0, 0.0, 0.0), period_s: float = 0.1) -> None:
     """SET_POSITION_TARGET_LOCAL_NED to ``position_ned`` (read each time: change it to move the target)
     every ``period_s`` (cancel to stop), as an agent would."""
     while True:
-        await run(peer.position_target, type_mask, tuple(position_ned))
+        await run(peer.position_target, type_mask, tuple(position_ned), velocity_ned)
         await asyncio.sleep(period_s)
 
 
@@ -236,9 +236,16 @@ async def test_arducopter_fence_ceiling_brakes_a_guided_climb():
         await run(peer.command, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 2.0)
         await fleet.wait_until(lambda f: f.world.physics.position[0, 2] > 1.9, 8.0)
         await run(peer.position_target, IGNORE_VELOCITY | IGNORE_ACCELERATION | IGNORE_YAW, (0.0, 0.0, -20.0))
-        await run(peer.heartbeat, lambda h: mavutil.mode_string_v10(h) == "BRAKE")
+        await run(peer.param, "FENCE_ALT_MAX")  # answered after the target before it was handled
+        assert fleet.vehicles[0].guided_target is None  # a destination above the ceiling is refused
+        climb = IGNORE_POSITION | IGNORE_ACCELERATION | IGNORE_YAW
+        streamer = asyncio.create_task(stream_targets(peer, climb, [0.0, 0.0, 0.0], (0.0, 0.0, -2.0)))  # 2 m/s up
+        try:
+            await run(peer.heartbeat, lambda h: mavutil.mode_string_v10(h) == "BRAKE")
+        finally:
+            streamer.cancel()
         await fleet.wait_until(lambda f: np.linalg.norm(f.world.physics.velocity[0]) < 0.05, TIMEOUT_S)
-        assert 10.0 < fleet.world.physics.position[0, 2] < 11.0  # climbing at WPNAV_SPEED_UP (2.5 m/s), braked at 10 m
+        assert 10.0 < fleet.world.physics.position[0, 2] < 11.0  # braked just above the 10 m ceiling
         assert "Fence breached" in peer.texts
 
 
