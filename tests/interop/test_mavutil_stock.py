@@ -165,11 +165,11 @@ async def test_px4_motor_failure_keeps_talking_and_falls_while_a_dead_drone_goes
         assert silent is None
 
 
-async def stream_targets(peer: Peer, type_mask: int, position_ned: list[float], period_s: float = 0.1) -> None:
+async def stream_targets(peer: Peer, type_mask: int, position_ned: list[float], velocity_ned=(0.0, 0.0, 0.0), period_s: float = 0.1) -> None:
     """SET_POSITION_TARGET_LOCAL_NED to ``position_ned`` (read each time: change it to move the target)
     every ``period_s`` (cancel to stop), as an agent would."""
     while True:
-        await run(peer.position_target, type_mask, tuple(position_ned))
+        await run(peer.position_target, type_mask, tuple(position_ned), velocity_ned)
         await asyncio.sleep(period_s)
 
 
@@ -200,6 +200,8 @@ async def test_px4_offboard_from_the_ground_stays_down_until_the_setpoint_climbs
     async with SimFleet(1, gcs=("127.0.0.1", 9), autopilot="px4") as fleet:
         peer = Peer(fleet.endpoints[0][1])
         await run(peer.heartbeat)
+        peer.master.mav.param_set_send(1, 1, b"COM_DISARM_PRFLT", 3.0, M.MAV_PARAM_TYPE_REAL32)  # shorter than the flight
+        await run(peer.receive, "PARAM_VALUE", lambda p: p.param_id == "COM_DISARM_PRFLT")
         target = [0.0, 0.0, 0.0]  # NED: on the ground where it stands
         position_only = IGNORE_VELOCITY | IGNORE_ACCELERATION | IGNORE_YAW
         streamer = asyncio.create_task(stream_targets(peer, position_only, target))
@@ -215,8 +217,8 @@ async def test_px4_offboard_from_the_ground_stays_down_until_the_setpoint_climbs
             target[2] = 0.0
             await fleet.wait_until(lambda f: physics.mode[0] == PhysicsMode.GROUND, 8.0)
             landed_s = asyncio.get_running_loop().time()
-            await fleet.wait_until(lambda f: not f.vehicles[0].armed, 4.0)  # COM_DISARM_LAND, 2 s
-            assert asyncio.get_running_loop().time() - landed_s > 1.8
+            await fleet.wait_until(lambda f: not f.vehicles[0].armed, 4.0)
+            assert asyncio.get_running_loop().time() - landed_s > 1.8  # COM_DISARM_LAND (2 s), not COM_DISARM_PRFLT: it flew
         finally:
             streamer.cancel()
 
@@ -234,7 +236,38 @@ async def test_arducopter_fence_ceiling_brakes_a_guided_climb():
         await run(peer.command, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 2.0)
         await fleet.wait_until(lambda f: f.world.physics.position[0, 2] > 1.9, 8.0)
         await run(peer.position_target, IGNORE_VELOCITY | IGNORE_ACCELERATION | IGNORE_YAW, (0.0, 0.0, -20.0))
-        await run(peer.heartbeat, lambda h: mavutil.mode_string_v10(h) == "BRAKE")
+        await run(peer.param, "FENCE_ALT_MAX")  # answered after the target before it was handled
+        assert fleet.vehicles[0].guided_target is None  # a destination above the ceiling is refused
+        climb = IGNORE_POSITION | IGNORE_ACCELERATION | IGNORE_YAW
+        streamer = asyncio.create_task(stream_targets(peer, climb, [0.0, 0.0, 0.0], (0.0, 0.0, -2.0)))  # 2 m/s up
+        try:
+            await run(peer.heartbeat, lambda h: mavutil.mode_string_v10(h) == "BRAKE")
+        finally:
+            streamer.cancel()
         await fleet.wait_until(lambda f: np.linalg.norm(f.world.physics.velocity[0]) < 0.05, TIMEOUT_S)
-        assert 10.0 < fleet.world.physics.position[0, 2] < 11.0  # climbing at WPNAV_SPEED_UP (2.5 m/s), braked at 10 m
+        assert 10.0 < fleet.world.physics.position[0, 2] < 11.0  # braked just above the 10 m ceiling
         assert "Fence breached" in peer.texts
+
+
+async def test_arducopter_brought_down_by_guided_targets_disarms_disarm_delay_after_landing():
+    async with SimFleet(1, gcs=("127.0.0.1", 9), autopilot="ardupilot") as fleet:
+        peer = Peer(fleet.endpoints[0][1])
+        await run(peer.heartbeat)
+        peer.master.mav.param_set_send(1, 1, b"DISARM_DELAY", 2.0, M.MAV_PARAM_TYPE_INT8)
+        assert (await run(peer.receive, "PARAM_VALUE", lambda p: p.param_id == "DISARM_DELAY")).param_value == 2.0
+        await run(peer.master.set_mode_apm, "GUIDED")
+        await run(peer.heartbeat, lambda h: mavutil.mode_string_v10(h) == "GUIDED")
+        await run(peer.command, M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        await run(peer.command, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 2.0)
+        physics = fleet.world.physics
+        await fleet.wait_until(lambda f: physics.position[0, 2] > 1.9, 8.0)
+        down = [physics.position[0, 1], physics.position[0, 0], 0.0]  # NED, onto the ground where it is
+        streamer = asyncio.create_task(stream_targets(peer, IGNORE_YAW, down))  # position + zero velocity and acceleration
+        try:
+            await fleet.wait_until(lambda f: physics.mode[0] == PhysicsMode.GROUND, 10.0)
+            landed_s = asyncio.get_running_loop().time()
+            assert fleet.vehicles[0].armed
+            await fleet.wait_until(lambda f: not f.vehicles[0].armed, 4.0)
+            assert asyncio.get_running_loop().time() - landed_s > 1.8  # DISARM_DELAY, not at once
+        finally:
+            streamer.cancel()
