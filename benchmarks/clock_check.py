@@ -62,7 +62,7 @@ async def one_run(show_dir: Path, assets, faults: Path, drones: int, faulty: set
         host, port = link.local_address
         sitl = await asyncio.create_subprocess_exec(
             sys.executable, "-m", "gcs.cli", "sitl", "--show", str(show_dir), "--gcs", f"{host}:{port}", "--base-port", "0",
-            "--faults", str(faults), stdout=asyncio.subprocess.PIPE, stdin=asyncio.subprocess.DEVNULL,
+            "--faults", str(faults), stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.DEVNULL, stdin=asyncio.subprocess.DEVNULL,
             start_new_session=True, cwd=REPO,
         )
         try:

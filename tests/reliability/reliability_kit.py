@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from fleet.mavlink.codec import MavCodec
 from fleet.stage import ShowStage
 from gcs.flown import max_deviation_m, start_shifts_s
 from gcs.workflow import WorkflowResult
@@ -75,6 +76,21 @@ def bad_wifi_from_now(sim: SimFleet) -> None:
     """Every drone's link suffers :func:`bad_wifi_link` from now on (a show set up on a clean link, flown on a bad one)."""
     for vehicle in sim.vehicles:
         vehicle.shaper.faults = LinkFaults(**bad_wifi_link())
+
+
+def commands_reaching(vehicle, command: int) -> list[int]:
+    """A spy on one simulated drone's socket: each COMMAND_LONG ``command`` that reaches it, dead or alive,
+    appends its confirmation number (the station's attempt) to the returned list."""
+    codec, received = MavCodec(255, 190), []
+    deliver = vehicle.datagram_received
+
+    def datagram_received(data: bytes, addr) -> None:
+        received.extend(m.confirmation for m in codec.parse_datagram(data)
+                        if m.get_type() == "COMMAND_LONG" and m.command == command)
+        deliver(data, addr)
+
+    vehicle.datagram_received = datagram_received
+    return received
 
 
 def reboot_in(sim: SimFleet, k: int, in_s: float) -> None:

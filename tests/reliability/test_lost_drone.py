@@ -16,14 +16,13 @@ from pathlib import Path
 import aiomqtt
 from rich.console import Console
 
-from fleet.mavlink.codec import MavCodec
 from fleet.mavlink.commands import MavCmd
 from fleet.stage import ShowStage
 from gcs.dashboard import Dashboard, OperatorActions, StationView
 from gcs.flightlog import FlightLog, FlightRecorder, read_flight_log
 from gcs.mqtt import BrokerConfig, MqttBridge, drone_topic_id, topic_root
 from gcs.workflow import PAUSE_EXTRA_COPIES
-from reliability_kit import RUN_TIMEOUT_S, bad_wifi_from_now, die_in, station, workflow
+from reliability_kit import RUN_TIMEOUT_S, bad_wifi_from_now, commands_reaching, die_in, station, workflow
 
 sys.path.insert(0, str(Path(__file__).parents[1] / "ux"))
 from ux_helpers import Mosquitto, needs_mosquitto  # noqa: E402
@@ -60,20 +59,6 @@ async def until(predicate, timeout_s: float) -> None:
             await asyncio.sleep(0.05)  # polling the station's record, bounded by the timeout
 
 
-def pause_commands_received(vehicle) -> list[int]:
-    """Spy on a simulated drone's socket: the DO_PAUSE_CONTINUE frames reaching it (dead or alive)."""
-    codec, received = MavCodec(255, 190), []
-    deliver = vehicle.datagram_received
-
-    def datagram_received(data: bytes, addr) -> None:
-        received.extend(1 for m in codec.parse_datagram(data)
-                        if m.get_type() == "COMMAND_LONG" and m.command == MavCmd.DO_PAUSE_CONTINUE)
-        deliver(data, addr)
-
-    vehicle.datagram_received = datagram_received
-    return received
-
-
 @needs_mosquitto
 async def test_a_silent_drone_is_shown_lost_is_not_retried_and_not_waited_for(tmp_path):
     broker = Mosquitto(tmp_path, USERS)
@@ -98,8 +83,9 @@ async def test_a_silent_drone_is_shown_lost_is_not_retried_and_not_waited_for(tm
                     flying = {d.port: d for d in flow.result.flying}
                     ours = [k for k, (_, port) in enumerate(sim.endpoints) if port in flying]
                     k_dead, dead = ours[0], flying[sim.endpoints[ours[0]][1]]
+                    await until(lambda: all(link.fleet[d].armed for d in flying.values()), 10.0)  # as the station hears it
                     others = [sim.vehicles[k] for k in ours[1:]]
-                    to_dead = pause_commands_received(sim.vehicles[k_dead])
+                    to_dead = commands_reaching(sim.vehicles[k_dead], MavCmd.DO_PAUSE_CONTINUE)
                     die_in(sim, k_dead, 0.0)
                     died_s = time.monotonic()
                     await until(lambda: "LOST=1" in flow.last_sample.line(), LOST_WITHIN_S + 5.0)
