@@ -126,7 +126,11 @@ def main() -> int:
               f"| healthy spread now ms | healthy spread before ms | failing for other reasons |")
         print("|---|---|---|---|---|---|---|")
         for name, faults, faulty in runs:
-            out = asyncio.run(one_run(show_dir, assets, faults, args.drones, faulty))
+            try:
+                out = asyncio.run(one_run(show_dir, assets, faults, args.drones, faulty))
+            except RuntimeError as exc:  # e.g. no drone took the show parameters on a starved machine
+                print(f"| {name} | rehearsal failed: {exc} | | | | | |", flush=True)
+                continue
 
             def listed(flagged: dict) -> str:
                 return ", ".join(f"{k}: {v:+d}" for k, v in sorted(flagged.items())) or "none"

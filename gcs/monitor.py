@@ -113,7 +113,7 @@ class ShowMonitor:
     rtk_not_fixed_s: np.ndarray = field(init=False)
     """(n,) seconds of show time (from time 0) each drone spent without RTK fixed, between samples."""
     faults: dict[DroneId, DroneFault] = field(default_factory=dict)
-    """The first fault of each drone that failed while monitored (not once it is down and disarmed);
+    """The first fault of each drone that failed while monitored (LOST: not once it is down and disarmed);
     a LOST drone heard again is taken off (the alerts keep its silence)."""
     _active: set[tuple[DroneId, str]] = field(default_factory=set)
     _last_t_s: float | None = None
@@ -165,9 +165,9 @@ class ShowMonitor:
         return sample
 
     def _note_faults(self, sample: MonitorSample) -> None:
-        """Keep the first fault of each drone that is not down: ERROR, or LOST (since last heard) as long
-        as it stays silent: a drone heard again flies on under the station's eyes."""
-        failing = ~sample.done & (sample.lost | (sample.stage == ShowStage.ERROR))
+        """Keep the first fault of each drone: ERROR (down or not), or LOST (since last heard) while not
+        down and as long as it stays silent: a drone heard again flies on under the station's eyes."""
+        failing = (sample.lost & ~sample.done) | (sample.stage == ShowStage.ERROR)
         for i in np.flatnonzero(failing):
             drone = self.drones[i]
             if drone not in self.faults:

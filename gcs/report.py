@@ -3,8 +3,8 @@ as JSON and text. ``start_spread_ms`` is the largest measured start shift minus 
 
 The drones that failed in the show as the station saw them (LOST, or ERROR as they reported:
 ``gcs.monitor.DroneFault``) are reported each on its own, with its closest approach to any other
-drone and when; ``max_deviation_m`` and ``min_separation_m`` are among the other (healthy) drones,
-so that a falling drone does not hide what the healthy ones did, nor they what it did.
+drone and when; the start spread, ``max_deviation_m`` and ``min_separation_m`` are among the other
+(healthy) drones, so that a falling drone does not hide what the healthy ones did, nor they what it did.
 """
 
 from __future__ import annotations
@@ -51,7 +51,8 @@ class FailedDrone:
 @dataclass
 class ShowReport:
     """The figures of one flown show; ``failures`` is one line per drone that did not fly cleanly.
-    ``max_deviation_m`` and ``min_separation_m`` are among healthy drones, every one not in ``failed``."""
+    ``start_spread_ms``, ``max_deviation_m`` and ``min_separation_m`` are among healthy drones, every
+    one not in ``failed``."""
 
     show: str
     drones: int
@@ -138,9 +139,11 @@ def show_report(
     t_s = show_clock.show_time(elapsed_s) if show_clock is not None else elapsed_s
     if start_gps_s is not None and slots.size:
         shifts = start_shifts_s(planned[:, slots], dt, t_s, flown_by_slot[:, slots])
-        figures["start_spread_ms"] = float(1000 * (shifts.max() - shifts.min()))
-        flown_healthy = np.intersect1d(slots, healthy)
-        figures["max_deviation_m"] = max_deviation_m(planned[:, flown_healthy], dt, t_s, flown_by_slot[:, flown_healthy])
+        flown_healthy = np.isin(slots, healthy)
+        if flown_healthy.any():
+            figures["start_spread_ms"] = float(1000 * (shifts[flown_healthy].max() - shifts[flown_healthy].min()))
+        figures["max_deviation_m"] = max_deviation_m(planned[:, slots[flown_healthy]], dt, t_s,
+                                                     flown_by_slot[:, slots[flown_healthy]])
         figures["start_shift_ms"] = {int(s): round(1000 * float(v), 2) for s, v in zip(slots, shifts)}
     failed = {}
     for who, fault in sorted(faults.items(), key=lambda item: item[1].slot):

@@ -10,6 +10,7 @@ import asyncio
 import numpy as np
 
 from fleet.geo import enu_to_show
+from fleet.stage import ShowStage
 from gcs.report import rehearsal_report
 from reliability_kit import RUN_TIMEOUT_S, bad_wifi_from_now, die_in, motor_failure_in, sim_columns, station, workflow
 
@@ -31,13 +32,13 @@ async def test_the_report_keeps_healthy_figures_apart_and_gives_each_failed_dron
         k_dead, k_motor = ours[0], ours[-1]
         die_in(sim, k_dead, 0.0)
         motor_failure_in(sim, k_motor, 0.0)
-        failed_gps_s = sim.world.clock.true_gps_s()
+        died_gps_s = sim.world.clock.true_gps_s()
         result = await asyncio.wait_for(show, RUN_TIMEOUT_S)
         truth = sim.recorder.arrays()
         columns = sim_columns(result, sim)
     report = rehearsal_report(assets, result, truth)
     dead, motor = flying[sim.endpoints[k_dead][1]], flying[sim.endpoints[k_motor][1]]
-    failed_at_s = failed_gps_s - result.start_gps_s
+    died_at_s = died_gps_s - result.start_gps_s
     flown = enu_to_show(truth["positions"].astype(np.float64), assets.heading_deg)  # (T, n, 3), column k: drone k
     t_s = truth["gps_time_s"] - result.start_gps_s
 
@@ -47,10 +48,13 @@ async def test_the_report_keeps_healthy_figures_apart_and_gives_each_failed_dron
     between_healthy = min(np.min(np.linalg.norm(flown[:, i] - flown[:, j], axis=1)) for i in healthy for j in healthy if i < j)
     assert abs(report.min_separation_m - between_healthy) < 1e-3
     assert set(report.failed) == {str(dead), str(motor)}, report.failed
-    for k, drone, kind in ((k_dead, dead, "LOST"), (k_motor, motor, "ERROR")):
+    # LOST: when last heard (positions at 5 Hz); ERROR: when first seen, in a HEARTBEAT (1 Hz, 30 % of them lost)
+    motor_failed_at_s = t_s[np.argmax(truth["stages"][:, k_motor] == ShowStage.ERROR)]
+    for k, drone, kind, truth_s, within_s in ((k_dead, dead, "LOST", died_at_s, 1.0),
+                                              (k_motor, motor, "ERROR", motor_failed_at_s, 4.0)):
         entry = report.failed[str(drone)]
         assert (entry.slot, entry.kind) == (columns[k], kind)
-        assert abs(entry.at_s - failed_at_s) < 1.5, (entry, failed_at_s)  # heard last / seen in ERROR
+        assert -0.5 < entry.at_s - truth_s < within_s, (entry, truth_s)
         after = t_s >= entry.at_s  # its closest approach from then on
         distances = np.linalg.norm(np.delete(flown[after], k, axis=1) - flown[after][:, k : k + 1], axis=2)  # (T', n - 1)
         at, other = np.unravel_index(np.argmin(distances), distances.shape)

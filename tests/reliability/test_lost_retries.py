@@ -24,7 +24,7 @@ async def test_a_lost_drone_gets_one_attempt_and_the_others_are_still_served():
         began_s = time.monotonic()
         outcome = await CommandClient(link, BACKOFF).command_fleet(drones, COMMAND, PARAMS)
         took_s = time.monotonic() - began_s
-        assert sorted(outcome.accepted) == [drones[0], drones[2]] and outcome.silent == [drones[1]], outcome
+        assert set(outcome.accepted) == {drones[0], drones[2]} and outcome.silent == [drones[1]], outcome
         assert to_dead == [0]  # the first attempt, no retry
         assert took_s < 3 * BACKOFF.base_timeout_s, took_s  # not waited for (9 attempts would take 1.8 s)
 
