@@ -44,8 +44,8 @@ OLD_SAMPLES = 5
 
 
 def old_offset_s(state: DroneState) -> float | None:
-    recent = list(state.clock.samples)[-OLD_SAMPLES:]
-    return max(s.offset_s for s in recent) if recent else None
+    recent = [s for s in state.clock.samples if s.unix_s][-OLD_SAMPLES:]
+    return max(s.unix_s - s.received_s for s in recent) if recent else None
 
 
 def spread_ms(offsets: dict[object, float | None]) -> dict[object, float]:

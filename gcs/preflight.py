@@ -90,13 +90,9 @@ def fleet_clock_offset_s(states: list[DroneState]) -> float | None:
 
 
 def boot_instant_s(state: DroneState) -> float | None:
-    """Station monotonic time (s) at which the drone booted: from its GNSS clock estimate when it has
-    GNSS time (the minimum-delay SYSTEM_TIME, so that a datagram delayed by a second is no reboot),
-    else its last SYSTEM_TIME's arrival minus its ``time_boot_ms``; None before any SYSTEM_TIME."""
-    booted_s = state.clock.boot_instant_s
-    if booted_s is not None:
-        return booted_s
-    return state.time_received_s - state.boot_ms * 1e-3 if state.time_received_s else None
+    """Station monotonic time (s) at which the drone booted, from its least delayed recent SYSTEM_TIME
+    (``fleet.gnss_clock``: a datagram delayed by a second is no reboot); None before any SYSTEM_TIME."""
+    return state.clock.boot_instant_s
 
 
 def check_drone(

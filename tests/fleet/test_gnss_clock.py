@@ -1,4 +1,4 @@
-"""The minimum-delay GNSS clock estimate: delays do not move it, a clock step or a reboot restarts it."""
+"""The minimum-delay clock estimate: delays do not move it, a GNSS clock step shows at once, a reboot restarts it."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import numpy as np
 from fleet.gnss_clock import CLOCK_WINDOW_S, GnssClockEstimate
 
 TRUE_OFFSET_S = 1_700_000_000.0  # the drone's UNIX time minus the station's monotonic time
-BOOTED_AT_S = 50.0  # station monotonic time of the drone's boot
+BOOTED_AT_S = 5.0  # station monotonic time of the drone's boot
 
 
 def feed(clock: GnssClockEstimate, sent_s: np.ndarray, delays_s: np.ndarray, offset_s: float = TRUE_OFFSET_S,
@@ -33,23 +33,23 @@ def test_the_estimate_is_the_least_delayed_sample_so_jitter_does_not_move_it():
 
 def test_samples_older_than_the_window_are_forgotten():
     clock = GnssClockEstimate()
-    feed(clock, np.array([0.0]), np.array([0.01]))  # the least delayed, but too old once the next arrive
-    feed(clock, np.arange(1.0, CLOCK_WINDOW_S + 5.0), np.full(int(CLOCK_WINDOW_S) + 4, 0.1))
+    feed(clock, np.array([10.0]), np.array([0.01]))  # the least delayed, but too old once the next arrive
+    feed(clock, np.arange(11.0, 11.0 + CLOCK_WINDOW_S + 5.0), np.full(int(CLOCK_WINDOW_S) + 5, 0.1))
     assert abs(clock.offset_s - (TRUE_OFFSET_S - 0.1)) < 1e-6
 
 
-def test_a_clock_step_restarts_the_estimate_so_a_clock_falling_behind_is_seen_at_once():
+def test_a_gnss_clock_step_is_seen_in_the_next_sample():
     clock = GnssClockEstimate()
-    feed(clock, np.arange(0.0, 20.0), np.full(20, 0.06))
-    feed(clock, np.array([20.0]), np.array([0.15]), offset_s=TRUE_OFFSET_S - 0.2)  # 200 ms behind from now on
-    assert abs(clock.offset_s - (TRUE_OFFSET_S - 0.2 - 0.15)) < 1e-6
+    feed(clock, np.arange(10.0, 30.0), np.full(20, 0.06))
+    feed(clock, np.array([30.0]), np.array([0.15]), offset_s=TRUE_OFFSET_S - 0.2)  # 200 ms behind from now on
+    assert abs(clock.offset_s - (TRUE_OFFSET_S - 0.2 - 0.06)) < 1e-6
+
+
+def test_a_reboot_restarts_the_estimate_and_no_gnss_time_leaves_only_the_boot_instant():
+    clock = GnssClockEstimate()
+    feed(clock, np.arange(20.0, 30.0), np.full(10, 0.06))
+    feed(clock, np.array([34.0]), np.array([0.5]), booted_at_s=32.0)  # rebooted at 32 s, its first sample late
+    assert abs(clock.boot_instant_s - 32.5) < 1e-6
     assert len(clock.samples) == 1
-
-
-def test_a_reboot_moves_the_boot_instant_and_no_gnss_time_leaves_no_estimate():
-    clock = GnssClockEstimate()
-    feed(clock, np.arange(0.0, 10.0), np.full(10, 0.06))
-    feed(clock, np.array([14.0]), np.array([0.5]), booted_at_s=12.0)  # rebooted at 12 s, its first sample late
-    assert abs(clock.boot_instant_s - 12.5) < 1e-6
-    clock.add(0.0, 3.0, 15.1)
-    assert clock.offset_s is None and clock.boot_instant_s is None
+    clock.add(0.0, 3.0, 35.1)
+    assert clock.offset_s is None and abs(clock.boot_instant_s - 32.1) < 1e-6
