@@ -4,7 +4,8 @@ What the dashboard (and the MQTT bridge, and the flight recorder) look at is a :
 the fleet record, callables for the show phase and the GPS start time, and a stream of
 :class:`Event` s (alerts, workflow lines, operator commands) fed by :class:`EventTap` from the
 ``droneshow`` loggers. What they may do is an :class:`OperatorActions`: abort, land all, return all,
-hold all (a synchronised pause of the show), continue all, land one slot.
+hold all (a synchronised pause of the show), continue all, land one slot. A drone silent for
+``fleet.state.LINK_LOST_S`` is shown as LOST (glyph ``L``, counted as LOST, not in its last stage).
 
 Keys: ``a`` abort, ``l`` land all, ``r`` return all, ``h`` hold all, ``c`` continue all, ``s`` land one drone (type its
 show slot, then Enter); each is confirmed with ``y`` (any other key, or 5 s without one, cancels).
