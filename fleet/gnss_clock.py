@@ -2,16 +2,15 @@
 GNSS time is from the station's monotonic clock, estimated so that link latency and jitter do not
 move them.
 
-A SYSTEM_TIME carries the drone's time since boot and its GNSS UNIX time, read together on board.
-Its arrival minus its time since boot is the drone's boot instant on the station's clock plus that
-datagram's delay (radio, queues, retransmission, a busy event loop at either end). Delays only make a
-sample late, so the smallest over a window is the one with the least delay: NTP's minimum-delay
-filter (RFC 5905, section 10). Over a window of tens of samples it is within a few ms of the link's
-latency floor, the same for every drone on the same link, so drones compare within a few ms even at
-60-160 ms latency. The newest sample's GNSS time minus time since boot is the boot instant in the
-drone's own GNSS time, free of link delay; the difference of the two is the clock offset. A GNSS clock
-that steps is therefore seen in the next sample, and a reboot (time since boot going back) restarts
-the window.
+A SYSTEM_TIME's GNSS UNIX time minus its arrival (station monotonic) is the clock offset minus that
+datagram's delay (radio, queues, retransmission, a busy event loop at either end); its arrival minus
+its time since boot is the drone's boot instant on the station's clock plus that delay. Delays only
+make a sample late, so the largest offset and the smallest boot instant over a window are those of
+the least delayed samples: NTP's minimum-delay filter (RFC 5905, section 10). Over a window of tens
+of samples that is within a few ms of the link's latency floor, the same for every drone on the same
+link, so drones compare within a few ms even at 60-160 ms latency. A reboot (time since boot going
+back) restarts the window. A clock that jumps ahead shows at once; one that falls behind, once the
+samples from before have left the window.
 """
 
 from __future__ import annotations
@@ -69,4 +68,4 @@ class GnssClockEstimate:
         """The drone's GNSS UNIX time minus station monotonic time (s), or None while it has no GNSS time."""
         if self.newest is None or not self.newest.unix_s:
             return None
-        return self.newest.unix_s - self.newest.boot_s - self.boot_instant_s
+        return max(s.unix_s - s.received_s for s in self.samples if s.unix_s)
