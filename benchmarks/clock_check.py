@@ -44,8 +44,8 @@ OLD_SAMPLES = 5
 
 
 def old_offset_s(state: DroneState) -> float | None:
-    recent = list(state.clock.samples)[-OLD_SAMPLES:]
-    return max(s.offset_s for s in recent) if recent else None
+    recent = [s for s in state.clock.samples if s.unix_s][-OLD_SAMPLES:]
+    return max(s.unix_s - s.received_s for s in recent) if recent else None
 
 
 def spread_ms(offsets: dict[object, float | None]) -> dict[object, float]:
@@ -62,7 +62,7 @@ async def one_run(show_dir: Path, assets, faults: Path, drones: int, faulty: set
         host, port = link.local_address
         sitl = await asyncio.create_subprocess_exec(
             sys.executable, "-m", "gcs.cli", "sitl", "--show", str(show_dir), "--gcs", f"{host}:{port}", "--base-port", "0",
-            "--faults", str(faults), stdout=asyncio.subprocess.PIPE, stdin=asyncio.subprocess.DEVNULL,
+            "--faults", str(faults), stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.DEVNULL, stdin=asyncio.subprocess.DEVNULL,
             start_new_session=True, cwd=REPO,
         )
         try:
@@ -126,7 +126,11 @@ def main() -> int:
               f"| healthy spread now ms | healthy spread before ms | failing for other reasons |")
         print("|---|---|---|---|---|---|---|")
         for name, faults, faulty in runs:
-            out = asyncio.run(one_run(show_dir, assets, faults, args.drones, faulty))
+            try:
+                out = asyncio.run(one_run(show_dir, assets, faults, args.drones, faulty))
+            except RuntimeError as exc:  # e.g. no drone took the show parameters on a starved machine
+                print(f"| {name} | rehearsal failed: {exc} | | | | | |", flush=True)
+                continue
 
             def listed(flagged: dict) -> str:
                 return ", ".join(f"{k}: {v:+d}" for k, v in sorted(flagged.items())) or "none"
