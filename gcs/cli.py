@@ -30,6 +30,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "replay": ("gcs.cli_replay", "play a flight log back through the dashboard and rebuild the report"),
     "export": ("gcs.cli_export", "write a planned show as Skybrush files: a .skyb per drone and a .skyc"),
     "import": ("gcs.cli_import", "turn a Skybrush show (.skyc, or .skyb files) into a SHOWDIR, verified"),
+    "agent": ("fleet.drone.cli_agent", "on a drone's companion computer: fly shows on its stock PX4 or ArduPilot through MAVSDK"),
 }
 
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
+import importlib.util
 import logging
 import os
 import shutil
@@ -31,6 +32,7 @@ from fleet.mavlink.link import MavlinkLink
 from gcs.assets import assets_from_plan, show_plan_from
 from gcs.console import setup_logging
 from gcs.operation import default_log_path, run_show
+from gcs.rehearse_agents import AgentOptions, AgentProcesses, free_port_block
 from gcs.report import ShowReport, rehearsal_report
 from gcs.workflow import ShowAssets, WorkflowOptions, WorkflowResult
 from planner.errors import InputError
@@ -45,6 +47,9 @@ CAPTURE_PERIOD_S = 2.5
 SITL_READY_TIMEOUT_S = 120.0
 MAX_STATIONS = 26
 """``--stations`` names its stations A to Z."""
+STOCK_DRONES_PER_SHARD = 10
+"""A simulated stock autopilot parses every setpoint of its agent (25 a second) in Python: the simulator
+runs one process per this many of them (at most one per core), where a plain fleet needs one for all."""
 SITL_STOP_TIMEOUT_S = 60.0
 
 
@@ -66,12 +71,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="fly with K stations (droneshow fly --station), each on its own simulated network, and a "
                              "mosquitto broker; operator lines go to station A")
     parser.add_argument("--stations-from", type=Path, help=argparse.SUPPRESS)  # DIR: a checkout the stations run from (A/B runs)
+    parser.add_argument("--agents", action="store_true", help="fly stock autopilots (--autopilot), each through its own droneshow agent process")
+    parser.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4", help="with --agents: the simulated stock autopilot (default %(default)s)")
 
 
 def run(args: argparse.Namespace) -> int:
     show_path = args.show if args.show is not None else config_path("shows", "demo.yaml")
     if args.drones is not None and not 1 <= args.drones <= 5000:
         raise InputError(f"--drones: must be 1..5000, got {args.drones}")
+    if args.agents and importlib.util.find_spec("sitl.stock") is None:
+        raise InputError("--agents: this build has no stock-autopilot simulation (sitl.stock)")
+    if args.agents and args.stations is not None and args.stations > 1:
+        raise InputError("--agents: not with --stations (the agents report to one station)")
     if args.faults is not None:
         from sitl.faults import load_faults  # the composition root may know the simulator
 
@@ -103,7 +114,8 @@ def run(args: argparse.Namespace) -> int:
         log.info("[plan] %s: %d drones, %.1f s", assets.name, len(assets.files), assets.duration_s)
         report = asyncio.run(rehearse(plan, assets, args.faults, rtk_source, ui=not args.no_ui, stdin=not args.no_stdin,
                                       log_path=log_path, exclude_failing=args.exclude_failing, force=args.force,
-                                      keep_truth=args.truth, rtk_types=rtk_types, key=key))
+                                      keep_truth=args.truth, rtk_types=rtk_types, key=key,
+                                      agents=AgentOptions(args.autopilot) if args.agents else None))
     print(report.summary())
     print(f"rehearse: flight log{'s' if several else ''} written to {log_path}"
           f"{' with -A, -B, ... before the suffix' if several else ''}")
@@ -116,10 +128,12 @@ def run(args: argparse.Namespace) -> int:
 async def rehearse(
     plan, assets: ShowAssets, faults: Path | None, rtk_source: str | None, ui: bool, stdin: bool, log_path: Path,
     exclude_failing: bool = False, force: bool = False, keep_truth: Path | None = None, rtk_types: set[int] | None = None,
-    key: bytes | None = None,
+    key: bytes | None = None, agents: AgentOptions | None = None,
 ) -> ShowReport:
     """Start the simulator, fly ``assets`` on it (flight log at ``log_path``), stop it, and measure
-    the report from its record. With ``key`` the keyless fleet is provisioned first, and the show flies signed."""
+    the report from its record. With ``key`` the keyless fleet is provisioned first, and the show flies signed.
+    With ``agents`` the simulated drones are stock autopilots, each flown by its own agent process
+    (``gcs.rehearse_agents``)."""
     from planner.show import save_show
 
     with tempfile.TemporaryDirectory(prefix="droneshow-rehearse-") as tmp:
@@ -127,8 +141,16 @@ async def rehearse(
         save_show(show_dir, plan)
         async with MavlinkLink(bind=("127.0.0.1", 0), accept_unsigned=key is not None) as link:
             host, port = link.local_address
-            command = [sys.executable, "-m", "gcs.cli", "sitl", "--show", str(show_dir), "--record", str(truth_path),
-                       "--gcs", f"{host}:{port}", "--base-port", "0"]
+            command = [sys.executable, "-m", "gcs.cli", "sitl", "--show", str(show_dir), "--record", str(truth_path)]
+            agent_processes = None
+            if agents is None:
+                command += ["--gcs", f"{host}:{port}", "--base-port", "0"]
+            else:  # the stock autopilots talk to their agents only (port 9: discard)
+                base_port = free_port_block(len(assets.files))
+                shards = max(1, min(os.cpu_count() or 1, len(assets.files) // STOCK_DRONES_PER_SHARD))
+                command += ["--gcs", "127.0.0.1:9", "--base-port", str(base_port), "--autopilot", agents.autopilot, "--shards", str(shards)]
+                ports = list(range(base_port, base_port + len(assets.files)))
+                agent_processes = AgentProcesses(ports, (host, port), agents.faults, agents.params)
             if faults is not None:
                 command += ["--faults", str(faults)]
             sitl = await asyncio.create_subprocess_exec(
@@ -136,12 +158,16 @@ async def rehearse(
             )
             try:
                 await wait_ready(sitl)
+                if agent_processes is not None:
+                    await agent_processes.start()
                 provisioning = await _provision(link, len(assets.files), key) if key is not None else {}
                 options = WorkflowOptions(expected_drones=len(assets.files), exclude_failing=exclude_failing, force=force)
                 result = await run_show(link, assets, options, ui, rtk_source, log_path,
                                         stdin=stdin, rtk_file_period_s=CAPTURE_PERIOD_S, rtk_types=rtk_types)
                 rejected = dict(link.rejected)
             finally:
+                if agent_processes is not None:
+                    await agent_processes.close()
                 await stop_sitl(sitl)
         truth = dict(np.load(truth_path))
         if keep_truth is not None:
@@ -150,6 +176,8 @@ async def rehearse(
         result.fail(drone, reason)
     report = _report(assets, result, truth, rejected)
     report.extra["signed"] = key is not None
+    if agent_processes is not None:
+        report.extra.update(autopilot=agents.autopilot, **agent_processes.figures())
     return report
 
 

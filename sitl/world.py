@@ -14,7 +14,7 @@ import numpy as np
 from fleet import geo, gpstime
 from sitl.gnss import GnssConfig, PositionNoise
 from sitl.physics import FleetPhysics
-from fleet.drone.show_program import FrameTransform
+from fleet.drone.show_program import FrameTransform, show_to_local
 from fleet.drone.streams import StreamScheduler
 
 
@@ -76,10 +76,5 @@ class World:
         self.geodetic = self.to_geodetic(self.estimate)
 
 
-def show_to_world(world_origin: tuple[float, float, float], origin: tuple[float, float, float], heading_deg: float) -> FrameTransform:
-    """The rigid map from a show frame (``origin``, ``heading_deg``) into the world frame at ``world_origin``."""
-    probe = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
-    world = geo.geodetic_to_show(geo.show_to_geodetic(probe, origin, heading_deg), world_origin, 0.0)
-    offset = world[0]
-    axes = world[1:] - offset  # rows: images of the show x, y, z unit vectors
-    return FrameTransform(rotation=axes.T, offset=offset)
+show_to_world = show_to_local
+"""The rigid map from a show frame (``origin``, ``heading_deg``) into the world frame at ``world_origin``."""

@@ -37,6 +37,7 @@ class Activity(IntEnum):
     LANDING = 2  # descending to land where it is, on its own
     RETURNING = 3  # returning to its home on its own (it lands there)
     FALLING = 4  # motors stopped in the air
+    HOLDING = 5  # holding where it is on its own (its hold or loiter mode), not following the core's setpoints
 
 
 class Autopilot(Protocol):

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fleet import geo
 from fleet.stage import ShowStage
 
 AIRBORNE_HEIGHT_M = 2.0  # above its ground point a drone counts as taken off / not yet landing
@@ -22,6 +23,15 @@ class FrameTransform:
 
     def apply(self, points: np.ndarray) -> np.ndarray:
         return points @ self.rotation.T + self.offset
+
+
+def show_to_local(local_origin: tuple[float, float, float], origin: tuple[float, float, float], heading_deg: float) -> FrameTransform:
+    """The rigid map from a show frame (WGS84 ``origin``, ``heading_deg``) into the ENU frame around ``local_origin``."""
+    probe = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+    local = geo.geodetic_to_show(geo.show_to_geodetic(probe, origin, heading_deg), local_origin, 0.0)
+    offset = local[0]
+    axes = local[1:] - offset  # rows: images of the show x, y, z unit vectors
+    return FrameTransform(rotation=axes.T, offset=offset)
 
 
 class ShowProgram:

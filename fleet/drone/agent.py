@@ -1,0 +1,170 @@
+"""The onboard agent: the drone-side endpoint (``fleet.drone.endpoint``) on a stock autopilot reached through MAVSDK.
+
+    agent = Agent("serial:///dev/ttyAMA0:921600", listen=("0.0.0.0", 14555), gcs=(host, 14550))
+    await agent.start()  # the autopilot connected, the station can reach the drone on agent.port
+    ...
+    await agent.close()
+
+One agent runs per drone, on its companion computer. It presents the droneshow protocol to the
+station on ``listen`` and flies the stored show on the autopilot (``MavsdkAutopilot``): the core
+ticks on an absolute 25 Hz schedule, so a late tick never shifts the ones after it.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+from collections import deque
+
+import numpy as np
+
+from fleet.drone.autopilot import Activity
+from fleet.drone.endpoint import Address, DroneEndpoint
+from fleet.drone.mavsdk_autopilot import MavsdkAutopilot
+from fleet.drone.streams import StreamScheduler
+from fleet.drone.telemetry import statustext
+from fleet.mavlink.codec import mavlink2
+from fleet.stage import ShowStage
+
+log = logging.getLogger(__name__)
+
+SETPOINT_RATE_HZ = 25.0
+ARM_LEAD_S = 2.0
+"""The autopilot is armed this long before the GPS start time (``MavsdkAutopilot.arm_for_start``): enough for
+its arming and mode commands to be acknowledged, well inside PX4's COM_DISARM_PRFLT and ArduPilot's DISARM_DELAY."""
+TELEMETRY_TICK_S = 0.01
+_ALIVE = np.ones(1, dtype=bool)
+_FLYING_STAGES = (ShowStage.TAKEOFF, ShowStage.SHOW, ShowStage.LANDING, ShowStage.HOLD)
+
+
+class AgentEndpoint(DroneEndpoint):
+    """The endpoint of one drone flown by its agent: the core, plus what only a real autopilot link needs.
+
+    While the link to the autopilot is lost the core does not run, the drone reports no fix and,
+    if it was flying the show, stage HOLD (its autopilot holds on its own once the setpoints stop):
+    the station alerts and applies its RTK-loss policy (``rtk_loss: hold`` pauses the whole show).
+    When the link is back, the stage it had returns. A touchdown is seen in the autopilot's telemetry (the simulator's physics reports it
+    to its drones; here nothing else would).
+    """
+
+    def __init__(self, autopilot: MavsdkAutopilot, number: int, gcs: Address, signing_key: bytes | None = None) -> None:
+        loop = asyncio.get_running_loop()
+        super().__init__(autopilot, number, gcs, StreamScheduler(1, loop.time(), seed=number), 0, signing_key)
+        self._stage_before_loss: ShowStage | None = None
+        self._was_airborne = False
+        self.link_losses = 0
+
+    def tick(self) -> None:
+        self.autopilot.loop_ticked()
+        if self.autopilot.link_lost:
+            self.gps_time_s = self.autopilot.gps_time_s()
+            if self._stage_before_loss is None:
+                self._stage_before_loss = self.stage
+                if self.stage in _FLYING_STAGES:
+                    self.stage = ShowStage.HOLD
+                self.link_losses += 1
+                log.error("drone %d %s: autopilot link lost", self.number, self._stage_before_loss.name)
+                self.send(statustext("autopilot link lost", mavlink2.MAV_SEVERITY_CRITICAL))
+            return
+        if self._stage_before_loss is not None:
+            self.stage, self._stage_before_loss = self._stage_before_loss, None
+            log.warning("drone %d %s: autopilot link back", self.number, self.stage.name)
+        self._prepare_autopilot()
+        stage = self.stage
+        super().tick()
+        if self.stage != stage:
+            log.info("drone %d: stage %s", self.number, self.stage.name)
+        airborne = self.autopilot.activity != Activity.GROUND
+        if self._was_airborne and not airborne and self.stage != ShowStage.LANDED:
+            self.on_touchdown()
+        self._was_airborne = airborne
+
+
+    def _prepare_autopilot(self) -> None:
+        """Arm the autopilot ARM_LEAD_S before the start; disarm it on the ground when the core is not armed."""
+        if self.stage == ShowStage.WAITING:
+            start_s = self.params.start_time_gps_s()
+            if start_s is not None and start_s - self.autopilot.gps_time_s() <= ARM_LEAD_S:
+                self.autopilot.arm_for_start()
+        elif not self.armed:
+            self.autopilot.disarm_on_ground()
+
+
+class Agent:
+    """The agent for the autopilot at ``autopilot_url``, serving the station at ``gcs`` on ``listen``;
+    ``autopilot_params`` are written to the autopilot when it connects (e.g. its failsafe actions)."""
+
+    def __init__(
+        self, autopilot_url: str, listen: Address, gcs: Address, signing_key: bytes | None = None,
+        autopilot_params: dict[str, int | float] | None = None,
+    ) -> None:  # fmt: skip
+        self.autopilot = MavsdkAutopilot(autopilot_url)
+        self.autopilot_params = autopilot_params or {}
+        self.listen = listen
+        self.gcs = gcs
+        self.signing_key = signing_key
+        self.endpoint: AgentEndpoint | None = None
+        self.tick_lateness_s: deque[float] = deque(maxlen=1000)  # how late each of the last ticks ran (s)
+        self._transport: asyncio.DatagramTransport | None = None
+        self._tasks: list[asyncio.Task] = []
+
+    @property
+    def port(self) -> int:
+        """The UDP port the station reaches this drone on."""
+        return self.endpoint.port
+
+    async def start(self) -> None:
+        """Connect to the autopilot (its EKF origin and GNSS time known), then listen and tick."""
+        await self.autopilot.start()
+        await self.autopilot.set_params(self.autopilot_params)
+        loop = asyncio.get_running_loop()
+        number = (self.autopilot.system_id - 1) % 250  # the station sees the autopilot's system id
+        self.endpoint = AgentEndpoint(self.autopilot, number, self.gcs, self.signing_key)
+        self._transport, _ = await loop.create_datagram_endpoint(lambda: self.endpoint, local_addr=self.listen)
+        self._tasks = [
+            asyncio.create_task(self._every(1.0 / SETPOINT_RATE_HZ, self._tick, record=True), name="agent-setpoints"),
+            asyncio.create_task(self._every(TELEMETRY_TICK_S, self._send_due_telemetry), name="agent-telemetry"),
+        ]
+
+    def spacing_line(self) -> str:
+        """One line on the setpoints sent: how many, and percentiles of their spacing (ms)."""
+        spacing_ms = 1000 * np.asarray(self.autopilot.setpoint_spacing_s)
+        if not spacing_ms.size:
+            return "agent: no setpoints sent"
+        p1, p50, p99, top = np.percentile(spacing_ms, (1, 50, 99, 100))
+        return f"agent: {spacing_ms.size + 1} setpoints, spacing ms p1 {p1:.1f} p50 {p50:.1f} p99 {p99:.1f} max {top:.1f}"
+
+    async def close(self) -> None:
+        for task in self._tasks:
+            task.cancel()
+        await asyncio.gather(*self._tasks, return_exceptions=True)
+        self._tasks.clear()
+        if self._transport is not None:
+            self._transport.close()
+        await self.autopilot.close()
+
+    def _tick(self) -> None:
+        self.endpoint.tick()
+
+    def _send_due_telemetry(self) -> None:
+        endpoint = self.endpoint
+        for _, msg_id in endpoint.streams.pop_due(endpoint.now(), _ALIVE):
+            endpoint.send_stream(msg_id)
+
+    async def _every(self, period_s: float, work, record: bool = False) -> None:
+        """``work()`` at deadlines start + k * period_s: a late tick does not move the next deadline;
+        ticks missed altogether are skipped (never run back to back)."""
+        loop = asyncio.get_running_loop()
+        deadline = loop.time()
+        while True:
+            now = loop.time()
+            if now - deadline > period_s:
+                deadline += period_s * int((now - deadline) / period_s)
+            await asyncio.sleep(max(0.0, deadline - now))
+            if record:
+                self.tick_lateness_s.append(loop.time() - deadline)
+            try:
+                work()
+            except Exception:  # noqa: BLE001 - one bad tick must not stop the drone
+                log.exception("agent: %s failed", getattr(work, "__name__", work))
+            deadline += period_s

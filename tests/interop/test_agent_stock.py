@@ -1,0 +1,188 @@
+"""The onboard agent (``fleet.drone.mavsdk_autopilot``, ``droneshow agent``) flying simulated stock PX4 and ArduPilot
+through MAVSDK: its clock, frame checks and watchdog on one drone, whole ``rehearse --agents`` shows, and its faults.
+
+The single-drone tests run the stock simulation on its own thread (its own event loop), so that the agent's loop
+can be stalled while the autopilot keeps flying. Keep this file at 16 or fewer MAVSDK instances per process.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("mavsdk")
+stock = pytest.importorskip("sitl.stock")
+
+from fleet.drone.autopilot import Activity  # noqa: E402
+from fleet.drone.mavsdk_autopilot import SETPOINT_STALL_S, MavsdkAutopilot  # noqa: E402
+from gcs.assets import assets_from_plan, show_plan_from  # noqa: E402
+from gcs.cli_rehearse import BUNDLED_CAPTURE, rehearse  # noqa: E402
+from gcs.rehearse_agents import AgentFaults, AgentOptions  # noqa: E402
+from sitl.fleet import SimFleet  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "gcs"))
+from showkit import ring_show_yaml  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[2]
+TICK_S = 0.04
+
+
+class FleetThread:
+    """A stock-autopilot SimFleet running on its own thread and event loop."""
+
+    def __init__(self, autopilot: str, **options) -> None:
+        self.fleet = SimFleet(1, gcs=("127.0.0.1", 9), autopilot=autopilot, **options)
+        self._ready = threading.Event()
+        self._stop: asyncio.Event | None = None
+        self._thread = threading.Thread(target=lambda: asyncio.run(self._run()), daemon=True)
+
+    async def _run(self) -> None:
+        self._loop = asyncio.get_running_loop()
+        self._stop = asyncio.Event()
+        async with self.fleet:
+            self._ready.set()
+            await self._stop.wait()
+
+    def __enter__(self) -> "FleetThread":
+        self._thread.start()
+        assert self._ready.wait(10.0), "the simulated fleet did not start"
+        return self
+
+    def __exit__(self, *exc_info) -> None:
+        self._loop.call_soon_threadsafe(self._stop.set)
+        self._thread.join(10.0)
+
+    @property
+    def vehicle(self):
+        return self.fleet.vehicles[0]
+
+    @property
+    def url(self) -> str:
+        return f"udpout://127.0.0.1:{self.fleet.endpoints[0][1]}"
+
+
+async def wait_for(predicate, timeout_s: float, every=None) -> None:
+    async with asyncio.timeout(timeout_s):
+        while not predicate():
+            if every is not None:
+                every()
+            await asyncio.sleep(TICK_S)
+
+
+@pytest.fixture
+async def px4_agent():
+    with FleetThread("px4") as sim:
+        autopilot = MavsdkAutopilot(sim.url)
+        try:
+            await autopilot.start(timeout_s=20.0)
+            yield sim, autopilot
+        finally:
+            await autopilot.close()
+
+
+async def test_gnss_time_is_the_autopilots_within_5_ms_and_a_far_show_origin_refuses_arming(px4_agent):
+    sim, autopilot = px4_agent
+    vehicle = sim.vehicle
+    for _ in range(5):
+        await asyncio.sleep(0.3)
+        truth = vehicle.gnss.gps_time(sim.fleet.world.clock.true_gps_s())
+        assert abs(autopilot.gps_time_s() - truth) < 0.005
+    lat, lon, alt = sim.fleet.origin
+    autopilot.show_transform((lat, lon, alt), 0.0)
+    assert autopilot.arming_refusal() is None
+    autopilot.show_transform((lat + 0.1, lon, alt), 0.0)  # 11 km north
+    assert "km from EKF origin" in autopilot.arming_refusal()
+
+
+async def test_a_stalled_setpoint_loop_stops_offboard_so_the_px4_holds_instead_of_flying_a_stale_setpoint(px4_agent):
+    sim, autopilot = px4_agent
+    vehicle = sim.vehicle
+    lat, lon, alt = sim.fleet.origin
+    autopilot.show_transform((lat, lon, alt), 0.0)
+    start = autopilot.position.copy()
+    started_s = time.monotonic()
+
+    def tick() -> None:  # climb at 1 m/s, as the core's tick would ask
+        autopilot.loop_ticked()
+        climb = min(3.0, time.monotonic() - started_s)
+        autopilot.track(start + (0.0, 0.0, climb), np.array([0.0, 0.0, 1.0 if climb < 3.0 else 0.0]), np.zeros(3))
+
+    flying = lambda: vehicle.mode.name == "OFFBOARD" and vehicle.position[2] > 1.0 and autopilot.activity == Activity.TRACKING  # noqa: E731
+    await wait_for(flying, 15.0, every=tick)  # the agent sees it in the next HEARTBEAT and EXTENDED_SYS_STATE (1 Hz)
+    stalled_at = sim.fleet.world.loop_time()
+    time.sleep(1.0)  # the agent's event loop is stuck; MAVSDK keeps resending the last setpoint
+    assert autopilot.held_by_watchdog
+    await wait_for(lambda: vehicle.mode.name == "HOLD", 5.0)
+    assert vehicle.setpoint.received_s < stalled_at + SETPOINT_STALL_S + 0.15  # the resending stopped
+    tick()  # the loop is back: it does not fly on from the stale show
+    await asyncio.sleep(0.5)
+    assert vehicle.mode.name == "HOLD" and vehicle.setpoint.received_s < stalled_at + SETPOINT_STALL_S + 0.15
+
+
+@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+def test_a_5_drone_rehearsal_with_one_agent_per_stock_autopilot_lands_every_drone_on_its_plan(autopilot, tmp_path):
+    show = tmp_path / "ring.yaml"
+    show.write_text(ring_show_yaml("agents", 5))
+    report_path = tmp_path / "r.json"
+    run = subprocess.run(
+        [sys.executable, "-m", "gcs.cli", "rehearse", str(show), "--agents", "--autopilot", autopilot, "--no-ui", "--no-stdin",
+         "--report", str(report_path), "--log", str(tmp_path / "flight.jsonl")],
+        cwd=REPO, capture_output=True, text=True, timeout=150,
+    )  # fmt: skip
+    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
+    report = json.loads(report_path.read_text())
+    assert report["landed"] == 5 and report["failures"] == []
+    assert report["start_spread_ms"] <= 10.0
+    assert report["max_deviation_m"] <= 0.5
+    assert report["min_separation_m"] >= 2.3
+    assert report["extra"]["autopilot"] == autopilot
+    assert report["extra"]["agent_cpu_fraction_max"] < 0.5
+    assert 35.0 <= report["extra"]["setpoint_spacing_ms"]["p50"] <= 45.0  # every 40 ms, as each agent reported on exit
+
+
+async def rehearse_ring(tmp_path: Path, agents: AgentOptions, hold_s: float = 8.0) -> tuple[dict, list[dict], dict]:
+    """A 5-drone ring show on agents (in this process's station); (report, flight-log records, truth)."""
+    show = tmp_path / "ring.yaml"
+    show.write_text(ring_show_yaml("agents", 5, hold_s=hold_s, rtk_loss="hold"))
+    plan = show_plan_from(show)
+    log_path, truth_path = tmp_path / "flight.jsonl", tmp_path / "truth.npz"
+    report = await rehearse(plan, assets_from_plan(plan), None, f"file:{BUNDLED_CAPTURE}", ui=False, stdin=False,
+                            log_path=log_path, keep_truth=truth_path, agents=agents)  # fmt: skip
+    records = [json.loads(line) for line in log_path.read_text().splitlines()]
+    return report.__dict__, records, dict(np.load(truth_path))
+
+
+def seconds_after(records: list[dict], t_unix: float, predicate) -> float | None:
+    times = [r["t_unix"] - t_unix for r in records if r["t_unix"] >= t_unix and predicate(r)]
+    return min(times, default=None)
+
+
+@pytest.mark.slow
+async def test_an_agent_killed_mid_show_leaves_its_px4_to_land_by_its_loss_action_and_the_station_alerts(tmp_path):
+    report, records, truth = await rehearse_ring(tmp_path, AgentOptions("px4", AgentFaults(kill_after_s={2: 2.0})))
+    killed_at = next(e["t_unix"] for e in report["extra"]["agent_events"] if e["what"] == "agent killed")
+    alert_s = seconds_after(records, killed_at, lambda r: r["kind"] == "alert" and "/3 slot" in r["text"] and "link lost" in r["text"])
+    assert alert_s is not None and alert_s < 3.0  # the station's link timeout is 2 s; it samples at its monitor rate
+    heights = truth["positions"][:, 2, 2] - truth["positions"][0, 2, 2]
+    assert heights.max() > 3.0 and heights[-1] < 0.3  # it was flying the show, and landed on its own (COM_OBL_RC_ACT = 4)
+    assert report["landed"] == 4
+
+
+@pytest.mark.slow
+async def test_a_cut_autopilot_link_is_reported_and_the_station_pauses_the_show_then_every_drone_lands(tmp_path):
+    report, records, truth = await rehearse_ring(tmp_path, AgentOptions("ardupilot", AgentFaults(cut_link={2: (2.0, 3.0)})))
+    cut_at = next(e["t_unix"] for e in report["extra"]["agent_events"] if e["what"] == "link cut")
+    reported_s = seconds_after(records, cut_at, lambda r: r["kind"] == "event" and "autopilot link lost" in r.get("text", ""))
+    assert reported_s is not None and reported_s < 2.0
+    assert seconds_after(records, cut_at, lambda r: r["kind"] == "alert" and "/3 slot" in r["text"] and "RTK not fixed" in r["text"]) is not None
+    assert seconds_after(records, cut_at, lambda r: r["kind"] == "event" and "show pause at" in r.get("text", "")) is not None
+    assert report["landed"] == 5
+    assert report["min_separation_m"] >= 2.3
