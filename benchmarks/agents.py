@@ -1,6 +1,6 @@
 """Onboard agents on simulated stock PX4 and ArduPilot against the plain simulated fleet, and the agents' faults, in one run.
 
-    nice -n 10 python benchmarks/agents.py [--drones 20] [--fault-drones 10] [--no-faults] [--json out.json]
+    nice -n 10 python benchmarks/agents.py [--drones 20] [--fault-drones 10] [--no-faults] [--fault-autopilots px4,ardupilot] [--json out.json]
 
 Flights (the demo show, ``--drones`` each, truth-measured by ``droneshow rehearse``'s report): the plain simulated
 fleet (droneshow's own firmware, the baseline), then PX4 and ArduPilot with one ``droneshow agent`` process per
@@ -105,6 +105,7 @@ async def main() -> None:
     parser.add_argument("--drones", type=int, default=20)
     parser.add_argument("--fault-drones", type=int, default=10)
     parser.add_argument("--no-faults", action="store_true")
+    parser.add_argument("--fault-autopilots", default="px4,ardupilot", help="comma-separated autopilots the faults are run on")
     parser.add_argument("--json", type=Path, help="write the figures here")
     args = parser.parse_args()
     console = logging.StreamHandler()
@@ -127,7 +128,7 @@ async def main() -> None:
         if args.no_faults:
             return _write(args.json, out)
         print(f"\nFaults ({args.fault_drones} drones, drone {FAULT_DRONE} faulted)")
-        for autopilot in ("px4", "ardupilot"):
+        for autopilot in args.fault_autopilots.split(","):
             kill = await fly(args.fault_drones, AgentOptions(autopilot, AgentFaults(kill_after_s={FAULT_DRONE: 8.0})), workdir, f"{autopilot}-kill")
             killed_at = fault_time(kill, "agent killed")
             alert_s = first_after(kill["records"], killed_at, alert_about(FAULT_DRONE, "link lost"))

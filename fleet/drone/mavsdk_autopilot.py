@@ -12,9 +12,9 @@ When the real autopilot is armed: not when the station arms the drone (that may 
 the GPS start, and PX4 disarms by itself after COM_DISARM_PRFLT, ArduPilot after DISARM_DELAY), but
 ``arm_for_start``, which the agent calls a moment before the GPS start time: PX4 gets a setpoint where
 it stands, is armed and put in offboard; ArduPilot is put in GUIDED (MAVSDK's offboard start) and
-armed. At the start, ArduPilot gets NAV_TAKEOFF to ``TAKEOFF_ALTITUDE_M`` (it takes no position
-target on the ground), and the show's targets take over once it is airborne. A drone that missed
-that moment is launched the same way at its first show setpoint.
+armed. When its setpoint first climbs, ArduPilot gets NAV_TAKEOFF to ``TAKEOFF_ALTITUDE_M`` (it takes
+no position target on the ground), and the show's targets take over once it is airborne. A drone
+that missed that moment is launched the same way at its first show setpoint.
 
 Its watchdog (a thread, so that it runs while the event loop is stuck): while MAVSDK resends the
 last setpoint by itself every 50 ms, a setpoint loop that has not ticked for ``SETPOINT_STALL_S``
@@ -75,7 +75,10 @@ ORIGIN_REFRESH_S = 5.0
 ORIGIN_MOVED_M = 0.1
 """The EKF origin may move this far between loading the show and arming."""
 TAKEOFF_ALTITUDE_M = 1.0
-"""ArduPilot's NAV_TAKEOFF (param7) at the start; its first position target ends the climb."""
+"""ArduPilot's NAV_TAKEOFF (param7) when its setpoint first climbs; its first position target ends the climb."""
+TAKEOFF_CLIMB_MPS = 0.05
+"""ArduPilot's setpoint counts as climbing with this upward velocity (its height is no guide: the ground under
+the drone is known only to the GNSS's accuracy, and a drone whose row starts later must not be lifted early)."""
 LAUNCH_MAX_HEIGHT_M = 3.0
 """A setpoint on the ground launches only when it is at most this high above the ground: a launch that
 comes late (e.g. after a refused arming) must not fly straight up into a show already under way."""
@@ -191,10 +194,11 @@ class MavsdkAutopilot:
         """Read the EKF origin again every ORIGIN_REFRESH_S while disarmed (an estimator reset may move it)."""
         while True:
             await asyncio.sleep(ORIGIN_REFRESH_S)
-            if self._armed:
+            if self._armed or self._launched:
                 continue
-            try:
-                self.origin = await self.read_origin()
+            try:  # on its own thread: a slow answer must not hold up the launch's requests behind it
+                origin = await asyncio.to_thread(self._telemetry.get_gps_global_origin)
+                self.origin = float(origin.latitude_deg), float(origin.longitude_deg), float(origin.altitude_m)
             except Exception as exc:  # noqa: BLE001 - kept: the last origin read stands until a read succeeds
                 log.info("autopilot: EKF origin not read (%s)", exc)
 
@@ -243,9 +247,7 @@ class MavsdkAutopilot:
             self._ground_z = float(self._local[2])
 
     def _on_armed(self, armed, _user) -> None:
-        if self._armed and not armed:  # the flight is over: the next setpoint on the ground launches again
-            self._launched = False
-            self.launch_failure = None
+        if self._armed and not armed:
             self.held_by_watchdog = False
         self._armed = bool(armed)
 
@@ -370,8 +372,7 @@ class MavsdkAutopilot:
         self._launched = True
         self._hold_launch_yaw()
         self._send_setpoint(self._local.copy(), _ZERO, _ZERO)
-        self._takeoff_due = self.kind == AutopilotType.ARDUPILOT
-        self._loop.create_task(self._launch(take_off=False))
+        self._loop.create_task(self._launch())
 
     def disarm_on_ground(self) -> None:
         """Disarm an autopilot armed on the ground that the core no longer wants armed (a start cancelled)."""
@@ -394,9 +395,9 @@ class MavsdkAutopilot:
         self._send_setpoint(position, velocity, acceleration)
         if launch:
             self._launched = True
-            self._loop.create_task(self._launch(take_off=True))
-        elif self._takeoff_due:  # armed ahead of the start (arm_for_start): ArduPilot takes off now
-            self._takeoff_due = False
+            self._loop.create_task(self._launch())
+        if self._takeoff_due and velocity[2] > TAKEOFF_CLIMB_MPS:
+            self._takeoff_due = False  # ArduPilot takes off when its setpoint first climbs (its row may start later)
             self._loop.create_task(self._take_off())
 
     def _hold_launch_yaw(self) -> None:
@@ -417,10 +418,11 @@ class MavsdkAutopilot:
         self._last_sent_s = sent_s
         self._streaming = True
 
-    async def _launch(self, take_off: bool) -> None:
-        """Arm and hand control to the setpoints (PX4: arm, offboard; ArduPilot: GUIDED, arm), then, with
-        ``take_off``, ArduPilot's NAV_TAKEOFF (it takes no position target on the ground)."""
+    async def _launch(self) -> None:
+        """Arm and hand control to the setpoints (PX4: arm, offboard; ArduPilot: GUIDED, arm, and its
+        NAV_TAKEOFF due when the setpoint first climbs: it takes no position target on the ground)."""
         self._disarm_sent = False
+        self._takeoff_due = self.kind == AutopilotType.ARDUPILOT
         try:
             if self.kind == AutopilotType.ARDUPILOT:
                 await self._request(self._offboard.start)  # GUIDED
@@ -431,9 +433,6 @@ class MavsdkAutopilot:
             log.info("autopilot %s: armed, following setpoints", self.kind.name)
         except Exception as exc:  # noqa: BLE001 - any refusal ends the launch the same way
             self._launch_refused(exc)
-            return
-        if take_off and self.kind == AutopilotType.ARDUPILOT:
-            await self._take_off()
 
     async def _take_off(self) -> None:
         try:
@@ -448,16 +447,16 @@ class MavsdkAutopilot:
         self._stop_streaming()
 
     def land(self) -> None:
-        self._stop_streaming_quietly()
+        self._end_flight()
         self._send(self._action.land)
 
     def return_home(self) -> None:
-        self._stop_streaming_quietly()
+        self._end_flight()
         self._send(self._action.return_to_launch)
 
     def stop_motors(self) -> None:
         """On the ground (or just above it) a landing, which disarms on touchdown; in the air a kill: it falls."""
-        self._stop_streaming_quietly()
+        self._end_flight()
         if self._local[2] - self._ground_z < GROUNDED_M:
             self._send(self._action.land)
         else:
@@ -473,6 +472,13 @@ class MavsdkAutopilot:
         """A request that the core does not wait for; a failure is logged."""
         task = self._loop.create_task(self._request(call))
         task.add_done_callback(lambda t: t.cancelled() or t.exception() is None or log.warning("autopilot: %s", t.exception()))
+
+    def _end_flight(self) -> None:
+        """The core ends the flight (land, return, motors off): the next show's setpoints launch again.
+        Until then a drone its autopilot disarmed (e.g. its land detector) is not launched a second time."""
+        self._launched = self._takeoff_due = False
+        self.launch_failure = None
+        self._stop_streaming_quietly()
 
     def _stop_streaming_quietly(self) -> None:
         """The autopilot is given another mode: MAVSDK stops resending once its heartbeat leaves offboard."""
