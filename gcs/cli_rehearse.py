@@ -47,9 +47,6 @@ CAPTURE_PERIOD_S = 2.5
 SITL_READY_TIMEOUT_S = 120.0
 MAX_STATIONS = 26
 """``--stations`` names its stations A to Z."""
-STOCK_DRONES_PER_SHARD = 10
-"""A simulated stock autopilot parses every setpoint of its agent (25 a second) in Python: the simulator
-runs one process per this many of them (at most one per core), where a plain fleet needs one for all."""
 SITL_STOP_TIMEOUT_S = 60.0
 
 
@@ -147,8 +144,7 @@ async def rehearse(
                 command += ["--gcs", f"{host}:{port}", "--base-port", "0"]
             else:  # the stock autopilots talk to their agents only (port 9: discard)
                 base_port = free_port_block(len(assets.files))
-                shards = max(1, min(os.cpu_count() or 1, len(assets.files) // STOCK_DRONES_PER_SHARD))
-                command += ["--gcs", "127.0.0.1:9", "--base-port", str(base_port), "--autopilot", agents.autopilot, "--shards", str(shards)]
+                command += ["--gcs", "127.0.0.1:9", "--base-port", str(base_port), "--autopilot", agents.autopilot]
                 ports = list(range(base_port, base_port + len(assets.files)))
                 agent_processes = AgentProcesses(ports, (host, port), agents.faults, agents.params)
             if faults is not None:

@@ -35,6 +35,8 @@ its arming and mode commands to be acknowledged, well inside PX4's COM_DISARM_PR
 TELEMETRY_TICK_S = 0.01
 _ALIVE = np.ones(1, dtype=bool)
 _FLYING_STAGES = (ShowStage.TAKEOFF, ShowStage.SHOW, ShowStage.LANDING, ShowStage.HOLD)
+_COMING_DOWN = (Activity.LANDING, Activity.RETURNING, Activity.FALLING)
+"""A touchdown is the ground after one of these (an armed drone on the ground, about to take off, is none)."""
 
 
 class AgentEndpoint(DroneEndpoint):
@@ -43,15 +45,15 @@ class AgentEndpoint(DroneEndpoint):
     While the link to the autopilot is lost the core does not run, the drone reports no fix and,
     if it was flying the show, stage HOLD (its autopilot holds on its own once the setpoints stop):
     the station alerts and applies its RTK-loss policy (``rtk_loss: hold`` pauses the whole show).
-    When the link is back, the stage it had returns. A touchdown is seen in the autopilot's telemetry (the simulator's physics reports it
-    to its drones; here nothing else would).
+    When the link is back, the stage it had returns. A touchdown (the ground after landing, returning or falling) is seen in the autopilot's
+    telemetry (the simulator's physics reports it to its drones; here nothing else would).
     """
 
     def __init__(self, autopilot: MavsdkAutopilot, number: int, gcs: Address, signing_key: bytes | None = None) -> None:
         loop = asyncio.get_running_loop()
         super().__init__(autopilot, number, gcs, StreamScheduler(1, loop.time(), seed=number), 0, signing_key)
         self._stage_before_loss: ShowStage | None = None
-        self._was_airborne = False
+        self._coming_down = False  # landing, returning or falling at the last tick
         self.link_losses = 0
 
     def tick(self) -> None:
@@ -74,10 +76,10 @@ class AgentEndpoint(DroneEndpoint):
         super().tick()
         if self.stage != stage:
             log.info("drone %d: stage %s", self.number, self.stage.name)
-        airborne = self.autopilot.activity != Activity.GROUND
-        if self._was_airborne and not airborne and self.stage != ShowStage.LANDED:
+        activity = self.autopilot.activity
+        if self._coming_down and activity == Activity.GROUND and self.stage != ShowStage.LANDED:
             self.on_touchdown()
-        self._was_airborne = airborne
+        self._coming_down = activity in _COMING_DOWN
 
 
     def _prepare_autopilot(self) -> None:

@@ -76,9 +76,10 @@ ORIGIN_MOVED_M = 0.1
 """The EKF origin may move this far between loading the show and arming."""
 TAKEOFF_ALTITUDE_M = 1.0
 """ArduPilot's NAV_TAKEOFF (param7) when its setpoint first climbs; its first position target ends the climb."""
-TAKEOFF_CLIMB_MPS = 0.05
-"""ArduPilot's setpoint counts as climbing with this upward velocity (its height is no guide: the ground under
-the drone is known only to the GNSS's accuracy, and a drone whose row starts later must not be lifted early)."""
+TAKEOFF_CLIMB_M = 0.02
+"""ArduPilot's setpoint counts as climbing once this far above the show's first setpoint of the flight (not
+above the GNSS's idea of the ground, nor by a velocity that a fitted trajectory may show at rest): a drone
+lifted early, whose row has not started, would be set down again by its land detector."""
 LAUNCH_MAX_HEIGHT_M = 3.0
 """A setpoint on the ground launches only when it is at most this high above the ground: a launch that
 comes late (e.g. after a refused arming) must not fly straight up into a show already under way."""
@@ -126,7 +127,8 @@ class MavsdkAutopilot:
         # the setpoint loop, as seen by the watchdog
         self._streaming = False  # offboard setpoints are being sent (MAVSDK resends the last one)
         self._launched = False  # a launch was begun in this flight (telemetry shows the arming up to 1 s later)
-        self._takeoff_due = False  # ArduPilot armed ahead of the start: NAV_TAKEOFF with the first show setpoint
+        self._takeoff_due = False  # ArduPilot armed: NAV_TAKEOFF when its setpoint first climbs
+        self._takeoff_base_z: float | None = None  # the first show setpoint's height in this flight
         self._disarm_sent = False
         self.held_by_watchdog = False
         self.launch_failure: str | None = None
@@ -396,9 +398,12 @@ class MavsdkAutopilot:
         if launch:
             self._launched = True
             self._loop.create_task(self._launch())
-        if self._takeoff_due and velocity[2] > TAKEOFF_CLIMB_MPS:
-            self._takeoff_due = False  # ArduPilot takes off when its setpoint first climbs (its row may start later)
-            self._loop.create_task(self._take_off())
+        if self._takeoff_due:  # ArduPilot takes off when its setpoint first climbs (its row may start later)
+            if self._takeoff_base_z is None:
+                self._takeoff_base_z = float(position[2])
+            if position[2] - self._takeoff_base_z > TAKEOFF_CLIMB_M:
+                self._takeoff_due = False
+                self._loop.create_task(self._take_off())
 
     def _hold_launch_yaw(self) -> None:
         yaw_deg = float(self._telemetry.attitude_euler().yaw_deg)  # the latest ATTITUDE MAVSDK holds, no request
@@ -423,6 +428,7 @@ class MavsdkAutopilot:
         NAV_TAKEOFF due when the setpoint first climbs: it takes no position target on the ground)."""
         self._disarm_sent = False
         self._takeoff_due = self.kind == AutopilotType.ARDUPILOT
+        self._takeoff_base_z = None
         try:
             if self.kind == AutopilotType.ARDUPILOT:
                 await self._request(self._offboard.start)  # GUIDED
