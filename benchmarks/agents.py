@@ -11,7 +11,7 @@ flown separation, the spacing of the setpoints as each agent handed them to MAVS
 
 Faults (``--fault-drones`` each): an agent killed 8 s into its SHOW stage (the autopilot's own loss action must
 take over: PX4 lands after COM_OF_LOSS_T + COM_FAIL_ACT_T, ArduPilot holds its last target; the station's
-link-lost alert latency is measured from the kill); an autopilot link cut for 3 s, 8 s into SHOW (the agent
+LOST alert latency, after its 3 s of silence, is measured from the kill); an autopilot link cut for 3 s, 8 s into SHOW (the agent
 reports stage HOLD and no fix, the station pauses the show under the demo's rtk_loss: hold and continues);
 one drone's RTK corrections lost for 8 s mid-show (a station pause and continue: the flown paths are compared
 with the plan under the station's paused clock, and the drones report how late they applied each).
@@ -131,10 +131,10 @@ async def main() -> None:
         for autopilot in args.fault_autopilots.split(","):
             kill = await fly(args.fault_drones, AgentOptions(autopilot, AgentFaults(kill_after_s={FAULT_DRONE: 8.0})), workdir, f"{autopilot}-kill")
             killed_at = fault_time(kill, "agent killed")
-            alert_s = first_after(kill["records"], killed_at, alert_about(FAULT_DRONE, "link lost"))
+            alert_s = first_after(kill["records"], killed_at, alert_about(FAULT_DRONE, "LOST"))
             height = final_height_m(kill, FAULT_DRONE)
             r = kill["report"]
-            print(f"{autopilot:<10} agent killed: station's link-lost alert {fmt(alert_s)} after the kill; the drone ends "
+            print(f"{autopilot:<10} agent killed: station's LOST alert {fmt(alert_s)} after the kill; the drone ends "
                   f"{height:.2f} m above its start ({'landed by its own loss action' if height < GROUND_M else 'holding in the air'}); "
                   f"others {r['landed']}/{r['drones'] - 1} landed, min sep {r['min_separation_m']:.2f} m")  # fmt: skip
             out[f"{autopilot} agent killed"] = {"alert_s": alert_s, "final_height_m": height, "landed": r["landed"],

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import logging
 import subprocess
 import sys
 import threading
@@ -149,7 +150,9 @@ def test_a_5_drone_rehearsal_with_one_agent_per_stock_autopilot_lands_every_dron
 
 
 async def rehearse_ring(tmp_path: Path, agents: AgentOptions, hold_s: float = 8.0) -> tuple[dict, list[dict], dict]:
-    """A 5-drone ring show on agents (in this process's station); (report, flight-log records, truth)."""
+    """A 5-drone ring show on agents (in this process's station); (report, flight-log records, truth).
+    The flight log keeps INFO lines (the agents' output, the station's pauses) only with the root logger at INFO."""
+    logging.getLogger().setLevel(logging.INFO)
     show = tmp_path / "ring.yaml"
     show.write_text(ring_show_yaml("agents", 5, hold_s=hold_s, rtk_loss="hold"))
     plan = show_plan_from(show)
@@ -169,8 +172,8 @@ def seconds_after(records: list[dict], t_unix: float, predicate) -> float | None
 async def test_an_agent_killed_mid_show_leaves_its_px4_to_land_by_its_loss_action_and_the_station_alerts(tmp_path):
     report, records, truth = await rehearse_ring(tmp_path, AgentOptions("px4", AgentFaults(kill_after_s={2: 2.0})))
     killed_at = next(e["t_unix"] for e in report["extra"]["agent_events"] if e["what"] == "agent killed")
-    alert_s = seconds_after(records, killed_at, lambda r: r["kind"] == "alert" and "/3 slot" in r["text"] and "link lost" in r["text"])
-    assert alert_s is not None and alert_s < 3.0  # the station's link timeout is 2 s; it samples at its monitor rate
+    alert_s = seconds_after(records, killed_at, lambda r: r["kind"] == "alert" and "/3 slot" in r["text"] and "LOST" in r["text"])
+    assert alert_s is not None and alert_s < 4.0  # the station calls a drone LOST after 3 s of silence (fleet.state.LINK_LOST_S)
     heights = truth["positions"][:, 2, 2] - truth["positions"][0, 2, 2]
     assert heights.max() > 3.0 and heights[-1] < 0.3  # it was flying the show, and landed on its own (COM_OBL_RC_ACT = 4)
     assert report["landed"] == 4
