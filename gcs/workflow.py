@@ -27,6 +27,7 @@ from fleet.show_clock import ShowClock
 from fleet.stage import ShowStage
 from fleet.state import LINK_LOST_S, DroneId
 from gcs.commands import CommandClient
+from gcs.landing import land_show
 from gcs.mapping import SlotMapping, map_by_id, map_by_position
 from gcs.monitor import DroneFault, MonitorLimits, MonitorSample, ShowMonitor, ToShowFrame, holding_on_rtk_loss
 from gcs.params import ParamClient
@@ -208,6 +209,8 @@ class ShowWorkflow:
         operator asked for it, to every station, this one included; each applies it by :meth:`fleet_pause`."""
         self._fleet_pauses: list[tuple[bool, int]] = []
         self._clock_changed = asyncio.Event()
+        self.landing_delay_s = 0.0
+        """How much later than the planned end a planned landing (gcs.landing) ends: the landing timeout waits for it."""
         self._show_monitor: ShowMonitor | None = None
         self.monitored: list[DroneId] = []
         """The drones the monitor watches (in :attr:`last_sample`'s order), once the show is flying."""
@@ -460,7 +463,7 @@ class ShowWorkflow:
                 break
             if landing_sent and (settled.all() or now_gps_s > deadline_gps_s):
                 break
-            if now_gps_s > deadline_gps_s + self.show_clock.delay_s() and not landing_sent:  # continued pauses delay the end
+            if now_gps_s > deadline_gps_s + self.show_clock.delay_s() + self.landing_delay_s and not landing_sent:  # pauses, landings delay the end
                 up = [d for d, done, lost in zip(drones, sample.done, sample.lost) if not done and not lost]
                 self.say(f"landing timeout: landing the {len(up)} drones still up and heard")
                 await self.commands.command_fleet(up, MavCmd.NAV_LAND)
@@ -651,6 +654,9 @@ class ShowWorkflow:
         started = self.last_sample is not None and self.last_sample.t_s >= 0
         if verb in ("hold", "continue") and started:  # the show's time pauses or continues, in step
             await self.pause_show(drones, self.last_sample, resume=verb == "continue", by_operator=True)
+            return
+        if verb == "land" and started and not (asked == "land" and len(words) > 1):  # the whole show: planned
+            await land_show(self, drones)
             return
         if verb not in commands:
             self.say(f"unknown operator command {line!r} (abort | hold | continue | land [SLOT] | return)")

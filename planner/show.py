@@ -250,8 +250,8 @@ def _plan(name, n, config, origin, spacing, altitude, row_interval, ground_color
             hold = int(round(spec.hold_s / dt))
             if hold:
                 segments.append((f"hold:{spec.name}", np.repeat(moves[-1:], hold + 1, axis=0), np.repeat(color[None], hold + 1, axis=0)))
-        staged = _staged_return(specs[-1].points, slot, ground, altitude, dt, config)
-        layered = _layered_return(free_home.result(), slot, air, altitude, dt, config)
+        staged = staged_return(specs[-1].points, slot, ground, altitude, dt, config)
+        layered = layered_return(free_home.result(), slot, air, altitude, dt, config)
     ending = min((e for e in (staged, layered) if e is not None), key=lambda e: sum(len(pos) - 1 for _, pos in e))
     for phase, pos in ending:
         fade = _fade(color, ground_colors, len(pos)) if phase == "return" else np.broadcast_to(ground_colors, pos.shape).copy()
@@ -288,7 +288,7 @@ def show_id_of(positions: np.ndarray, colors: np.ndarray, takeoff: np.ndarray) -
     return zlib.crc32(positions.tobytes() + colors.tobytes() + takeoff.tobytes()) & 0xFFFFFFFF
 
 
-def _staged_return(last: np.ndarray, slot: np.ndarray, ground: np.ndarray, altitude_m: float, dt: float, config):
+def staged_return(last: np.ndarray, slot: np.ndarray, ground: np.ndarray, altitude_m: float, dt: float, config):
     """[("return", …), ("landing", …)] (steps, n, 3) each, drone-ordered; None if scheduled-lines finds no plan.
 
     Drone k flies straight from its point ``last[slot[k]]`` to above its own spot ``ground[k]``,
@@ -308,7 +308,7 @@ def _staged_return(last: np.ndarray, slot: np.ndarray, ground: np.ndarray, altit
     return [("return", flight), ("landing", landing)]
 
 
-def _layered_return(home, slot: np.ndarray, air: np.ndarray, altitude_m: float, dt: float, config):
+def layered_return(home, slot: np.ndarray, air: np.ndarray, altitude_m: float, dt: float, config):
     """[("return", …), ("reshuffle", …), ("landing", …)] (steps, n, 3) each, drone-ordered, valid by construction.
 
     ``home`` is the free-assignment return to ``air``; the reshuffle (planner.reshuffle) then

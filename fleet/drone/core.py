@@ -32,6 +32,8 @@ RTK_LOSS_PAUSE_FALLBACK_S = 4.0
 station, pauses the show on its own (at once, so not in step with the others): the station's
 synchronised pause normally comes first (it sees the fix in GPS_RAW_INT at 1 Hz and pauses 1 s ahead)."""
 _SHOW_STAGES = (ShowStage.TAKEOFF, ShowStage.SHOW, ShowStage.LANDING, ShowStage.HOLD)  # HOLD: paused (no hold point)
+LANDING_START_TOLERANCE_M = 0.5
+"""A landing file is flown only if it starts this close to where the paused show holds the drone."""
 FRAME_TOLERANCES = {P.SHOW_ORIG_LAT: 1, P.SHOW_ORIG_LON: 1, P.SHOW_ORIG_ALT: 0.01, P.SHOW_HEADING: 0.01}
 """How far (degE7, degE7, m, deg) a written show-frame parameter may be from the file header's value."""
 _NOT_SET = np.zeros(3)
@@ -57,6 +59,9 @@ class DroneCore:
         self.pause_lateness_s = 0.0  # the latest of them (s)
         self.fallback_pauses = 0  # pauses this drone began on its own (RTK loss, no pause from the station)
         self._rtk_lost_at_s: float | None = None  # GPS time it began flying the show without RTK fixed
+        self.landing: tuple[ShowProgram, int] | None = None  # the landing file's program and show id
+        self._landing_at_s: float | None = None  # elapsed show time at which the landing is flown
+        self._show_program: ShowProgram | None = None  # the show's program while the landing is flown
 
     @property
     def airborne(self) -> bool:
@@ -196,6 +201,42 @@ class DroneCore:
         for name, value in P.ramp_to_params(self.show_clock.ramps[-1] if self.show_clock.ramps else None).items():
             self.params.put(name, value)
 
+    def load_landing(self, data: bytes) -> None:
+        """Keep the landing file (accepted while armed) until ACTIVATE_LANDING names it, or refuse it."""
+        try:
+            program, header = load_show_program(data, self.autopilot.show_transform)
+        except ShowLoadError as exc:
+            log.warning("drone %d %s: landing file refused: %s", self.number, self.stage.name, exc)
+            self.landing = None
+            return
+        self.landing = program, header.show_id
+
+    def request_landing(self, show_id: int, at_s: float) -> tuple[MavResult, int]:
+        """ACTIVATE_LANDING: fly the landing file of ``show_id`` from elapsed time ``at_s`` (past: at once),
+        where the show is paused at rest on the landing's first point. Returns the result and how late it
+        applies (ms). TEMPORARILY_REJECTED without that file; DENIED when not flying the show or not paused
+        at its start by then; a repeat is ACCEPTED."""
+        if self._landing_at_s is not None:
+            return (MavResult.ACCEPTED if self.landing and self.landing[1] == show_id else MavResult.DENIED), 0
+        if not self._flying_show():
+            return MavResult.DENIED, 0
+        if self.landing is None or self.landing[1] != show_id:
+            return MavResult.TEMPORARILY_REJECTED, 0
+        now_s = self.autopilot.gps_time_s() - self._show_start_s
+        start_s = max(at_s, now_s) if math.isfinite(at_s) else now_s
+        held_at = self.program.setpoint(float(self.show_clock.show_time(start_s)))[0]
+        if self.show_clock.rate(start_s) != (0.0, 0.0) or np.linalg.norm(held_at - self.landing[0].first_point) > LANDING_START_TOLERANCE_M:
+            return MavResult.DENIED, 0
+        self._landing_at_s = start_s
+        return MavResult.ACCEPTED, max(0, round(1000 * (now_s - at_s))) if math.isfinite(at_s) else 0
+
+    def _begin_landing(self) -> None:
+        """From the named instant on, the landing file is the trajectory flown, on its own show clock."""
+        self._show_program, self.program = self.program, self.landing[0]
+        self._show_start_s += self._landing_at_s
+        self.show_clock = ShowClock()
+        log.info("drone %d %s: flying the landing file", self.number, self.stage.name)
+
     def _flying_show(self) -> bool:
         """Flying the show's trajectory (paused or not): what a pause can act on."""
         return (
@@ -242,6 +283,7 @@ class DroneCore:
             self.stage = ShowStage.IDLE
         self._hold_point = None
         self._show_start_s = 0.0
+        self.landing = self._landing_at_s = None
         self.params.reboot()
 
     # ---- flight -------------------------------------------------------------------------------
@@ -271,6 +313,8 @@ class DroneCore:
 
     def on_touchdown(self) -> None:
         """The autopilot reached the ground after landing or falling."""
+        if self._show_program is not None:  # the show file is what flies next
+            self.program, self._show_program, self.landing, self._landing_at_s = self._show_program, None, None, None
         if self.motor_failed:
             self.armed = False
             return
@@ -318,6 +362,8 @@ class DroneCore:
     def _fly_show(self) -> None:
         """Setpoints of the trajectory at the show clock's time (position, velocity and acceleration
         scaled by its rate: a = p'' rate^2 + p' d(rate)/dt)."""
+        if self._landing_at_s is not None and self._show_program is None and self.gps_time_s - self._show_start_s >= self._landing_at_s:
+            self._begin_landing()
         program = self.program
         elapsed_s = self.gps_time_s - self._show_start_s
         t = float(self.show_clock.show_time(elapsed_s))
@@ -341,7 +387,8 @@ class DroneCore:
         position, velocity, acceleration = program.setpoint(t)
         rate, rate_change = self.show_clock.rate(elapsed_s)
         autopilot.track(position, velocity * rate, acceleration * rate**2 + velocity * rate_change)
-        self.stage = ShowStage.HOLD if self.show_clock.paused(elapsed_s) else program.stage_at(t)
+        landing = self._show_program is not None
+        self.stage = ShowStage.HOLD if self.show_clock.paused(elapsed_s) else ShowStage.LANDING if landing else program.stage_at(t)
 
     def _pause_on_rtk_loss(self, elapsed_s: float) -> None:
         """``SHOW_RTK_LOSS = 1``: fly on without RTK fixed (the station pauses the whole show in step),

@@ -23,7 +23,9 @@ from fleet.drone.show_loader import SHOW_PATH
 from fleet.drone.streams import StreamScheduler
 from fleet.mavlink import params as P
 from fleet.mavlink.codec import AUTOPILOT_COMPONENT_ID, MAVLinkMessage, MavCodec, RejectReason, mavlink2
-from fleet.mavlink.commands import ARM_FORCE_MAGIC, CommandRequest, MavCmd, MavResult, command_ack
+from fleet.mavlink.commands import (
+    ARM_FORCE_MAGIC, LANDING_FILE_PATH, CommandRequest, MavCmd, MavResult, activation_of, command_ack,
+)
 from fleet.mavlink.rtcm import RtcmReassembler, RtcmStreamParser
 from fleet.mavlink.signing import KEY_LEN, enable_signing, is_signed, timestamp_now
 from fleet.mavlink.timesync import Timesync
@@ -214,6 +216,7 @@ class DroneEndpoint(DroneCore, asyncio.DatagramProtocol):
             MavCmd.NAV_RETURN_TO_LAUNCH: lambda p: (self.request_rtl(), None),
             MavCmd.DO_SET_MODE: self._cmd_set_mode,
             MavCmd.DO_PAUSE_CONTINUE: self._cmd_pause,
+            MavCmd.ACTIVATE_LANDING: self._cmd_activate_landing,
             MavCmd.SET_MESSAGE_INTERVAL: self._cmd_message_interval,
             MavCmd.GET_MESSAGE_INTERVAL: lambda p: self._answer_interval(p[0]),
             MavCmd.REQUEST_MESSAGE: self._cmd_request_message,
@@ -246,6 +249,15 @@ class DroneEndpoint(DroneCore, asyncio.DatagramProtocol):
         if resume not in (0, 1):
             return MavResult.DENIED, None
         result, late_ms = self.request_pause(resume == 1, p[1])
+        return result, None, late_ms
+
+    def _cmd_activate_landing(self, p):
+        """ACTIVATE_LANDING: fly the landing file (``fleet.mavlink.commands.activation_of``); the ack's
+        result_param2 is how late it applies (ms)."""
+        activation = activation_of(p)
+        if activation is None:
+            return MavResult.DENIED, None
+        result, late_ms = self.request_landing(*activation)
         return result, None, late_ms
 
     def _cmd_reboot(self, p):
@@ -362,6 +374,8 @@ class DroneEndpoint(DroneCore, asyncio.DatagramProtocol):
     def _file_written(self, path: str, data: bytes) -> None:
         if path == SHOW_PATH:
             self.load_show(data)
+        elif path == LANDING_FILE_PATH:
+            self.load_landing(data)
 
     def _on_rtcm(self, m, addr: Address) -> None:
         data = self.rtcm_reassembler.push_message(m)

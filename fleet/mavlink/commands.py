@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import IntEnum
 
@@ -25,6 +27,7 @@ class MavCmd(IntEnum):
     SET_MESSAGE_INTERVAL = mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL  # 511
     REQUEST_MESSAGE = mavlink2.MAV_CMD_REQUEST_MESSAGE  # 512
     REQUEST_AUTOPILOT_CAPABILITIES = mavlink2.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES  # 520
+    ACTIVATE_LANDING = mavlink2.MAV_CMD_USER_1  # 31010, droneshow's (user range): fly the landing file
 
 
 class MavResult(IntEnum):
@@ -148,6 +151,25 @@ def pause_continue(target_system: int, target_component: int, resume: bool, at_s
     float32: under 0.25 ms steps for shows under an hour) at which the ramp begins on every drone.
     0 or NaN, as a standard peer sends it, means at once."""
     return command_long(target_system, target_component, MavCmd.DO_PAUSE_CONTINUE, 1.0 if resume else 0.0, at_s)
+
+
+LANDING_FILE_PATH = "/show/landing.bin"
+"""Where the station writes a drone's landing trajectory (a show file) while it flies; ACTIVATE_LANDING flies it."""
+
+
+def activate_landing_params(show_id: int, at_s: float) -> tuple[float, float, float]:
+    """ACTIVATE_LANDING's params: the landing files' show id (their header's, the same on every drone) as
+    two 16-bit halves (low, high: float32 holds each exactly), and the elapsed time since the GPS start
+    time (s, float32) from which the drones fly it."""
+    return float(show_id & 0xFFFF), float(show_id >> 16), float(at_s)
+
+
+def activation_of(params: Sequence[float]) -> tuple[int, float] | None:
+    """(show id, instant s) of ACTIVATE_LANDING's params, or None when they are not two 16-bit halves."""
+    low, high = params[0], params[1]
+    if not all(math.isfinite(v) and v == int(v) and 0 <= v <= 0xFFFF for v in (low, high)):
+        return None
+    return int(low) | int(high) << 16, float(params[2])
 
 
 def request_message(target_system: int, target_component: int, message_id: int, *params: float) -> MAVLinkMessage:

@@ -157,7 +157,7 @@ def test_staged_return_flies_straight_above_the_own_spots_keeping_the_height_ord
 def test_without_a_staged_return_the_layered_reshuffle_still_lands_each_drone_on_its_spot(small_show, monkeypatch):
     import planner.show as show_module
 
-    monkeypatch.setattr(show_module, "_staged_return", lambda *args: None)
+    monkeypatch.setattr(show_module, "staged_return", lambda *args: None)
     layered = plan_show(DEMO, n_drones=16)
     assert [p[0] for p in layered.phases][-3:] == ["return", "reshuffle", "landing"]
     np.testing.assert_allclose(layered.positions[-1], layered.takeoff, atol=1e-9)

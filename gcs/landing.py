@@ -1,0 +1,194 @@
+"""The planned landing from any moment of a flying show: pause in step, plan, deliver, activate, fly.
+
+1. The show is paused in step (``ShowWorkflow.pause_show``; already paused: as it is), so the station
+   knows the formation every drone will rest on before the drones are there.
+2. From it planner.landing plans and verifies a landing (each drone on its own spot), in a worker
+   thread so that the pause's retries and the monitor go on.
+3. Each flying drone gets its part as a show file written by MAVFTP to LANDING_FILE_PATH (accepted
+   while armed, CRC32 checked) and ACTIVATE_LANDING naming the file's CRC and one instant, at or after
+   the drones are at rest, from which they all fly it.
+4. A drone that did not verify the file stays paused where it is; so does every drone whose landing
+   comes within the separation of one that stays. Once the others are down, those that stayed are
+   landed the same way from where they are (the spots below them are then free).
+Drones that are not flying the show (never took off, or down already) stay where they are.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from fleet import showfile
+from fleet.mavlink.codec import AUTOPILOT_COMPONENT_ID
+from fleet.mavlink.commands import LANDING_FILE_PATH, MavCmd, activate_landing_params, command_long
+from fleet.show_clock import PAUSE_RAMP_S
+from fleet.stage import ShowStage
+from fleet.state import DroneId
+from gcs.commands import CommandClient
+from gcs.retry import Backoff
+from gcs.upload import upload_fleet
+from planner.config import load_planner_config
+from planner.landing import Landing, formation_at, plan_landing
+from planner.reshuffle import COLUMN_SAMPLE_MARGIN_M
+from planner.show import show_id_of
+
+LANDING_LEAD_S = 0.5
+"""ACTIVATE_LANDING names an instant this long after it is first sent (and not before the drones rest):
+it covers the copies and acknowledged retries below on a clean link; a drone that hears it late flies
+from the moment it does (its landing starts at rest, so it is only late, and it is reported)."""
+LANDING_LIGHT = (32, 32, 32)
+"""The drones' colour while landing (the takeoff grid's)."""
+ACTIVATION_EXTRA_COPIES = 2
+"""Unacknowledged ACTIVATE_LANDINGs sent to every drone before the acknowledged one (repeats are harmless)."""
+ACTIVATION_BACKOFF = Backoff(max_retries=12, base_timeout_s=0.25, factor=1.0, max_timeout_s=0.25)
+"""Activation retries: every 0.25 s for 3.25 s."""
+ROUNDS = 3
+"""Landing rounds (the first, then those that stayed) before the station gives up and says who is still up."""
+DOWN_TIMEOUT_S = 120.0
+"""How long a round waits for its drones to be down before the next round plans for those still up."""
+
+
+@dataclass
+class LandingRound:
+    """One round's figures: who flies it, who stays, and the times from the command (s, station clock)."""
+
+    method: str
+    flying: list[DroneId]
+    staying: list[DroneId]
+    planned_s: float
+    delivered_s: float
+    activated_at_s: float
+    """From the command to the named instant (the first descent, for drones at rest by then)."""
+    duration_s: float
+
+
+@dataclass
+class LandingOutcome:
+    rounds: list[LandingRound] = field(default_factory=list)
+    failed: str = ""
+
+
+async def land_show(workflow, drones: list[DroneId]) -> LandingOutcome:
+    """Land every flying drone of ``workflow`` (a gcs.workflow.ShowWorkflow) on a planned, verified path."""
+    commanded_s = time.monotonic()
+    outcome = LandingOutcome()
+    sample = workflow.last_sample
+    if workflow.show_clock.target_rate != 0.0:
+        pause = asyncio.create_task(workflow.pause_show(drones, sample, resume=False))
+        await asyncio.sleep(0)  # the pause names its instant before its first wait
+    else:
+        pause = None
+    to_land = [d for d, armed, done in zip(drones, sample.armed, sample.done) if armed and not done]
+    try:
+        for _ in range(ROUNDS):
+            if not to_land:
+                break
+            landing_round, to_land = await _land_round(workflow, to_land, commanded_s)
+            outcome.rounds.append(landing_round)
+            workflow.say(
+                f"planned landing ({landing_round.method}): {len(landing_round.flying)} drones fly it from "
+                f"{landing_round.activated_at_s:.1f} s after the command (planned in {landing_round.planned_s:.1f} s, "
+                f"delivered by {landing_round.delivered_s:.1f} s), {len(to_land)} stay paused"
+            )
+            if to_land:
+                await _wait_down(workflow, landing_round.flying, DOWN_TIMEOUT_S + landing_round.duration_s)
+    except Exception as exc:  # never leave the operator without a word: the drones stay paused
+        outcome.failed = f"{type(exc).__name__}: {exc}"
+        workflow.say(f"planned landing failed ({outcome.failed}); the drones stay paused: 'land SLOT' lands one vertically")
+    if pause is not None:
+        await pause
+    return outcome
+
+
+async def _land_round(workflow, drones: list[DroneId], commanded_s: float) -> tuple[LandingRound, list[DroneId]]:
+    """Plan, deliver and activate the landing of ``drones``; returns the round and the drones that stay."""
+    assets, slots = workflow.assets, workflow.result.mapping.slots
+    clock = workflow.show_clock
+    rest_elapsed_s = clock.ramps[-1].start_s + PAUSE_RAMP_S if clock.ramps else 0.0
+    formation = formation_at(assets.positions, assets.dt, float(clock.show_time(rest_elapsed_s)))
+    flying_slots = np.array([slots[d] for d in drones])
+    down = np.setdiff1d(np.arange(len(formation)), flying_slots)
+    formation[down] = assets.takeoff[down]  # not flying the show: on the ground, where they stay
+    landing = await asyncio.to_thread(plan_landing, formation, assets.takeoff, assets.dt, load_planner_config(None))
+    planned_s = time.monotonic() - commanded_s
+    show_id, files = await asyncio.to_thread(landing_files, landing, assets, flying_slots)
+    upload = await upload_fleet(workflow.link, dict(zip(drones, files)), workflow.options.upload, path=LANDING_FILE_PATH)
+    delivered_s = time.monotonic() - commanded_s
+    for drone, reason in upload.failures.items():
+        workflow.say(f"drone {drone} slot {slots[drone]}: landing file not delivered ({reason}): it stays paused")
+    staying = staying_slots(landing.positions, flying_slots, np.array([slots[d] for d in upload.failures], dtype=np.int64),
+                            landing_separation_m())
+    flying = [d for d in drones if slots[d] not in staying]
+    now_elapsed_s = workflow.fleet_gps_now_s(drones) - workflow.result.start_gps_s
+    at_s = float(np.float32(max(rest_elapsed_s, now_elapsed_s + LANDING_LEAD_S)))
+    refused = await _activate(workflow, flying, show_id, at_s)
+    workflow.landing_delay_s = max(workflow.landing_delay_s, at_s + landing.duration_s - assets.duration_s)
+    activated_at_s = time.monotonic() - commanded_s + max(0.0, at_s - now_elapsed_s)
+    stay = [d for d in drones if slots[d] in staying] + refused
+    return LandingRound(landing.method, [d for d in flying if d not in refused], stay, planned_s, delivered_s,
+                        activated_at_s, landing.duration_s), stay
+
+
+def landing_separation_m() -> float:
+    """How far a landing track must stay from a drone that stays paused (the separation plus the sample margin)."""
+    return load_planner_config(None).limits.min_separation_m + COLUMN_SAMPLE_MARGIN_M
+
+
+def landing_files(landing: Landing, assets, slots: np.ndarray) -> tuple[int, list[bytes]]:
+    """The landing's show id and the show file of each of ``slots`` (the trajectory from the formation at rest)."""
+    colors = np.broadcast_to(np.array(LANDING_LIGHT, dtype=np.uint8), landing.positions.shape).copy()
+    show_id = show_id_of(landing.positions, colors, assets.takeoff)
+    return show_id, [
+        showfile.encode(showfile.fit_show(landing.positions[:, slot], colors[:, slot], landing.dt, int(slot), show_id,
+                                          assets.origin, assets.heading_deg))
+        for slot in slots.tolist()
+    ]
+
+
+def staying_slots(positions: np.ndarray, flying: np.ndarray, undelivered: np.ndarray, clearance_m: float) -> set[int]:
+    """Of the ``flying`` slots, those that stay paused: the ``undelivered`` ones, and every one whose landing
+    track (``positions`` (steps, n, 3)) comes within ``clearance_m`` of one that stays, until none does."""
+    staying = set(undelivered.tolist())
+    while staying:
+        moving = np.array([s for s in flying.tolist() if s not in staying], dtype=np.int64)
+        if not len(moving):
+            break
+        tree = cKDTree(positions[0, sorted(staying)])
+        near = np.isfinite(tree.query(positions[:, moving].reshape(-1, 3), distance_upper_bound=clearance_m)[0])
+        blocked = set(moving[near.reshape(len(positions), len(moving)).any(axis=0)].tolist())
+        if not blocked:
+            break
+        staying |= blocked
+    return staying
+
+
+async def _activate(workflow, drones: list[DroneId], show_id: int, at_s: float) -> list[DroneId]:
+    """ACTIVATE_LANDING for ``at_s`` to every drone of ``drones`` (copies, then acknowledged); returns those that
+    refused it or stayed silent (they stay paused)."""
+    params = activate_landing_params(show_id, at_s)
+    for _ in range(ACTIVATION_EXTRA_COPIES):
+        for drone in drones:
+            workflow.link.send(drone, command_long(drone.sysid, AUTOPILOT_COMPONENT_ID, MavCmd.ACTIVATE_LANDING, *params))
+    outcome = await CommandClient(workflow.link, ACTIVATION_BACKOFF).command_fleet(drones, MavCmd.ACTIVATE_LANDING, params)
+    for drone, ms in outcome.ack_detail.items():
+        if ms > 0:
+            workflow.say(f"drone {drone}: landing activated {ms} ms late")
+    for drone, reason in outcome.failures().items():
+        stage = ShowStage(workflow.link.fleet[drone].stage).name
+        workflow.say(f"drone {drone}: {reason} (stage {stage}): it stays paused")
+    return list(outcome.refused) + outcome.silent
+
+
+async def _wait_down(workflow, drones: list[DroneId], timeout_s: float) -> None:
+    """Until every one of ``drones`` is down and disarmed (from the monitor's samples), at most ``timeout_s``."""
+    index = [workflow.monitored.index(d) for d in drones]
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if workflow.last_sample.done[index].all():
+            return
+        await asyncio.sleep(0.2)  # the monitor's samples come at its rate; bounded by the deadline
+    workflow.say(f"planned landing: {int((~workflow.last_sample.done[index]).sum())} drones not down after {timeout_s:.0f} s")
