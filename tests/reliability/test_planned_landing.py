@@ -1,0 +1,55 @@
+"""``land`` in the middle of a transition: the show pauses in step, and every drone flies a planned, verified
+landing to its own takeoff spot, keeping the separation (from the simulator's truth). The vertical
+descent from the formation that ``land`` used to be lands the drones wherever they were."""
+
+from __future__ import annotations
+
+import asyncio
+
+import numpy as np
+
+from benchmarks.pause_separation import closest_pairs
+from config import config_path
+from fleet.mavlink.link import MavlinkLink
+from fleet.stage import ShowStage
+from gcs.assets import assets_from_plan
+from planner.show import plan_show
+from reliability_kit import RUN_TIMEOUT_S, forwarding_rtk, sim_columns, workflow
+from sitl.fleet import SimFleet
+
+N = 20
+MIN_SEPARATION_M = 2.3  # the plan's 2.5 m less what the simulated controller may track off it
+ON_SPOT_M = 0.3
+FIRST_MOTION_S = 8.0  # the pause (1 s lead, 4 s ramp), planning and delivery of 20 files on a clean link
+
+
+async def test_land_mid_transition_flies_every_drone_to_its_own_spot_keeping_the_separation():
+    plan = plan_show(config_path("shows", "demo.yaml"), n_drones=N)
+    plan.policy.update(countdown_s=4, rtk_required=False)
+    assets = assets_from_plan(plan)
+    start_s, end_s = next((a, b) for name, a, b in plan.phases if name == "transition:helix")
+    async with MavlinkLink(bind=("127.0.0.1", 0)) as link:
+        async with SimFleet(N, gcs=link.local_address, takeoff=assets.takeoff, origin=assets.origin) as sim:
+            async with forwarding_rtk(link):
+                operator: asyncio.Queue[str] = asyncio.Queue()
+                flow = workflow(link, assets, N, operator=operator)
+                show = asyncio.create_task(flow.run())
+                await sim.wait_until(lambda s: flow.result.start_gps_s is not None and
+                                     s.vehicles[0].gps_time_s - flow.result.start_gps_s > (start_s + end_s) / 2, RUN_TIMEOUT_S)
+                commanded_gps_s = sim.physics_gps_s
+                operator.put_nowait("land")
+                result = await asyncio.wait_for(show, RUN_TIMEOUT_S)
+                truth = sim.recorder.arrays()
+    assert len(result.landed) == N and result.failures == {}
+    after = truth["gps_time_s"] >= commanded_gps_s
+    positions = truth["positions"][after].astype(float)
+    distances, pairs = closest_pairs(positions)
+    assert distances.min() >= MIN_SEPARATION_M, (distances.min(), pairs[int(np.argmin(distances))])
+    slots = sim_columns(result, sim)
+    off_spot_m = np.linalg.norm(positions[-1, :, :2] - assets.takeoff[slots, :2], axis=1)
+    assert off_spot_m.max() < ON_SPOT_M, off_spot_m.round(2)  # each on its own spot: distinct and free
+    assert np.all(truth["stages"][-1] == ShowStage.LANDED)
+    # the landing's first motion: drones leave the paused formation (at rest) soon after the command
+    stages = truth["stages"][after]
+    flying_landing = np.flatnonzero((stages == ShowStage.LANDING).any(axis=1))
+    assert flying_landing.size and truth["gps_time_s"][after][flying_landing[0]] - commanded_gps_s < FIRST_MOTION_S
