@@ -184,10 +184,10 @@ def _continued_p1(p4_prev, p5_prev, samples_prev, samples):
 
 @dataclass(frozen=True)
 class _Target:
-    """The planned samples and how closely the fit must follow them.
+    """The planned samples of k drones fitted together, and how closely the fit must follow them.
 
-    positions (steps, 3) m; velocities (steps, 3) m per sample, central differences (NaN at the
-    two ends); max_position_m a 3D distance; max_velocity a 3D speed error in m per sample.
+    positions (steps, k, 3) m; velocities (steps, k, 3) m per sample, central differences (NaN at
+    the two ends); max_position_m a 3D distance; max_velocity a 3D speed error in m per sample.
     """
 
     positions: np.ndarray
@@ -217,9 +217,9 @@ def _segment_bases(count: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _fit_segment(target: _Target, i: int, count: int, p0: np.ndarray, previous):
-    """Control points (6, 3) covering samples i..i+count from ``p0``, or None if one misses the bounds.
+    """Control points (6, k, 3) covering samples i..i+count from ``p0`` (k, 3), or None if one misses the bounds.
 
-    ``previous`` is (P4, samples) of the segment before, whose P5 is ``p0``; then P1 is fixed by
+    ``previous`` is (P4 (k, 3), samples) of the segment before, whose P5 is ``p0``; then P1 is fixed by
     :func:`_continued_p1` (C1). For the first segment it is None and P1 is fitted too. The free
     control points are least-squares fitted to positions and velocities (each row scaled by its
     bound), rounded to float32 as the file stores them, and the rounded curve is checked against
@@ -227,22 +227,25 @@ def _fit_segment(target: _Target, i: int, count: int, p0: np.ndarray, previous):
     """
     samples = target.positions[i : i + count + 1]
     velocities = target.velocities[i : i + count + 1]
+    k = samples.shape[1]
     position_basis, velocity_basis = _segment_bases(count)
-    known = ~np.isnan(velocities[:, 0])
+    known = ~np.isnan(velocities[:, 0, 0])
     basis = np.vstack([position_basis / target.max_position_m, velocity_basis[known] / target.max_velocity])
-    values = np.vstack([samples / target.max_position_m, velocities[known] / target.max_velocity])
+    values = np.vstack([samples / target.max_position_m, velocities[known] / target.max_velocity]).reshape(-1, 3 * k)
     fixed = [p0] if previous is None else [p0, _continued_p1(previous[0], p0, previous[1], count)]
     first_free = len(fixed)
-    rhs = values - basis[:, :first_free] @ np.array(fixed)
+    fixed_rows = np.array(fixed).reshape(first_free, 3 * k)  # one least-squares problem, 3 k right-hand sides
+    rhs = values - basis[:, :first_free] @ fixed_rows
     free, *_ = np.linalg.lstsq(basis[:, first_free:], rhs, rcond=None)
-    points = np.vstack([np.array(fixed), free.astype(np.float32).astype(np.float64)])
+    points = np.vstack([fixed_rows, free.astype(np.float32).astype(np.float64)])
     if previous is None:
         points[1] = points[1].astype(np.float32)  # the first P1 is stored in the header
     # a hair inside the bounds, as the decoder evaluates in another (power) basis at float times
-    if np.linalg.norm(position_basis @ points - samples, axis=1).max() > target.max_position_m - 1e-9:
+    position_error = np.linalg.norm((position_basis @ points).reshape(samples.shape) - samples, axis=2)
+    if position_error.max() > target.max_position_m - 1e-9:
         return None
-    speed_error = np.linalg.norm(velocity_basis[known] @ points - velocities[known], axis=1)
-    return None if speed_error.max(initial=0.0) > target.max_velocity - 1e-12 else points
+    speed_error = np.linalg.norm((velocity_basis[known] @ points).reshape(velocities[known].shape) - velocities[known], axis=2)
+    return None if speed_error.max(initial=0.0) > target.max_velocity - 1e-12 else points.reshape(DEGREE + 1, k, 3)
 
 
 def _longest_fit(target: _Target, i: int, p0, previous):
@@ -275,10 +278,10 @@ def _longest_fit(target: _Target, i: int, p0, previous):
 
 
 def _fit_trajectory(target: _Target) -> tuple[np.ndarray, np.ndarray]:
-    """Greedy C1 chain of the longest verified segments: (samples (m,), control points (m, 6, 3))."""
+    """Greedy C1 chain of the longest segments verified for every drone: (samples (m,), control points (m, 6, k, 3))."""
     start = target.positions[0].astype(np.float32).astype(np.float64)
     if len(target.positions) == 1:
-        return np.array([1]), np.repeat(start[None, :], DEGREE + 1, axis=0)[None]
+        return np.array([1]), np.repeat(start[None], DEGREE + 1, axis=0)[None]
     lengths, segments = [], []
     i, p0, previous = 0, start, None
     while i < len(target.positions) - 1:
@@ -348,9 +351,36 @@ def fit_show(
     light program. ValueError on inconsistent input.
     """
     positions = np.asarray(positions, dtype=np.float64)
-    colors = np.asarray(colors)
     if positions.ndim != 2 or positions.shape[1] != 3 or len(positions) == 0:
         raise ValueError(f"positions must be (steps, 3), got {positions.shape}")
+    if np.shape(colors) != positions.shape:
+        raise ValueError(f"colors must be {positions.shape}, got {np.shape(colors)}")
+    return fit_shows(positions[:, None], np.asarray(colors)[:, None], dt, [slot], show_id, origin, heading_deg,
+                     max_error_m, max_speed_error_mps, max_color_error)[0]
+
+
+def fit_shows(
+    positions,
+    colors,
+    dt: float,
+    slots: Sequence[int],
+    show_id: int,
+    origin: Sequence[float],
+    heading_deg: float,
+    max_error_m: float = 0.02,
+    max_speed_error_mps: float = 0.1,
+    max_color_error: int = 2,
+) -> list[ShowTrajectory]:
+    """Fit k drones' samples (positions (steps, k, 3), colors (steps, k, 3)) on one shared chain of segments,
+    one :class:`ShowTrajectory` per drone (slot ``slots[j]``), with :func:`fit_show`'s bounds.
+
+    Each trial segment is one least-squares problem for all k drones, so k drones fit in about the
+    time of one; a segment ends where the first of them needs it to, so the files are longer.
+    """
+    positions = np.asarray(positions, dtype=np.float64)
+    colors = np.asarray(colors)
+    if positions.ndim != 3 or positions.shape[2] != 3 or len(positions) == 0 or positions.shape[1] != len(slots):
+        raise ValueError(f"positions must be (steps, {len(slots)}, 3), got {positions.shape}")
     if colors.shape != positions.shape:
         raise ValueError(f"colors must be {positions.shape}, got {colors.shape}")
     if not np.all(np.isfinite(positions)):
@@ -363,11 +393,16 @@ def fit_show(
     if abs(dt_us / 1e6 - dt) > 1e-9:
         raise ValueError(f"dt {dt} s is not a whole number of microseconds")
     lat, lon, alt = (float(v) for v in origin)
-    header = ShowHeader(int(slot), int(show_id), dt_us / 1e6, lat, lon, alt, float(heading_deg), float(max_error_m))
-    _check_header(header)
-    lengths, points = _fit_trajectory(_Target.of(positions, header.dt_s, max_error_m, max_speed_error_mps))
-    key_samples, key_colors = _fit_lights(colors.astype(np.uint8), max_color_error)
-    return ShowTrajectory(header, lengths, points, key_samples, key_colors)
+    headers = [ShowHeader(int(slot), int(show_id), dt_us / 1e6, lat, lon, alt, float(heading_deg), float(max_error_m))
+               for slot in slots]
+    for header in headers:
+        _check_header(header)
+    lengths, points = _fit_trajectory(_Target.of(positions, dt_us / 1e6, max_error_m, max_speed_error_mps))
+    trajectories = []
+    for j, header in enumerate(headers):
+        key_samples, key_colors = _fit_lights(colors[:, j].astype(np.uint8), max_color_error)
+        trajectories.append(ShowTrajectory(header, lengths, points[:, :, j], key_samples, key_colors))
+    return trajectories
 
 
 def _check_header(header: ShowHeader) -> None:

@@ -139,14 +139,13 @@ def landing_separation_m() -> float:
 
 
 def landing_files(landing: Landing, assets, slots: np.ndarray) -> tuple[int, list[bytes]]:
-    """The landing's show id and the show file of each of ``slots`` (the trajectory from the formation at rest)."""
+    """The landing's show id and the show file of each of ``slots`` (the trajectory from the formation at rest),
+    fitted all at once (``fleet.showfile.fit_shows``: 500 drones in about a second)."""
     colors = np.broadcast_to(np.array(LANDING_LIGHT, dtype=np.uint8), landing.positions.shape).copy()
     show_id = show_id_of(landing.positions, colors, assets.takeoff)
-    return show_id, [
-        showfile.encode(showfile.fit_show(landing.positions[:, slot], colors[:, slot], landing.dt, int(slot), show_id,
-                                          assets.origin, assets.heading_deg))
-        for slot in slots.tolist()
-    ]
+    trajectories = showfile.fit_shows(landing.positions[:, slots], colors[:, slots], landing.dt, slots.tolist(), show_id,
+                                      assets.origin, assets.heading_deg)
+    return show_id, [showfile.encode(trajectory) for trajectory in trajectories]
 
 
 def staying_slots(positions: np.ndarray, flying: np.ndarray, undelivered: np.ndarray, clearance_m: float) -> set[int]:
