@@ -126,9 +126,10 @@ async def _land_round(workflow, drones: list[DroneId], commanded_s: float) -> tu
     now_elapsed_s = workflow.fleet_gps_now_s(drones) - workflow.result.start_gps_s
     at_s = float(np.float32(max(rest_elapsed_s, now_elapsed_s + LANDING_LEAD_S)))
     refused = await _activate(workflow, flying, show_id, at_s)
+    stay = [d for d in drones if slots[d] in staying] + refused
+    _monitor_from(workflow, landing.positions, formation, [slots[d] for d in stay], at_s, at_s - now_elapsed_s)
     workflow.landing_delay_s = max(workflow.landing_delay_s, at_s + landing.duration_s - assets.duration_s)
     activated_at_s = time.monotonic() - commanded_s + max(0.0, at_s - now_elapsed_s)
-    stay = [d for d in drones if slots[d] in staying] + refused
     return LandingRound(landing.method, [d for d in flying if d not in refused], stay, planned_s, delivered_s,
                         activated_at_s, landing.duration_s), stay
 
@@ -180,6 +181,29 @@ async def _activate(workflow, drones: list[DroneId], show_id: int, at_s: float) 
         stage = ShowStage(workflow.link.fleet[drone].stage).name
         workflow.say(f"drone {drone}: {reason} (stage {stage}): it stays paused")
     return list(outcome.refused) + outcome.silent
+
+
+@dataclass(frozen=True)
+class LandingClock:
+    """Time along a landing plan against elapsed time since the GPS start time: 0 until ``at_s``, then running."""
+
+    at_s: float
+
+    def show_time(self, elapsed_s) -> np.ndarray:
+        return np.maximum(np.asarray(elapsed_s, dtype=np.float64) - self.at_s, 0.0)
+
+
+def _monitor_from(workflow, positions: np.ndarray, formation: np.ndarray, staying: list[int], at_s: float, in_s: float) -> None:
+    """From elapsed ``at_s`` (``in_s`` from now) the monitor compares the drones with the landing plan
+    (those that stay, with where they rest), not with the show's."""
+    plan = positions.copy()
+    plan[:, staying] = formation[staying]
+    monitor = workflow.show_monitor
+
+    def follow() -> None:
+        monitor.positions, monitor.clock = plan, LandingClock(at_s)
+
+    asyncio.get_running_loop().call_later(max(in_s, 0.0), follow)
 
 
 async def _wait_down(workflow, drones: list[DroneId], timeout_s: float) -> None:

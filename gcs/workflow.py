@@ -217,6 +217,11 @@ class ShowWorkflow:
         self.last_sample: MonitorSample | None = None
 
     @property
+    def show_monitor(self) -> ShowMonitor | None:
+        """The monitor of the flying show (None before it flies)."""
+        return self._show_monitor
+
+    @property
     def show_clock(self) -> ShowClock:
         """The pauses and continues this station commanded, as every drone applies them (``fleet.show_clock``)."""
         return self.result.show_clock

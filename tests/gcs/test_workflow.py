@@ -120,7 +120,8 @@ async def test_an_abort_during_the_show_brings_every_drone_down():
         assert sorted(result.landed) == sorted(result.flying) and len(result.flying) == n
         truth = sim.recorder.arrays()
         t_s = truth["gps_time_s"] - result.start_gps_s
-        landed_at = t_s[np.argmax(np.all(truth["stages"] == ShowStage.LANDED, axis=1))]
-        # all down well before the plan would have started its descent
-        assert landed_at < assets.duration_s - 1.0
+        # the show paused in step and every drone came down on the planned landing (gcs.landing), on its own spot
+        assert flow.show_clock.target_rate == 0.0
+        slots = [{d.port: s for d, s in result.mapping.slots.items()}[port] for _, port in sim.endpoints]
+        assert np.linalg.norm(truth["positions"][-1, :, :2] - assets.takeoff[slots, :2], axis=1).max() < 0.3
         assert np.all(truth["stages"][-1] == ShowStage.LANDED)

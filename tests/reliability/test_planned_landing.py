@@ -40,7 +40,7 @@ async def test_land_mid_transition_flies_every_drone_to_its_own_spot_keeping_the
                 operator.put_nowait("land")
                 result = await asyncio.wait_for(show, RUN_TIMEOUT_S)
                 truth = sim.recorder.arrays()
-    assert len(result.landed) == N and result.failures == {}
+    assert len(result.landed) == N and result.failures == {}, result.failures
     after = truth["gps_time_s"] >= commanded_gps_s
     positions = truth["positions"][after].astype(float)
     distances, pairs = closest_pairs(positions)
