@@ -114,6 +114,17 @@ async def _land_round(workflow, drones: list[DroneId], commanded_s: float) -> tu
     down = np.setdiff1d(np.arange(len(formation)), flying_slots)
     formation[down] = assets.takeoff[down]  # not flying the show: on the ground, where they stay
     landing = await asyncio.to_thread(plan_landing, formation, assets.takeoff, assets.dt, load_planner_config(None))
+    return await fly_landing(workflow, drones, landing, formation, rest_elapsed_s, commanded_s)
+
+
+async def fly_landing(
+    workflow, drones: list[DroneId], landing: Landing, formation: np.ndarray, rest_elapsed_s: float, commanded_s: float
+) -> tuple[LandingRound, list[DroneId]]:
+    """Deliver ``landing`` (planned from ``formation``, indexed by the workflow's slots) to ``drones`` and activate
+    it at or after elapsed ``rest_elapsed_s``; returns the round (times from ``commanded_s``, station monotonic)
+    and the drones that stay paused."""
+    assets, slots = workflow.assets, workflow.result.mapping.slots
+    flying_slots = np.array([slots[d] for d in drones])
     planned_s = time.monotonic() - commanded_s
     show_id, files = await asyncio.to_thread(landing_files, landing, assets, flying_slots)
     upload = await upload_fleet(workflow.link, dict(zip(drones, files)), workflow.options.upload, path=LANDING_FILE_PATH)
