@@ -1,7 +1,7 @@
 """The planned landing from any moment of a flying show: pause in step, plan, deliver, activate, fly.
 
 1. The show is paused in step (``ShowWorkflow.pause_show``; already paused: as it is), so the station
-   knows the formation every drone will rest on before the drones are there.
+   knows the formation every drone will rest on before the drones are there (4 s of ramp later).
 2. From it planner.landing plans and verifies a landing (each drone on its own spot), in a worker
    thread so that the pause's retries and the monitor go on.
 3. Each flying drone gets its part as a show file written by MAVFTP to LANDING_FILE_PATH (accepted
@@ -78,10 +78,8 @@ async def land_show(workflow, drones: list[DroneId]) -> LandingOutcome:
     outcome = LandingOutcome()
     sample = workflow.last_sample
     if workflow.show_clock.target_rate != 0.0:
-        pause = asyncio.create_task(workflow.pause_show(drones, sample, resume=False))
-        await asyncio.sleep(0)  # the pause names its instant before its first wait
-    else:
-        pause = None
+        # acknowledged before the planning thread competes with the link for the interpreter (0.1 s on a clean link)
+        await workflow.pause_show(drones, sample, resume=False)
     to_land = [d for d, armed, done in zip(drones, sample.armed, sample.done) if armed and not done]
     try:
         for _ in range(ROUNDS):
@@ -99,8 +97,6 @@ async def land_show(workflow, drones: list[DroneId]) -> LandingOutcome:
     except Exception as exc:  # never leave the operator without a word: the drones stay paused
         outcome.failed = f"{type(exc).__name__}: {exc}"
         workflow.say(f"planned landing failed ({outcome.failed}); the drones stay paused: 'land SLOT' lands one vertically")
-    if pause is not None:
-        await pause
     return outcome
 
 
