@@ -20,7 +20,7 @@ from sitl.fleet import SimFleet
 N = 20
 MIN_SEPARATION_M = 2.3  # the plan's 2.5 m less what the simulated controller may track off it
 ON_SPOT_M = 0.3
-FIRST_MOTION_S = 12.0  # the pause (1 s lead, 4 s ramp), then planning and delivery of 20 files: 5.7 s idle, 8.3 s at load 16
+FIRST_MOTION_S = 12.0  # the pause (1 s lead, 4 s ramp), then planning and delivery of 20 files: 5.7 s at load 10, 8.3 s at load 16
 
 
 async def test_land_mid_transition_flies_every_drone_to_its_own_spot_keeping_the_separation():
