@@ -5,8 +5,8 @@
 2. From it planner.landing plans and verifies a landing (each drone on its own spot), in a worker
    thread so that the pause's retries and the monitor go on.
 3. Each flying drone gets its part as a show file written by MAVFTP to LANDING_FILE_PATH (accepted
-   while armed, CRC32 checked) and ACTIVATE_LANDING naming the file's CRC and one instant, at or after
-   the drones are at rest, from which they all fly it.
+   while armed, CRC32 checked) and ACTIVATE_LANDING naming the landing's show id and one instant, at
+   or after the drones are at rest, from which they all fly it.
 4. A drone that did not verify the file stays paused where it is; so does every drone whose landing
    comes within the separation of one that stays. Once the others are down, those that stayed are
    landed the same way from where they are (the spots below them are then free).
@@ -32,6 +32,7 @@ from gcs.commands import CommandClient
 from gcs.retry import Backoff
 from gcs.upload import upload_fleet
 from planner.config import load_planner_config
+from planner.errors import InputError
 from planner.landing import Landing, formation_at, plan_landing
 from planner.reshuffle import COLUMN_SAMPLE_MARGIN_M
 from planner.show import show_id_of
@@ -68,6 +69,8 @@ class LandingRound:
 
 @dataclass
 class LandingOutcome:
+    """A planned landing's rounds so far, and why it stopped short if it did."""
+
     rounds: list[LandingRound] = field(default_factory=list)
     failed: str = ""
 
@@ -75,7 +78,10 @@ class LandingOutcome:
 async def land_show(workflow, drones: list[DroneId]) -> LandingOutcome:
     """Land every flying drone of ``workflow`` (a gcs.workflow.ShowWorkflow) on a planned, verified path."""
     commanded_s = time.monotonic()
-    outcome = LandingOutcome()
+    if workflow.landing is not None:
+        workflow.say("land: a planned landing is already under way")
+        return workflow.landing
+    outcome = workflow.landing = LandingOutcome()
     sample = workflow.last_sample
     if workflow.show_clock.target_rate != 0.0:
         # acknowledged before the planning thread competes with the link for the interpreter (0.1 s on a clean link)
@@ -94,7 +100,7 @@ async def land_show(workflow, drones: list[DroneId]) -> LandingOutcome:
             )
             if to_land:
                 await _wait_down(workflow, landing_round.flying, DOWN_TIMEOUT_S + landing_round.duration_s)
-    except Exception as exc:  # never leave the operator without a word: the drones stay paused
+    except InputError as exc:  # no verified landing: say so; the drones stay paused
         outcome.failed = f"{type(exc).__name__}: {exc}"
         workflow.say(f"planned landing failed ({outcome.failed}); the drones stay paused: 'land SLOT' lands one vertically")
     return outcome

@@ -27,7 +27,7 @@ from fleet.show_clock import ShowClock
 from fleet.stage import ShowStage
 from fleet.state import LINK_LOST_S, DroneId
 from gcs.commands import CommandClient
-from gcs.landing import land_show
+from gcs.landing import LandingOutcome, land_show
 from gcs.mapping import SlotMapping, map_by_id, map_by_position
 from gcs.monitor import DroneFault, MonitorLimits, MonitorSample, ShowMonitor, ToShowFrame, holding_on_rtk_loss
 from gcs.params import ParamClient
@@ -209,6 +209,8 @@ class ShowWorkflow:
         operator asked for it, to every station, this one included; each applies it by :meth:`fleet_pause`."""
         self._fleet_pauses: list[tuple[bool, int]] = []
         self._clock_changed = asyncio.Event()
+        self.landing: LandingOutcome | None = None
+        """The planned landing (gcs.landing), once commanded: the show does not continue after it."""
         self.landing_delay_s = 0.0
         """How much later than the planned end a planned landing (gcs.landing) ends: the landing timeout waits for it."""
         self._show_monitor: ShowMonitor | None = None
@@ -657,6 +659,9 @@ class ShowWorkflow:
             "return": (MavCmd.NAV_RETURN_TO_LAUNCH, ()),
         }
         started = self.last_sample is not None and self.last_sample.t_s >= 0
+        if verb == "continue" and self.landing is not None:
+            self.say("continue: the show is landing (a planned landing was commanded)")
+            return
         if verb in ("hold", "continue") and started:  # the show's time pauses or continues, in step
             await self.pause_show(drones, self.last_sample, resume=verb == "continue", by_operator=True)
             return

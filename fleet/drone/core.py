@@ -202,7 +202,11 @@ class DroneCore:
             self.params.put(name, value)
 
     def load_landing(self, data: bytes) -> None:
-        """Keep the landing file (accepted while armed) until ACTIVATE_LANDING names it, or refuse it."""
+        """Keep the landing file (accepted while armed) until ACTIVATE_LANDING names it, or refuse it;
+        ignored once a landing is activated."""
+        if self._landing_at_s is not None:
+            log.warning("drone %d %s: landing file written while landing, ignored", self.number, self.stage.name)
+            return
         try:
             program, header = load_show_program(data, self.autopilot.show_transform)
         except ShowLoadError as exc:
