@@ -2,8 +2,8 @@
 
 1. The show is paused in step (``ShowWorkflow.pause_show``; already paused: as it is), so the station
    knows the formation every drone will rest on before the drones are there (4 s of ramp later).
-2. From it planner.landing plans and verifies a landing (each drone on its own spot), in a worker
-   thread so that the pause's retries and the monitor go on.
+2. From it planner.landing plans a landing (each drone on its own spot), in a worker thread so that
+   the monitor goes on; the verifier checks it while the files are delivered.
 3. Each flying drone gets its part as a show file written by MAVFTP to LANDING_FILE_PATH (accepted
    while armed, CRC32 checked) and ACTIVATE_LANDING naming the landing's show id and one instant, at
    or after the drones are at rest, from which they all fly it.
@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import asyncio
 import time
+from collections.abc import Awaitable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -33,7 +34,7 @@ from gcs.retry import Backoff
 from gcs.upload import upload_fleet
 from planner.config import load_planner_config
 from planner.errors import InputError
-from planner.landing import Landing, formation_at, plan_landing
+from planner.landing import Landing, draft_landing, formation_at, verify_landing
 from planner.reshuffle import COLUMN_SAMPLE_MARGIN_M
 from planner.show import show_id_of
 
@@ -61,7 +62,9 @@ class LandingRound:
     flying: list[DroneId]
     staying: list[DroneId]
     planned_s: float
+    """From the command to the drafted plan (it is verified while the files are delivered)."""
     delivered_s: float
+    """To every file delivered (or given up) and the plan verified."""
     activated_at_s: float
     """From the command to the named instant (the first descent, for drones at rest by then)."""
     duration_s: float
@@ -115,21 +118,26 @@ async def _land_round(workflow, drones: list[DroneId], commanded_s: float) -> tu
     flying_slots = np.array([slots[d] for d in drones])
     down = np.setdiff1d(np.arange(len(formation)), flying_slots)
     formation[down] = assets.takeoff[down]  # not flying the show: on the ground, where they stay
-    landing = await asyncio.to_thread(plan_landing, formation, assets.takeoff, assets.dt, load_planner_config(None))
-    return await fly_landing(workflow, drones, landing, formation, rest_elapsed_s, commanded_s)
+    config = load_planner_config(None)
+    landing = await asyncio.to_thread(draft_landing, formation, assets.takeoff, assets.dt, config)
+    verified = asyncio.create_task(asyncio.to_thread(verify_landing, landing, formation, assets.takeoff, config))
+    return await fly_landing(workflow, drones, landing, formation, rest_elapsed_s, commanded_s, verified)
 
 
 async def fly_landing(
-    workflow, drones: list[DroneId], landing: Landing, formation: np.ndarray, rest_elapsed_s: float, commanded_s: float
+    workflow, drones: list[DroneId], landing: Landing, formation: np.ndarray, rest_elapsed_s: float, commanded_s: float,
+    verified: Awaitable[Landing],
 ) -> tuple[LandingRound, list[DroneId]]:
-    """Deliver ``landing`` (planned from ``formation``, indexed by the workflow's slots) to ``drones`` and activate
-    it at or after elapsed ``rest_elapsed_s``; returns the round (times from ``commanded_s``, station monotonic)
-    and the drones that stay paused."""
+    """Deliver ``landing`` (planned from ``formation``, indexed by the workflow's slots) to ``drones`` while
+    ``verified`` (planner.landing.verify_landing of it) runs, and once it passed activate it at or after
+    elapsed ``rest_elapsed_s``; returns the round (times from ``commanded_s``, station monotonic) and the
+    drones that stay paused."""
     assets, slots = workflow.assets, workflow.result.mapping.slots
     flying_slots = np.array([slots[d] for d in drones])
     planned_s = time.monotonic() - commanded_s
     show_id, files = await asyncio.to_thread(landing_files, landing, assets, flying_slots)
     upload = await upload_fleet(workflow.link, dict(zip(drones, files)), workflow.options.upload, path=LANDING_FILE_PATH)
+    landing = await verified  # LandingError: nothing is activated, every drone stays paused
     delivered_s = time.monotonic() - commanded_s
     for drone, reason in upload.failures.items():
         workflow.say(f"drone {drone} slot {slots[drone]}: landing file not delivered ({reason}): it stays paused")

@@ -77,6 +77,20 @@ def plan_landing(formation: np.ndarray, ground: np.ndarray, dt: float, config: P
     Metres, show frame. ``config``: the show's planner config (its limits are checked); LandingError
     if no verified landing is found.
     """
+    return verify_landing(draft_landing(formation, ground, dt, config), formation, ground, config)
+
+
+def verify_landing(landing: Landing, formation: np.ndarray, ground: np.ndarray, config: PlannerConfig) -> Landing:
+    """``landing`` with planner.verify's figures, or LandingError naming the first violations."""
+    report = verify_tracks(landing.positions, landing.dt, formation, ground, config.limits)
+    if not report.ok:
+        raise LandingError(f"landing ({landing.method}) fails verification: {'; '.join(report.violations[:3])}")
+    return dataclasses.replace(landing, figures=report.figures)
+
+
+def draft_landing(formation: np.ndarray, ground: np.ndarray, dt: float, config: PlannerConfig) -> Landing:
+    """:func:`plan_landing` before its verification (``figures`` empty): to be flown only once
+    :func:`verify_landing` passes it (the station delivers the files meanwhile)."""
     formation = np.asarray(formation, dtype=np.float64)
     ground = np.asarray(ground, dtype=np.float64)
     if formation.shape != ground.shape or formation.ndim != 2 or formation.shape[1] != 3:
@@ -88,10 +102,7 @@ def plan_landing(formation: np.ndarray, ground: np.ndarray, dt: float, config: P
         flight, method = _land_airborne(formation[up], ground[up], dt, landing_config(config))
         positions = np.repeat(formation[None], len(flight), axis=0)
         positions[:, up] = flight
-    report = verify_tracks(positions, dt, formation, ground, config.limits)
-    if not report.ok:
-        raise LandingError(f"landing ({method}) fails verification: {'; '.join(report.violations[:3])}")
-    return Landing(positions=positions, dt=dt, method=method, figures=report.figures)
+    return Landing(positions=positions, dt=dt, method=method, figures={})
 
 
 def _land_airborne(formation: np.ndarray, ground: np.ndarray, dt: float, config: PlannerConfig) -> tuple[np.ndarray, str]:
