@@ -3,12 +3,13 @@
     python -m benchmarks.landing [--drones 500] [--instants 10] [--links clean lossy-wifi] [--seed 1]
     python -m benchmarks.landing --plan-only [--drones 500] [--instants 10]
 
-The demo is planned once for ``--drones``. For each link (clean, or a config/faults file such as
-lossy-wifi) and each of ``--instants`` show times drawn at random over the flight (takeoff,
-transitions and holds, up to the planned ending), ``droneshow rehearse`` flies it (the simulator in
-its own process) and is told ``land`` on stdin at that show time. From the truth record:
+The demo is planned and its files encoded once for ``--drones``. For each link (clean, or a
+config/faults file such as lossy-wifi) and each of ``--instants`` show times drawn at random over the
+flight (takeoff, transitions and holds, up to the planned ending), a rehearsal flies it (as
+``droneshow rehearse``: the simulator in its own process) and its operator is told ``land`` at that
+show time (a line on this process's stdin, a pipe). From the truth record:
 - the smallest distance between two airborne (> 0.5 m) drones from the command until all are down;
-- how many landed, and how many within 0.3 m of their own takeoff spot;
+- how many landed, and how many distinct own takeoff spots (within 0.3 m) they landed on;
 - command to first descent: the first truth sample at which a drone is 0.2 m lower than where it
   was 5 s after the command, when the pause has brought the show to rest (planned), or than where
   it was at the command (vertical).
@@ -20,9 +21,9 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import logging
 import os
 import re
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -32,54 +33,69 @@ import numpy as np
 from benchmarks.pause_separation import closest_pairs
 from config import config_path
 from fleet.stage import ShowStage
+from gcs.assets import assets_from_plan
+from gcs.cli_rehearse import BUNDLED_CAPTURE, rehearse
 from planner.config import load_planner_config
 from planner.landing import formation_at, plan_landing
-from planner.show import plan_show, save_show
+from planner.show import plan_show
 
 REPO = Path(__file__).resolve().parents[1]
 DESCENT_M = 0.2
 ON_SPOT_M = 0.3
 PAUSE_REST_S = 5.0  # the pause's lead (1 s) and ramp (4 s)
-RUN_TIMEOUT_S = 900.0
 SHOW_TIME = re.compile(r"\[show\] t=\s*(-?[0-9.]+) s")
 
 
-async def fly_and_land(show_dir: Path, n: int, land_at_s: float, planned: bool, faults: Path | None, tmp: Path) -> dict:
-    """One ``droneshow rehearse`` of ``show_dir`` told ``land`` at show time ``land_at_s``; the truth figures."""
+class ShowTimeTap(logging.Handler):
+    """The first monitor line with a show time >= 0: (show time s, monotonic s when logged)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.seen: tuple[float, float] | None = None
+
+    def emit(self, record: logging.LogRecord) -> None:
+        match = SHOW_TIME.search(record.getMessage())
+        if self.seen is None and match and float(match.group(1)) >= 0:
+            self.seen = float(match.group(1)), time.monotonic()
+
+
+async def fly_and_land(plan, assets, land_at_s: float, planned: bool, faults: Path | None, tmp: Path, stdin_w: int) -> dict:
+    """One rehearsal of ``assets`` whose operator says ``land`` at show time ``land_at_s``; the truth figures."""
     truth_path = tmp / "truth.npz"
-    command = [sys.executable, "-m", "gcs.cli", "rehearse", str(show_dir), "--no-ui", "--truth", str(truth_path),
-               "--log", str(tmp / "flight.jsonl")] + (["--faults", str(faults)] if faults else [])
-    station = await asyncio.create_subprocess_exec(*command, stdin=asyncio.subprocess.PIPE, stdout=asyncio.subprocess.PIPE,
-                                                   stderr=asyncio.subprocess.STDOUT, cwd=tmp, env={**os.environ, "PYTHONPATH": str(REPO)})
-    commanded_s = None
-    async with asyncio.timeout(RUN_TIMEOUT_S):
-        while line := await station.stdout.readline():
-            text = line.decode(errors="replace")
-            match = SHOW_TIME.search(text)
-            if commanded_s is None and match and float(match.group(1)) >= 0:
-                seen_s, seen_at = float(match.group(1)), time.monotonic()
-                await asyncio.sleep(max(0.0, land_at_s - seen_s))
-                commanded_s = seen_s + time.monotonic() - seen_at
-                lines = ["land"] if planned else [f"land {slot}" for slot in range(n)]
-                station.stdin.write("".join(f"{line}\n" for line in lines).encode())
-                await station.stdin.drain()
-            elif "planned landing" in text or "Traceback" in text:
-                print("   ", text.strip()[-200:], flush=True)
-        await station.wait()
+    tap = ShowTimeTap()
+    logging.getLogger("droneshow.workflow").addHandler(tap)
+
+    async def operator() -> float:
+        while tap.seen is None:
+            await asyncio.sleep(0.05)
+        seen_s, seen_at = tap.seen
+        await asyncio.sleep(max(0.0, land_at_s - seen_s - (time.monotonic() - seen_at)))
+        lines = ["land"] if planned else [f"land {slot}" for slot in range(len(assets.files))]
+        os.write(stdin_w, "".join(f"{line}\n" for line in lines).encode())
+        return seen_s + time.monotonic() - seen_at
+
+    command = asyncio.create_task(operator())
+    try:
+        await rehearse(plan, assets, faults, f"file:{BUNDLED_CAPTURE}", ui=False, stdin=True, log_path=tmp / "flight.jsonl",
+                       keep_truth=truth_path)
+    finally:
+        logging.getLogger("droneshow.workflow").removeHandler(tap)
+    commanded_s = command.result() if command.done() else float("nan")
+    command.cancel()
     truth = np.load(truth_path)
     positions, stages, gps_s = truth["positions"].astype(float), truth["stages"], truth["gps_time_s"]
     started = gps_s[np.argmax((stages == ShowStage.TAKEOFF).any(axis=1))]
     t_s = gps_s - started - commanded_s
     after = t_s >= 0
     distances, _ = closest_pairs(positions[after])
-    rest = np.argmax(t_s >= (PAUSE_REST_S if planned else 0.0))
+    rest = int(np.argmax(t_s >= (PAUSE_REST_S if planned else 0.0)))
     lower = (positions[rest, :, 2] - positions[:, :, 2] > DESCENT_M) & (np.arange(len(t_s)) >= rest)[:, None]
     first = np.flatnonzero(lower.any(axis=1))
-    ground = np.load(show_dir / "show.npz")["takeoff"]
-    on_spot = np.linalg.norm(positions[-1, :, None, :2] - ground[None, :, :2], axis=2).min(axis=1) < ON_SPOT_M
-    spots_taken = len(np.unique(np.argmin(np.linalg.norm(positions[-1, :, None, :2] - ground[None, :, :2], axis=2), axis=1)[on_spot]))
+    distance_to_spot = np.linalg.norm(positions[-1, :, None, :2] - plan.takeoff[None, :, :2], axis=2)
+    on_spot = distance_to_spot.min(axis=1) < ON_SPOT_M
     return {"min_sep_m": float(distances.min()), "landed": int((stages[-1] == ShowStage.LANDED).sum()),
-            "on_spot": spots_taken, "first_descent_s": float(t_s[first[0]]) if first.size else float("nan")}
+            "on_spot": len(np.unique(np.argmin(distance_to_spot, axis=1)[on_spot])),
+            "first_descent_s": float(t_s[first[0]]) if first.size else float("nan")}
 
 
 def draw_instants(plan, count: int, seed: int) -> list[float]:
@@ -108,17 +124,20 @@ def main() -> None:
             print(f"| {tau:.2f} | {phase} | {landing.method} | {time.perf_counter() - began:.2f} | {landing.duration_s:.1f} | "
                   f"{landing.figures['min_separation_m']:.2f} |", flush=True)
         return
+    logging.basicConfig(level=logging.WARNING)
+    logging.getLogger("droneshow.workflow").setLevel(logging.INFO)
+    assets = assets_from_plan(plan)
+    read_end, stdin_w = os.pipe()
+    os.dup2(read_end, 0)  # the rehearsal's operator reads its lines from stdin
     print(f"{args.drones} drones, land at show times {instants}\n"
           "| link | show time s | landing | min separation m | landed | on distinct own spots | command to first descent s |\n"
           "|---|---|---|---|---|---|---|", flush=True)
     with tempfile.TemporaryDirectory(prefix="landing-bench-") as tmp:
-        show_dir = Path(tmp) / "show"
-        save_show(show_dir, plan)
         for link in args.links:
             faults = None if link == "clean" else REPO / "config" / "faults" / f"{link}.yaml"
             for tau in instants:
                 for planned in (True, False):
-                    figures = asyncio.run(fly_and_land(show_dir, args.drones, tau, planned, faults, Path(tmp)))
+                    figures = asyncio.run(fly_and_land(plan, assets, tau, planned, faults, Path(tmp), stdin_w))
                     print(f"| {link} | {tau:.2f} | {'planned' if planned else 'vertical'} | {figures['min_sep_m']:.2f} | "
                           f"{figures['landed']}/{args.drones} | {figures['on_spot']} | {figures['first_descent_s']:.1f} |", flush=True)
 
