@@ -113,6 +113,7 @@ async def test_a_station_killed_mid_show_is_replaced_by_droneshow_reattach_whose
                 fixed = await line_matching(reattach, FIXED_LINE, seen)
             show_time_now_s = gpstime.unix_to_gps(time.time()) - start_gps_s
             assert all(v.stage == ShowStage.SHOW for v in sim.vehicles), "the show must still be flying when reattached"
+            requests_before_abort = ftp_requests[0]  # the abort's planned landing writes landing files
             reattach.stdin.write(b"abort\n")
             await reattach.stdin.drain()
             async with asyncio.timeout(60):
@@ -128,5 +129,5 @@ async def test_a_station_killed_mid_show_is_replaced_by_droneshow_reattach_whose
         assert f"reattach: {N}/{N} landed" in text
         assert all(v.stage == ShowStage.LANDED and not v.armed for v in sim.vehicles)
         assert all(v.position[2] < 0.5 for v in sim.vehicles)
-        assert ftp_requests[0] == 0  # nothing uploaded, not even a CRC check
+        assert requests_before_abort == 0  # nothing uploaded to reattach, not even a CRC check
         assert [v.params[P.SHOW_CRC] for v in sim.vehicles] == crcs

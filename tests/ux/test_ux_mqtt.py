@@ -16,7 +16,6 @@ import pytest
 
 from fleet import gpstime
 from fleet.mavlink.link import MavlinkLink
-from fleet.stage import ShowStage
 from fleet.state import DroneId, FleetState
 from gcs.operation import show_frame_of
 from gcs.rtk import RtkForwarder, file_source
@@ -144,9 +143,9 @@ async def test_a_signed_abort_over_mqtt_lands_a_flying_fleet(broker):
         assert result.aborted and bridge.counters["commands_accepted"] == 1
         assert sorted(result.landed) == sorted(result.flying) and len(result.flying) == n
         truth = sim.recorder.arrays()
-        t_s = truth["gps_time_s"] - result.start_gps_s
-        landed_at = t_s[np.argmax(np.all(truth["stages"] == ShowStage.LANDED, axis=1))]
-        assert landed_at < assets.duration_s - 1.0  # down well before the plan's own descent
+        # the show paused in step and every drone came down on the planned landing (gcs.landing), on its own spot
+        slots = [{d.port: s for d, s in result.mapping.slots.items()}[port] for _, port in sim.endpoints]
+        assert np.linalg.norm(truth["positions"][-1, :, :2] - assets.takeoff[slots, :2], axis=1).max() < 0.3
 
 
 @needs_mosquitto
