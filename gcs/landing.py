@@ -88,7 +88,7 @@ async def land_show(workflow, drones: list[DroneId]) -> LandingOutcome:
     sample = workflow.last_sample
     if workflow.show_clock.target_rate != 0.0:
         # acknowledged before the planning thread competes with the link for the interpreter (0.1 s on a clean link)
-        await workflow.pause_show(drones, sample, resume=False)
+        await workflow.pause_show(drones, sample, resume=False, by_operator=True)
     to_land = [d for d, armed, done in zip(drones, sample.armed, sample.done) if armed and not done]
     try:
         for _ in range(ROUNDS):
