@@ -76,12 +76,14 @@ async def fly_and_land(plan, assets, land_at_s: float, planned: bool, faults: Pa
 
     command = asyncio.create_task(operator())
     try:
-        await rehearse(plan, assets, faults, f"file:{BUNDLED_CAPTURE}", ui=False, stdin=True, log_path=tmp / "flight.jsonl",
+        report = await rehearse(plan, assets, faults, f"file:{BUNDLED_CAPTURE}", ui=False, stdin=True, log_path=tmp / "flight.jsonl",
                        keep_truth=truth_path)
     finally:
         logging.getLogger("droneshow.workflow").removeHandler(tap)
     commanded_s = command.result() if command.done() else float("nan")
     command.cancel()
+    if not np.isfinite(commanded_s):  # nothing flew (e.g. a no-go at preflight): say so, measure nothing
+        return {"min_sep_m": float("nan"), "landed": report.landed, "on_spot": 0, "first_descent_s": float("nan")}
     truth = np.load(truth_path)
     positions, stages, gps_s = truth["positions"].astype(float), truth["stages"], truth["gps_time_s"]
     started = gps_s[np.argmax((stages == ShowStage.TAKEOFF).any(axis=1))]
