@@ -39,6 +39,7 @@ from planner.departure_schedule import (
 )
 from planner.errors import InputError
 from planner.limits import Limits
+from planner.phased import PhasedError, phased_plan
 from planner.plan import Plan
 from planner.profiles import rest_to_rest_time
 from planner.schedule_search import Scheduled, chain_search
@@ -46,7 +47,14 @@ from planner.verify import verify_plan
 
 
 class NoValidPlanError(InputError):
-    """scheduled-lines found no plan that holds every limit; the message names drones, place and limit."""
+    """scheduled-lines found no plan that holds every limit; the message names drones, place and limit.
+
+    ``bottleneck_m``: the bottleneck leg of the pair (metres), when the assignment was free.
+    """
+
+    def __init__(self, message: str, bottleneck_m: float | None = None):
+        super().__init__(message)
+        self.bottleneck_m = bottleneck_m
 
 
 @dataclass(frozen=True)
@@ -107,13 +115,35 @@ def plan_scheduled(start: np.ndarray, end: np.ndarray, config, assignment: np.nd
     takeoff spot); by default the capped assignment chooses it. ``stats["verify_report"]`` is the
     verification it passed (planner.verify.VerifyReport, without the path ratio).
     """
-    plan = build_scheduled_plan(start, end, config, assignment)
+    began = time.perf_counter()
+    try:
+        plan = build_scheduled_plan(start, end, config, assignment)
+    except NoValidPlanError as exc:
+        if assignment is not None:
+            raise
+        plan = _phased(start, end, config, exc, began)
     report = verify_plan(
         plan.positions, plan.dt, start, end, config.limits, path_ratio=False, bottleneck_m=plan.stats["bottleneck_m"]
     )
     if not report.ok:
         raise NoValidPlanError(f"scheduled-lines: the plan fails verification: {'; '.join(report.violations[:3])}")
     plan.stats["verify_report"] = report
+    return plan
+
+
+def _phased(start, end, config, straight_failure: NoValidPlanError, began: float) -> Plan:
+    """planner.phased's body motion then scheduled-lines, or NoValidPlanError naming why every attempt failed."""
+    try:
+        plan = phased_plan(start, end, planning_limits(config), float(config.dt_s),
+                           lambda moved, target: build_scheduled_plan(moved, target, config), NoValidPlanError)
+    except PhasedError as exc:
+        raise NoValidPlanError(
+            f"scheduled-lines: no valid plan within the search budget (straight legs, then {len(exc.reasons)} body "
+            f"motions): straight legs: {str(straight_failure).split('no valid plan: ', 1)[-1]}; "
+            + "; ".join(exc.reasons)
+        ) from None
+    plan.stats["wall_time_s"] = time.perf_counter() - began
+    plan.stats["bottleneck_m"] = straight_failure.bottleneck_m
     return plan
 
 
@@ -196,7 +226,7 @@ def _build(start, end, config, assignment, began: float, exact: bool = True) -> 
         # late drones go first next time; after an exchange the legs change, so the order is rebuilt
         order = None if swaps else np.concatenate([late, order[~np.isin(order, late)]])
     if best is None:
-        raise NoValidPlanError(_schedule_failure(*failure, limits))
+        raise NoValidPlanError(_schedule_failure(*failure, limits), None if fixed else bottleneck_m)
     # a plan over the target gets the larger budget until it is within it, then the smaller one
     late_step = _latest_step_within(params.late_above, bound_s, dt)
     for budget, goal in ((params.search_drones_late, late_step), (params.search_drones, goal_step)):
