@@ -10,12 +10,12 @@ Drones are scheduled one by one in a precedence order (``ordering_rules``), each
 smallest delay that keeps it clear of every drone scheduled before it, checked at the sample
 times and between them (closest approach of the straight segments between samples).
 
-The clash checks are the hot path. The positions of the drones already scheduled are kept as
-tracks, a sample inside the separation settles a pair, and only segments with an end within
-sqrt(separation^2 + step^2) are measured exactly. Measured on the 2,000-drone cases (same
-assignment, same plans, load 1.2): schedule_departures lattice 4.36 -> 1.84 s, torus 2.72 ->
-1.25 s, takeoff grid 4.70 -> 2.26 s CPU; conflict_pairs 1.5-1.9x faster (near intervals in
-chunks of 2,048 pairs).
+The clash checks are the hot path. A pair is checked only at the steps where one of the two
+drones speeds up or slows down, and at the ends of its window: in between both rest or cruise,
+so their relative motion is affine and one segment stands for the whole stretch, exactly (the
+work does not grow with the length of a cruise). A sample inside the separation settles a pair,
+and one-step segments are measured exactly only if an end is within sqrt(separation^2 + step^2).
+Positions are computed from the profiles (metres along each leg per step) at the steps checked.
 """
 
 from __future__ import annotations
@@ -214,14 +214,16 @@ class ScheduleError(Exception):
         self.drone, self.other, self.delay_s = drone, other, delay_s
 
 
-def _clashing_owners(rel: np.ndarray, owner: np.ndarray, separation_m: float, reach_m: float) -> np.ndarray:
+def _clashing_owners(rel: np.ndarray, owner: np.ndarray, steps: np.ndarray, separation_m: float, reach_m: float) -> np.ndarray:
     """Owners (sorted, unique) of the segments between consecutive samples of relative tracks rel (k, 3), with the same owner, that come within separation_m.
 
-    owner (k,) is non-decreasing, and every owner has at least two consecutive samples. A sample
-    within separation_m decides its owner at once. Otherwise only segments with an end within
-    reach_m (``_reach_m``) are measured exactly, as closest approach: a segment of length q whose
+    owner (k,) is non-decreasing, steps (k,) the samples' steps, increasing within an owner, and
+    every owner has at least two samples. Between two samples more than one step apart the
+    relative motion is affine (``_window_samples``), so that segment is exact too. A sample within
+    separation_m decides its owner at once. Otherwise a one-step segment is measured exactly, as
+    closest approach, only if an end is within reach_m (``_reach_m``): a segment of length q whose
     ends are both r or more away comes no closer than sqrt(r^2 - q^2 / 4), and q is at most twice
-    the most a drone moves in one step.
+    the most a drone moves in one step. Longer segments are always measured.
     """
     if not len(owner):
         return owner
@@ -229,7 +231,8 @@ def _clashing_owners(rel: np.ndarray, owner: np.ndarray, separation_m: float, re
     clashing = np.zeros(int(owner[-1]) + 1, dtype=bool)
     clashing[owner[squared < separation_m * separation_m]] = True
     near = (squared < reach_m * reach_m) & ~clashing[owner]
-    segment = np.flatnonzero((owner[:-1] == owner[1:]) & (near[:-1] | near[1:]))
+    same = owner[:-1] == owner[1:]
+    segment = np.flatnonzero(same & ((near[:-1] | near[1:]) | ((steps[1:] - steps[:-1] > 1) & ~clashing[owner[1:]])))
     if len(segment):
         clashing[owner[segment[_closest_to_origin(rel[segment], rel[segment + 1]) < separation_m]]] = True
     return np.flatnonzero(clashing)
@@ -248,6 +251,55 @@ def _reach_m(legs: Legs, separation_m: float) -> float:
     """The distance beyond which a sample and its neighbours cannot start a clash (see _clashing_owners)."""
     max_step_m = 1.01 * legs.limits.vmax_mps * legs.dt  # 1 % to spare over the fastest step
     return float(np.hypot(separation_m, max_step_m))
+
+
+BEND_TOLERANCE_M = 1e-9  # a second difference of a profile below this is taken as straight (rounding only)
+
+
+def _bend_intervals(row: np.ndarray) -> np.ndarray:
+    """(2, 2) steps after departure [first, last] covering every step at which the profile ``row`` is not affine.
+
+    Before departure the drone rests, after its arrival it rests on the target, and while it
+    cruises its distance grows by the same amount every step: the samples are collinear there.
+    Only the speeding up and the slowing down bend (one interval each; the same interval twice
+    when the leg is too short to cruise).
+    """
+    padded = np.concatenate([[0.0], row, [row[-1]]])
+    bends = np.flatnonzero(np.abs(padded[2:] - 2.0 * padded[1:-1] + padded[:-2]) > BEND_TOLERANCE_M)
+    if not len(bends):
+        return np.zeros((2, 2), dtype=np.int64)
+    gaps = np.diff(bends)
+    split = int(np.argmax(gaps)) if len(gaps) else 0
+    if not len(gaps) or gaps[split] <= 1:
+        return np.array([[bends[0], bends[-1]]] * 2, dtype=np.int64)
+    return np.array([[bends[0], bends[split]], [bends[split + 1], bends[-1]]], dtype=np.int64)
+
+
+def _window_samples(lo: np.ndarray, hi: np.ndarray, bends: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(owner, steps): for each window k, [lo[k], hi[k]] (steps, lo <= hi), its ends and the steps within bends[k] (B, 2).
+
+    bends[k] are the absolute step intervals in which either drone of the pair may not move
+    affinely; between two consecutive returned steps both drones move affinely, so their relative
+    position does too, and the segment between the two samples is exactly what the sampled plan
+    flies. This is what keeps the checks independent of how long a cruise lasts.
+    """
+    count = bends.shape[1] + 2
+    first = np.empty((len(lo), count), dtype=np.int64)
+    last = np.empty((len(lo), count), dtype=np.int64)
+    first[:, 0], first[:, 1], last[:, 0], last[:, 1] = lo, hi, lo, hi
+    first[:, 2:] = np.maximum(bends[..., 0], lo[:, None])
+    last[:, 2:] = np.minimum(bends[..., 1], hi[:, None])
+    # sort each window's intervals by their first step, then cut off what an earlier one already covers
+    by_first = np.argsort(first, axis=1, kind="stable")
+    first = np.take_along_axis(first, by_first, axis=1)
+    last = np.take_along_axis(last, by_first, axis=1)
+    covered = np.maximum.accumulate(last, axis=1)
+    first[:, 1:] = np.maximum(first[:, 1:], covered[:, :-1] + 1)
+    lengths = np.maximum(last - first + 1, 0).ravel()
+    owner = np.repeat(np.repeat(np.arange(len(lo)), count), lengths)
+    start = np.cumsum(lengths) - lengths
+    steps = np.repeat(first.ravel() - start, lengths) + np.arange(owner.size)
+    return owner, steps
 
 
 def _steps_window(profile: np.ndarray, interval_m: np.ndarray) -> np.ndarray:
@@ -272,18 +324,19 @@ def _row_key(legs: Legs, drone: int, duration_s: float) -> tuple[int, int]:
     return drone, round(duration_s / legs.dt * 64)
 
 
-def _row(legs: Legs, drone: int, delay: int, target_s: float, cache: dict) -> np.ndarray:
-    """Drone's profile (metres along its leg per step after departure, ending on arrival) when it leaves ``delay`` late.
+def _row(legs: Legs, drone: int, delay: int, target_s: float, cache: dict) -> tuple[np.ndarray, np.ndarray]:
+    """Drone's profile (metres along its leg per step after departure, ending on arrival) when it leaves ``delay`` late, and its ``_bend_intervals``.
 
     Rows depend only on the stretched duration, so they are cached across delays and repair rounds.
     """
     duration_s = float(_duration_s(legs, drone, delay, target_s))
     key = _row_key(legs, drone, duration_s)
-    row = cache.get(key)
-    if row is None:
+    cached = cache.get(key)
+    if cached is None:
         steps = int(np.ceil(duration_s / legs.dt - 1e-9)) + 2
-        row = cache[key] = legs.profile(np.array([drone]), np.array([duration_s]), steps)[0]
-    return row
+        row = legs.profile(np.array([drone]), np.array([duration_s]), steps)[0]
+        cached = cache[key] = (row, _bend_intervals(row))
+    return cached
 
 
 PROFILE_BATCH = 256  # drones per batch when the undelayed rows are sampled together
@@ -299,7 +352,9 @@ def _fill_undelayed_rows(legs: Legs, target_s: float, cache: dict) -> None:
         rows = legs.profile(drones, duration[drones], steps)
         for d, row in zip(drones.tolist(), rows):
             length = int(np.ceil(duration[d] / legs.dt - 1e-9)) + 2
-            cache.setdefault(_row_key(legs, d, float(duration[d])), row[:length])
+            key = _row_key(legs, d, float(duration[d]))
+            if key not in cache:
+                cache[key] = (row[:length], _bend_intervals(row[:length]))
 
 
 def _clamp(steps: np.ndarray, last: int) -> np.ndarray:
@@ -339,49 +394,49 @@ class Schedule:
         return np.where(arrived[..., None], legs.end[drones][None], moving)  # exactly on target
 
 
-def _first_clash(schedule: Schedule, tracks: np.ndarray, legs: Legs, drone: int, others, lo, hi, separation_m: float) -> int:
+def _first_clash(schedule: Schedule, legs: Legs, drone: int, others, lo, hi, bends,
+                 separation_m: float) -> int:
     """The first of ``others`` that comes within separation_m of ``drone`` in its window [lo, hi] (steps), or -1.
 
-    All windows are checked in one pass: their steps are laid end to end, and the closest approach
-    is taken on each segment between consecutive samples of the same pair. ``tracks`` (n, steps, 3)
-    holds the positions of the drones already scheduled, ``schedule.profile`` the drone's own try.
+    All windows are checked in one pass: their samples (``_window_samples``; bends (k, B, 2) are
+    the absolute steps where either drone of each pair bends) are laid end to end, and the closest
+    approach is taken on each segment between consecutive samples of the same pair.
+    ``schedule.profile`` holds the drones already scheduled and the drone's own try.
     """
     pairs = np.flatnonzero(lo <= hi)
     if not len(pairs):
         return -1
-    lengths = hi[pairs] - lo[pairs] + 2
-    owner = np.repeat(np.arange(len(pairs)), lengths)
-    first = np.cumsum(lengths) - lengths
-    steps = lo[pairs][owner] + np.arange(owner.size) - first[owner]
-    rel = schedule.positions_flat(legs, drone, steps) - tracks[others[pairs][owner], _clamp(steps, tracks.shape[1] - 1)]
-    bad = _clashing_owners(rel, owner, separation_m, _reach_m(legs, separation_m))
+    owner, steps = _window_samples(lo[pairs], hi[pairs] + 1, bends[pairs])  # hi + 1 closes the last segment
+    rel = schedule.positions_flat(legs, drone, steps) - schedule.positions_flat(legs, others[pairs][owner], steps)
+    bad = _clashing_owners(rel, owner, steps, separation_m, _reach_m(legs, separation_m))
     return int(others[pairs[bad.min()]]) if len(bad) else -1
 
 
 SKIP_BATCH = 16  # at most this many departures are tried at once against the drone that blocked the last try
 
 
-def _first_clear_departure(tracks: np.ndarray, legs: Legs, other: int, own_window: np.ndarray, their_window: np.ndarray,
-                           other_end: int, mine_track: np.ndarray, my_end: int, departures: np.ndarray,
-                           separation_m: float) -> int:
-    """Index into ``departures`` (steps) of the first at which a drone flying ``mine_track`` keeps clear of ``other``; -1 if none.
+def _first_clear_departure(schedule: Schedule, legs: Legs, other: int, own_window: np.ndarray, their_window: np.ndarray,
+                           other_end: int, drone: int, row: np.ndarray, my_end: int, own_bends: np.ndarray,
+                           their_bends: np.ndarray, departures: np.ndarray, separation_m: float) -> int:
+    """Index into ``departures`` (steps) of the first at which ``drone``, flying its profile ``row``, keeps clear of ``other``; -1 if none.
 
     The same check as _first_clash for one pair, for many departures at once (the track is the same
-    for all of them, so only its shift changes). mine_track: (k, 3) positions per step after
+    for all of them, so only its shift changes). row: metres along the leg per step after
     departure, ending on arrival at step my_end; own_window: [first, last] steps after departure
-    near ``other``.
+    near ``other``; own_bends (2, 2) steps after departure, their_bends (2, 2) absolute steps
+    (``_bend_intervals``).
     """
     lo = np.maximum(np.maximum(own_window[0] + departures, their_window[0]), 0)
     hi = np.minimum(np.minimum(own_window[1] + departures, their_window[1]), np.maximum(my_end + departures, other_end) + 1)
-    lengths = np.where(lo <= hi, hi - lo + 2, 0)
-    owner = np.repeat(np.arange(len(departures)), lengths)
-    first = np.cumsum(lengths) - lengths
-    steps = lo[owner] + np.arange(owner.size) - first[owner]
-    if not owner.size:
+    live = np.flatnonzero(lo <= hi)
+    if not len(live):
         return 0
-    rel = mine_track[_clamp(steps - departures[owner], len(mine_track) - 1)] - tracks[other, _clamp(steps, tracks.shape[1] - 1)]
+    bends = np.concatenate([own_bends[None] + departures[live, None, None], np.broadcast_to(their_bends, (len(live), 2, 2))], axis=1)
+    owner, steps = _window_samples(lo[live], hi[live] + 1, bends)
+    shifted = departures[live][owner]
+    rel = _leg_positions(legs, drone, row[_clamp(steps - shifted, len(row) - 1)]) - schedule.positions_flat(legs, other, steps)
     clashing = np.zeros(len(departures), dtype=bool)
-    clashing[_clashing_owners(rel, owner, separation_m, _reach_m(legs, separation_m))] = True
+    clashing[live[_clashing_owners(rel, owner, steps, separation_m, _reach_m(legs, separation_m))]] = True
     clear = np.flatnonzero(~clashing)
     return int(clear[0]) if len(clear) else -1
 
@@ -414,7 +469,6 @@ def schedule_departures(
     delay = np.zeros(n, dtype=np.int64)
     profile = np.zeros((n, horizon))
     schedule = Schedule(delay, profile, np.full(n, -1, dtype=np.int64))
-    tracks = np.zeros((n, horizon, 3))  # (n, steps, 3) metres: positions of the drones scheduled so far
     scheduled = np.zeros(n, dtype=bool)
     # conflict pairs in both directions; row r and its mirror r +- P describe the same pair
     count = len(pairs.i)
@@ -424,6 +478,7 @@ def schedule_departures(
     mirror = np.concatenate([np.arange(count, 2 * count), np.arange(count)])
     window = np.zeros((2 * count, 2), dtype=np.int64)  # absolute steps, filled once a drone is scheduled
     end_step = np.zeros(n, dtype=np.int64)
+    bend_steps = np.zeros((n, 2, 2), dtype=np.int64)  # absolute steps where each scheduled drone's motion bends
     by_drone = np.argsort(drone, kind="stable")
     bounds = np.searchsorted(drone[by_drone], np.arange(n + 1))
     for d in order:
@@ -436,7 +491,8 @@ def schedule_departures(
         while True:
             if m > max_delay:
                 raise ScheduleError(int(d), blocker, m * dt)
-            row = _row(legs, d, m, target_s, rows_cache)
+            row, bends = _row(legs, d, m, target_s, rows_cache)
+            pair_bends = np.concatenate([np.broadcast_to(bends + m, (len(others), 2, 2)), bend_steps[others]], axis=1)
             mine = _steps_window(row, own_interval[done_rows]) + m
             lo = np.maximum(np.maximum(mine[:, 0], their[:, 0]), 0)
             my_end = m + int(np.count_nonzero(row < row[-1]))
@@ -447,9 +503,10 @@ def schedule_departures(
             delay[d] = m
             # the drone that blocked the last try usually blocks this one too: check it alone first
             last = others == blocker
-            clash = _first_clash(schedule, tracks, legs, d, others[last], lo[last], hi[last], separation_m) if blocker >= 0 else -1
+            clash = (_first_clash(schedule, legs, d, others[last], lo[last], hi[last], pair_bends[last], separation_m)
+                     if blocker >= 0 else -1)
             if clash < 0:
-                clash = _first_clash(schedule, tracks, legs, d, others, lo, hi, separation_m)
+                clash = _first_clash(schedule, legs, d, others, lo, hi, pair_bends, separation_m)
             if clash < 0:
                 break
             blocker = clash
@@ -457,20 +514,20 @@ def schedule_departures(
             if target_s <= 0:  # the row does not change with the delay: skip the departures the blocker rules out
                 j = int(np.flatnonzero(others == blocker)[0])
                 own_window = _steps_window(row, own_interval[done_rows[j]][None])[0]
-                mine_track = _leg_positions(legs, d, row)
                 batch = 1
                 while m <= max_delay:
                     batch = min(2 * batch, SKIP_BATCH)  # most waits are short: try few departures first
                     departures = np.arange(m, min(m + batch * delay_step, max_delay + 1), delay_step)
-                    k = _first_clear_departure(tracks, legs, blocker, own_window, their[j], int(end_step[blocker]),
-                                               mine_track, my_end - int(delay[d]), departures, separation_m)
+                    k = _first_clear_departure(schedule, legs, blocker, own_window, their[j], int(end_step[blocker]),
+                                               d, row, my_end - int(delay[d]), bends, bend_steps[blocker],
+                                               departures, separation_m)
                     if k >= 0:
                         m = int(departures[k])
                         break
                     m = int(departures[-1]) + delay_step
         end_step[d] = my_end
+        bend_steps[d] = bends + m
         schedule.blocker[d] = blocker
-        tracks[d] = _leg_positions(legs, d, profile[d])
         window[rows] = _steps_window(row, own_interval[rows]) + m
         scheduled[d] = True
     return schedule

@@ -6,6 +6,7 @@ from planner.capped_assignment import capped_assignment
 from planner.departure_schedule import (
     Legs,
     _clashing_owners,
+    _window_samples,
     conflict_pairs,
     point_segment_distance,
     precedence_order,
@@ -51,8 +52,25 @@ def test_only_segments_too_far_to_clash_are_skipped():
     expected = owner[:-1][(owner[:-1] == owner[1:]) & (approach < 2.52)]
     assert 0 < len(np.unique(expected)) < passes  # some passes clash and some do not
     reach = np.hypot(2.52, max_step_m)
-    np.testing.assert_array_equal(_clashing_owners(rel, owner, 2.52, reach), np.unique(expected))
-    assert len(_clashing_owners(rel, owner, 2.52, 2.52)) < len(np.unique(expected))  # a smaller reach would miss some
+    steps = np.tile(np.arange(samples), passes)
+    np.testing.assert_array_equal(_clashing_owners(rel, owner, steps, 2.52, reach), np.unique(expected))
+    assert len(_clashing_owners(rel, owner, steps, 2.52, 2.52)) < len(np.unique(expected))  # a smaller reach would miss some
+
+
+def test_a_segment_over_many_steps_is_measured_even_with_both_ends_far():
+    # two drones cruising past each other: samples 40 m either side, the straight stretch between passes 2.4 m off
+    rel = np.array([[2.4, -40.0, 0.0], [2.4, 40.0, 0.0], [2.6, -40.0, 0.0], [2.6, 40.0, 0.0]])
+    owner = np.array([0, 0, 1, 1])
+    steps = np.array([100, 900, 100, 900])
+    np.testing.assert_array_equal(_clashing_owners(rel, owner, steps, 2.52, np.hypot(2.52, 0.12)), [0])
+
+
+def test_window_samples_are_the_ends_and_the_bends_inside_each_window_in_order():
+    lo, hi = np.array([10, 0]), np.array([100, 5])
+    bends = np.array([[[5, 14], [60, 62], [98, 120], [30, 31]], [[0, 2], [2, 3], [50, 60], [4, 4]]])
+    owner, steps = _window_samples(lo, hi, bends)
+    assert steps[owner == 0].tolist() == [10, 11, 12, 13, 14, 30, 31, 60, 61, 62, 98, 99, 100]
+    assert steps[owner == 1].tolist() == [0, 1, 2, 3, 4, 5]
 
 
 def test_a_cycle_of_the_ordering_rules_breaks_only_its_own_edges():
