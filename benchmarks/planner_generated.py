@@ -7,8 +7,8 @@ Pairs come from benchmarks/formation_pairs.py (seed set A is for tuning, B for r
 defaults are B with 30 pairs at 500 drones, 10 at 2,000, 3 at 5,000, 2 at 10,000 and 1 at 16,000).
 Every method runs in its own process on CSVs written for it: scheduled-lines as the user runs it
 (`python -m gcs.cli plan START END -o PLAN.npz`: start-up, reading, planning, verification,
-writing), a baseline through this script's ``--baseline`` mode. Wall time and peak RSS are the
-child's. Every plan that is written is then judged here by planner.verify.verify_plan (limits held:
+writing), a baseline through this script's ``--baseline`` mode. Wall time, CPU time (user +
+system: on a shared machine the wall time includes waiting for a core) and peak RSS are the child's. Every plan that is written is then judged here by planner.verify.verify_plan (limits held:
 continuous separation, speed, acceleration, jerk, arrival at rest one-to-one). "bound" is the
 bottleneck leg flown rest to rest on the jerk-limited profile; "min-sum" the exact min-sum
 assignment's total length (dense; skipped above 5,000 drones). For each size and method the
@@ -63,7 +63,8 @@ def run_child(command: list[str]) -> dict:
     _, status, usage = os.wait4(process.pid, 0)
     watchdog.cancel()
     process.stdout.close()
-    return {"wall_s": time.perf_counter() - began, "peak_gb": usage.ru_maxrss / 1e6,  # ru_maxrss: kB on Linux
+    return {"wall_s": time.perf_counter() - began, "user_s": usage.ru_utime + usage.ru_stime,
+            "peak_gb": usage.ru_maxrss / 1e6,  # ru_maxrss: kB on Linux
             "exit": os.waitstatus_to_exitcode(status), "output": output.strip()}
 
 
@@ -142,13 +143,14 @@ def summary_rows(results: list[dict]) -> list[list[str]]:
                 percentiles([r["duration_over_bound"] for r in planned]),
                 percentiles([r["path_over_min_sum"] for r in planned if r["path_over_min_sum"] is not None]),
                 percentiles([r["wall_s"] for r in rs]),
+                percentiles([r["user_s"] for r in rs]),
                 percentiles([r["peak_gb"] for r in rs]),
             ])
     return rows
 
 
 HEADER = ["n", "method", "limits held", "planned", "T/bound worst/med/p90", "path/min-sum worst/med/p90",
-          "wall s worst/med/p90", "peak GB worst/med/p90"]
+          "wall s worst/med/p90", "CPU s worst/med/p90", "peak GB worst/med/p90"]
 
 
 def print_table(rows: list[list[str]], header: list[str]) -> None:
@@ -193,7 +195,7 @@ def main(argv=None) -> int:
                     plan_npz = folder / f"{tag}_{method}.npz"
                     run = plan_pair(method, start_csv, end_csv, plan_npz)
                     row = {"n": n, "seed": seed, "pair": pair.name, "method": method, "bound_s": bound_s,
-                           "wall_s": run["wall_s"], "peak_gb": run["peak_gb"], "exit": run["exit"]}
+                           "wall_s": run["wall_s"], "user_s": run["user_s"], "peak_gb": run["peak_gb"], "exit": run["exit"]}
                     if run["exit"] == 0 and plan_npz.exists():
                         row.update(judge(plan_npz, pair.start, pair.end, bound_s, min_sum_m))
                         plan_npz.unlink() if args.keep is None else None
@@ -203,7 +205,7 @@ def main(argv=None) -> int:
                     verdict = ("held" if row["limits_held"] else "BROKEN " + "; ".join(row["violations"])) \
                         if "limits_held" in row else f"no plan: {row['failed'][:150]}"
                     ratio = f"{row['duration_over_bound']:.3f}" if "duration_over_bound" in row else "-"
-                    print(f"{n:6d} seed {seed:6d} {method:15s} T/bound {ratio:>6s} wall {row['wall_s']:7.2f} s "
+                    print(f"{n:6d} seed {seed:6d} {method:15s} T/bound {ratio:>6s} wall {row['wall_s']:7.2f} s CPU {row['user_s']:7.2f} s "
                           f"peak {row['peak_gb']:5.2f} GB  {verdict}  [{pair.name}]", file=sys.stderr, flush=True)
     print(f"\nseed set {args.seeds}; whole command per pair; worst / median / 90th percentile over the pairs")
     print_table(summary_rows(results), HEADER)
