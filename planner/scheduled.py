@@ -11,8 +11,12 @@
    first or after target exchanges (``repair_rounds``), then exchange targets along the latest
    drones' wait chains (planner.schedule_search): at most ``search_drones_late`` drones
    rescheduled while the plan is more than ``late_above`` over the bound, then ``search_drones``.
-5. Verify the sampled plan (planner.verify) and return it, or raise NoValidPlanError naming
-   the drones, where they are and which limit fails.
+5. If no schedule is found (a turned dense lattice, a dense formation into another that blocks
+   itself), move the start formation as one body first (planner.phased: turned onto the end,
+   shifted onto its centroid, expanded; no two drones ever come closer) and schedule from there,
+   within the search budget of planner.phased.ATTEMPTS.
+6. Verify the sampled plan (planner.verify) and return it, or raise NoValidPlanError naming
+   the drones, where they are and which limit fails (one line, every attempt of the budget).
 
 Options (``config.scheduled``, all optional; see docs/planner.md): exponent, limit_margin,
 separation_margin_m, delay_step_s, max_delay_factor, capped, delays, ordering_rules, jerk_limited,
