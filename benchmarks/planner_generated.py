@@ -1,7 +1,7 @@
 """The whole `droneshow plan` command on generated formation pairs, with CAPT and the paper's APF on the same pairs.
 
     python benchmarks/planner_generated.py [--seeds B] [--sizes 500,2000,5000] [--pairs 30,10,3]
-                                           [--baselines CAPT,paper] [--json benchmarks/results/planner_generated.json]
+                                           [--baselines CAPT,paper] [--paper-pairs N] [--json benchmarks/results/planner_generated.json]
 
 Pairs come from benchmarks/formation_pairs.py (seed set A is for tuning, B for reporting; the
 defaults are B with 30 pairs at 500 drones, 10 at 2,000, 3 at 5,000, 2 at 10,000 and 1 at 16,000).
@@ -167,6 +167,8 @@ def main(argv=None) -> int:
                                                       "3 at 5,000, 2 at 10,000, 1 at 16,000)")
     parser.add_argument("--first", type=int, default=0, help="skip this many pairs of the seed set")
     parser.add_argument("--baselines", default="CAPT,paper", help="comma-separated, '' for none")
+    parser.add_argument("--paper-pairs", type=int, default=None,
+                        help="run the paper's APF on only the first this many pairs of each size (its plans take longest)")
     parser.add_argument("--json", default=str(Path(__file__).parent / "results" / "planner_generated.json"))
     parser.add_argument("--keep", type=Path, help="write the CSVs and plans here (default: a temporary folder)")
     parser.add_argument("--baseline", nargs=4, metavar=("METHOD", "START", "END", "PLAN"), help=argparse.SUPPRESS)
@@ -190,7 +192,8 @@ def main(argv=None) -> int:
                 write_formation(end_csv, pair.end)
                 bound_s, min_sum_m = references(pair.start, pair.end)
                 for method in methods:
-                    if method == "paper" and n > PAPER_MAX_DRONES:
+                    if method == "paper" and (n > PAPER_MAX_DRONES or (args.paper_pairs is not None
+                                                                       and k - args.first >= args.paper_pairs)):
                         continue
                     plan_npz = folder / f"{tag}_{method}.npz"
                     run = plan_pair(method, start_csv, end_csv, plan_npz)
