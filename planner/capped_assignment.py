@@ -74,12 +74,11 @@ def capped_assignment(start: np.ndarray, end: np.ndarray, exponent: float, cappe
     bottleneck, cap_m = bottleneck_matching(distances)
     if dense:
         return _capped_optimum(distances, cap_m, exponent, capped), cap_m
-    allowed = _allowed(distances, cap_m, capped)
     k = min(NEAREST_TARGETS, n)
-    nearest = np.argpartition(np.where(allowed, distances, np.inf), k - 1, axis=1)[:, :k]
+    nearest = _nearest_allowed(distances, cap_m, capped, k)
     rows = np.concatenate([np.repeat(rows, k), rows])
     cols = np.concatenate([nearest.ravel(), bottleneck])
-    keep = allowed[rows, cols]
+    keep = _allowed(distances[rows, cols], cap_m, capped)
     rows, cols = rows[keep], cols[keep]
     pairs = np.unique(rows * n + cols)
     rows, cols = pairs // n, pairs % n
@@ -87,6 +86,18 @@ def capped_assignment(start: np.ndarray, end: np.ndarray, exponent: float, cappe
     assignment = _min_cost_matching(distances, rows, cols, cap_m, exponent)
     # the sparse graph misses some optimal edges; make the result stable against pairwise swaps
     return improve_by_swaps(start, end, assignment, exponent, cap_m if capped else np.inf), cap_m
+
+
+NEAREST_CHUNK_ROWS = 512  # rows per pass, so that the temporaries stay a few MB instead of n^2 doubles
+
+
+def _nearest_allowed(distances: np.ndarray, cap_m: float, capped: bool, k: int) -> np.ndarray:
+    """(n, k) for each drone the k nearest targets within cap_m (padded with farther ones when fewer are allowed)."""
+    parts = []
+    for first in range(0, len(distances), NEAREST_CHUNK_ROWS):
+        block = distances[first : first + NEAREST_CHUNK_ROWS]
+        parts.append(np.argpartition(np.where(_allowed(block, cap_m, capped), block, np.inf), k - 1, axis=1)[:, :k])
+    return np.concatenate(parts)
 
 
 SWAP_PASSES = 6  # times the near-leg pairs are found again
