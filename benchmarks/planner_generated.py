@@ -2,6 +2,7 @@
 
     python benchmarks/planner_generated.py [--seeds B] [--sizes 500,2000,5000] [--pairs 30,10,3]
                                            [--baselines CAPT,paper] [--paper-pairs N] [--json benchmarks/results/planner_generated.json]
+    python benchmarks/planner_generated.py --summary RUN1.json [RUN2.json ...]   # the tables of earlier runs
 
 Pairs come from benchmarks/formation_pairs.py (seed set A is for tuning, B for reporting; the
 defaults are B with 30 pairs at 500 drones, 10 at 2,000, 3 at 5,000, 2 at 10,000 and 1 at 16,000).
@@ -172,7 +173,12 @@ def main(argv=None) -> int:
     parser.add_argument("--json", default=str(Path(__file__).parent / "results" / "planner_generated.json"))
     parser.add_argument("--keep", type=Path, help="write the CSVs and plans here (default: a temporary folder)")
     parser.add_argument("--baseline", nargs=4, metavar=("METHOD", "START", "END", "PLAN"), help=argparse.SUPPRESS)
+    parser.add_argument("--summary", nargs="+", metavar="JSON", help="print the tables of earlier runs' JSON files and exit")
     args = parser.parse_args(argv)
+    if args.summary:
+        loaded = [json.loads(Path(path).read_text()) for path in args.summary]
+        print_summary(",".join(sorted({d["seeds"] for d in loaded})), [r for d in loaded for r in d["results"]])
+        return 0
     if args.baseline:
         return baseline_main(*args.baseline)
     sizes = [int(s) for s in args.sizes.split(",") if s]
@@ -205,19 +211,27 @@ def main(argv=None) -> int:
                     else:
                         row["failed"] = run["output"].splitlines()[-1] if run["output"] else f"exit {run['exit']}"
                     results.append(row)
+                    write_json(args.json, args.seeds, results)  # after every pair: a cut-short run keeps its figures
                     verdict = ("held" if row["limits_held"] else "BROKEN " + "; ".join(row["violations"])) \
                         if "limits_held" in row else f"no plan: {row['failed'][:150]}"
                     ratio = f"{row['duration_over_bound']:.3f}" if "duration_over_bound" in row else "-"
                     print(f"{n:6d} seed {seed:6d} {method:15s} T/bound {ratio:>6s} wall {row['wall_s']:7.2f} s CPU {row['user_s']:7.2f} s "
                           f"peak {row['peak_gb']:5.2f} GB  {verdict}  [{pair.name}]", file=sys.stderr, flush=True)
-    print(f"\nseed set {args.seeds}; whole command per pair; worst / median / 90th percentile over the pairs")
+    print_summary(args.seeds, results)
+    print(f"wrote {args.json}")
+    return 0
+
+
+def write_json(path: str, seeds: str, results: list[dict]) -> None:
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    Path(path).write_text(json.dumps({"seeds": seeds, "results": results}, indent=1, default=float) + "\n")
+
+
+def print_summary(seeds: str, results: list[dict]) -> None:
+    print(f"\nseed set {seeds}; whole command per pair; worst / median / 90th percentile over the pairs")
     print_table(summary_rows(results), HEADER)
     over = [r for r in results if r["method"] == "scheduled-lines" and r["wall_s"] > TARGET_WALL_S.get(r["n"], math.inf)]
     print(f"scheduled-lines pairs over the wall-time target: {len(over)}")
-    Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.json).write_text(json.dumps({"seeds": args.seeds, "results": results}, indent=1, default=float) + "\n")
-    print(f"wrote {args.json}")
-    return 0
 
 
 if __name__ == "__main__":
