@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
+
+if TYPE_CHECKING:
+    from fleet.skybrush.status import ShowStatus
 
 from fleet.gnss_clock import GnssClockEstimate
 from fleet.stage import ShowStage
@@ -65,6 +68,10 @@ class DroneState:
     """The drone's GNSS clock against the station's, from its SYSTEM_TIMEs (``fleet.gnss_clock``)."""
     params: dict[str, float | int] = field(default_factory=dict)
     """Last PARAM_VALUE per name, decoded to the parameter's type."""
+    custom_mode: int = 0
+    """HEARTBEAT.custom_mode: the show stage of droneshow's firmware, the Copter mode of an ArduPilot."""
+    show_status: ShowStatus | None = None
+    """The last show status of a Skybrush-firmware drone (``fleet.skybrush.status``), None for others."""
 
     @property
     def show_crc(self) -> int:

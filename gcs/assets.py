@@ -22,8 +22,9 @@ def show_plan_from(path: Path, generate: int | None = None):
     return plan_show(path, generate)
 
 
-def assets_from_plan(plan) -> ShowAssets:
-    """Encode one show file per slot of ``plan`` (a ``planner.show.ShowPlan``) and validate its policy."""
+def assets_from_plan(plan, firmware: str = "droneshow") -> ShowAssets:
+    """Encode one show file per slot of ``plan`` (a ``planner.show.ShowPlan``) and validate its policy;
+    for ``firmware="skybrush"`` the files are Skybrush's ``.skyb`` (``fleet.skybrush.convert``)."""
     policy = ShowPolicy.from_dict(plan.policy, f"show {plan.name!r}")
     files = [
         showfile.encode(
@@ -32,7 +33,7 @@ def assets_from_plan(plan) -> ShowAssets:
             )
         )
         for slot in range(plan.positions.shape[1])
-    ]
+    ] if firmware == "droneshow" else _skyb_files(plan)
     return ShowAssets(
         name=plan.name,
         positions=plan.positions,
@@ -43,3 +44,12 @@ def assets_from_plan(plan) -> ShowAssets:
         policy=policy,
         files=files,
     )
+
+
+def _skyb_files(plan) -> list[bytes]:
+    from fleet.skybrush.convert import drone_skyb
+
+    try:
+        return [drone_skyb(plan.positions[:, slot], plan.colors[:, slot], plan.dt) for slot in range(plan.positions.shape[1])]
+    except ValueError as exc:  # the show does not fit the format (range, segment length)
+        raise InputError(f"{plan.name}: cannot be written as .skyb for the Skybrush firmware: {exc}") from None

@@ -3,7 +3,8 @@
 SHOWDIR is a show planned ahead by ``droneshow plan-show`` (read back and checked against its show id).
 
 The same workflow as ``droneshow rehearse``; the fleet file names the link endpoints, the
-drones, the signing key and optionally an MQTT broker. Bad show or fleet YAML stops here, before
+drones, the signing key, optionally an MQTT broker, and the firmware the drones run (``firmware: skybrush``:
+``gcs.skybrush``). Bad show or fleet YAML stops here, before
 anything is sent. Every flight writes a JSONL flight log (``--log``).
 
 Several stations (``docs/stations.md``): ``--drones 1-250`` flies only those show slots (1-based);
@@ -25,6 +26,7 @@ from gcs.assets import assets_from_plan, show_plan_from
 from gcs.console import setup_logging
 from gcs.fleet_config import load_fleet_config
 from gcs.operation import default_log_path, run_show
+from gcs.skybrush import WORKFLOWS
 from gcs.stations import (
     BrokerStartAgreement,
     StationAgreementError,
@@ -63,7 +65,7 @@ def run(args: argparse.Namespace) -> int:
     n_slots = plan.positions.shape[1]
     share = share_for(args.station, args.drones, n_slots)
     configured = configured_in_share(fleet.drones, share)
-    assets = assets_from_plan(share_of(plan, share) if share is not None else plan)
+    assets = assets_from_plan(share_of(plan, share) if share is not None else plan, fleet.firmware)
     agreement = None
     if args.station is not None:
         agreement = BrokerStartAgreement(fleet.mqtt, fleet.signing_key, assets.name, n_slots, args.station,
@@ -81,7 +83,8 @@ def run(args: argparse.Namespace) -> int:
     async def fly():
         async with MavlinkLink(fleet.bind, fleet.broadcast, fleet.signing_key) as link:
             return await run_show(link, assets, options, not args.no_ui, args.rtk or fleet.rtk_source, log_path,
-                                  mqtt=fleet.mqtt, mqtt_key=fleet.signing_key, agreement=agreement, share=share)
+                                  mqtt=fleet.mqtt, mqtt_key=fleet.signing_key, agreement=agreement, share=share,
+                                  workflow_type=WORKFLOWS[fleet.firmware])
 
     try:
         result = asyncio.run(fly())

@@ -34,6 +34,7 @@ from gcs.console import setup_logging
 from gcs.operation import default_log_path, run_show
 from gcs.rehearse_agents import AgentOptions, AgentProcesses, free_port_block
 from gcs.report import ShowReport, rehearsal_report
+from gcs.skybrush import WORKFLOWS
 from gcs.workflow import ShowAssets, WorkflowOptions, WorkflowResult
 from planner.errors import InputError
 
@@ -70,6 +71,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--stations-from", type=Path, help=argparse.SUPPRESS)  # DIR: a checkout the stations run from (A/B runs)
     parser.add_argument("--agents", action="store_true", help="fly stock autopilots (--autopilot), each through its own droneshow agent process")
     parser.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4", help="with --agents: the simulated stock autopilot (default %(default)s)")
+    parser.add_argument("--firmware", choices=("droneshow", "skybrush"), default="droneshow",
+                        help="the show firmware the simulated drones run: droneshow's or Skybrush's (default %(default)s)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -85,6 +88,10 @@ def run(args: argparse.Namespace) -> int:
 
         load_faults(args.faults)  # a bad fault file is refused here, before anything starts
     key = None
+    if args.firmware == "skybrush" and (args.signing_key is not None or args.stations is not None or args.agents):
+        option = ("--signing-key: provisioning a key (SETUP_SIGNING)" if args.signing_key is not None
+                  else "--stations: several stations" if args.stations is not None else "--agents: the agent")  # fmt: skip
+        raise InputError(f"{option} is droneshow's firmware's; not with --firmware skybrush")
     if args.signing_key is not None:
         from fleet.mavlink.signing import load_key
 
@@ -107,12 +114,12 @@ def run(args: argparse.Namespace) -> int:
                                                log_path=log_path, exclude_failing=args.exclude_failing, keep_truth=args.truth,
                                                station_checkout=args.stations_from))
     else:
-        assets = assets_from_plan(plan)
+        assets = assets_from_plan(plan, args.firmware)
         log.info("[plan] %s: %d drones, %.1f s", assets.name, len(assets.files), assets.duration_s)
         report = asyncio.run(rehearse(plan, assets, args.faults, rtk_source, ui=not args.no_ui, stdin=not args.no_stdin,
                                       log_path=log_path, exclude_failing=args.exclude_failing, force=args.force,
                                       keep_truth=args.truth, rtk_types=rtk_types, key=key,
-                                      agents=AgentOptions(args.autopilot) if args.agents else None))
+                                      agents=AgentOptions(args.autopilot) if args.agents else None, firmware=args.firmware))
     print(report.summary())
     print(f"rehearse: flight log{'s' if several else ''} written to {log_path}"
           f"{' with -A, -B, ... before the suffix' if several else ''}")
@@ -125,12 +132,12 @@ def run(args: argparse.Namespace) -> int:
 async def rehearse(
     plan, assets: ShowAssets, faults: Path | None, rtk_source: str | None, ui: bool, stdin: bool, log_path: Path,
     exclude_failing: bool = False, force: bool = False, keep_truth: Path | None = None, rtk_types: set[int] | None = None,
-    key: bytes | None = None, agents: AgentOptions | None = None,
+    key: bytes | None = None, agents: AgentOptions | None = None, firmware: str = "droneshow",
 ) -> ShowReport:
     """Start the simulator, fly ``assets`` on it (flight log at ``log_path``), stop it, and measure
     the report from its record. With ``key`` the keyless fleet is provisioned first, and the show flies signed.
     With ``agents`` the simulated drones are stock autopilots, each flown by its own agent process
-    (``gcs.rehearse_agents``)."""
+    (``gcs.rehearse_agents``). ``firmware`` is what the simulated drones run (``assets`` must hold its show files)."""
     from planner.show import save_show
 
     with tempfile.TemporaryDirectory(prefix="droneshow-rehearse-") as tmp:
@@ -141,7 +148,7 @@ async def rehearse(
             command = [sys.executable, "-m", "gcs.cli", "sitl", "--show", str(show_dir), "--record", str(truth_path)]
             agent_processes = None
             if agents is None:
-                command += ["--gcs", f"{host}:{port}", "--base-port", "0"]
+                command += ["--gcs", f"{host}:{port}", "--base-port", "0", "--firmware", firmware]
             else:  # the stock autopilots talk to their agents only (port 9: discard)
                 base_port = free_port_block(len(assets.files))
                 command += ["--gcs", "127.0.0.1:9", "--base-port", str(base_port), "--autopilot", agents.autopilot]
@@ -159,7 +166,8 @@ async def rehearse(
                 provisioning = await _provision(link, len(assets.files), key) if key is not None else {}
                 options = WorkflowOptions(expected_drones=len(assets.files), exclude_failing=exclude_failing, force=force)
                 result = await run_show(link, assets, options, ui, rtk_source, log_path,
-                                        stdin=stdin, rtk_file_period_s=CAPTURE_PERIOD_S, rtk_types=rtk_types)
+                                        stdin=stdin, rtk_file_period_s=CAPTURE_PERIOD_S, rtk_types=rtk_types,
+                                        workflow_type=WORKFLOWS[firmware])
                 rejected = dict(link.rejected)
             finally:
                 if agent_processes is not None:
@@ -172,6 +180,7 @@ async def rehearse(
         result.fail(drone, reason)
     report = _report(assets, result, truth, rejected)
     report.extra["signed"] = key is not None
+    report.extra["firmware"] = firmware
     if agent_processes is not None:
         report.extra.update(autopilot=agents.autopilot, **agent_processes.figures())
     return report

@@ -19,6 +19,9 @@ from planner.errors import InputError
 from planner.yaml_input import read_yaml
 
 
+FIRMWARES = ("droneshow", "skybrush")
+
+
 class FleetConfigError(InputError):
     """A bad fleet file; the message names the file and the key."""
 
@@ -36,6 +39,8 @@ class FleetConfig:
     rtk_source: str | None = None
     mqtt: BrokerConfig | None = None
     stations: StationsConfig | None = None
+    firmware: str = "droneshow"
+    """The show firmware the drones run: droneshow's, or "skybrush" (``gcs.skybrush``)."""
 
 
 def _endpoint(value, where: str) -> tuple[str, int]:
@@ -54,7 +59,7 @@ def load_fleet_config(path: str | Path) -> FleetConfig:
     if not isinstance(raw, dict):
         raise FleetConfigError(f"{path}: expected a mapping at the top level")
     known = {"bind", "broadcast", "signing_key_file", "drones", "expected_drones", "discover_timeout_s", "rtk_source", "mqtt",
-             "stations"}
+             "stations", "firmware"}
     unknown = sorted(set(raw) - known)
     if unknown:
         raise FleetConfigError(f"{path}: {unknown[0]}: unknown key")
@@ -83,7 +88,10 @@ def load_fleet_config(path: str | Path) -> FleetConfig:
     stations = stations_config_from_dict(raw["stations"], f"{path}: stations") if raw.get("stations") is not None else None
     if stations is not None and mqtt is None:
         raise FleetConfigError(f"{path}: stations: needs the mqtt: broker (the stations agree through it)")
-    return FleetConfig(bind, broadcast, key, drones, expected, float(timeout), source, mqtt, stations)
+    firmware = raw.get("firmware", FleetConfig.firmware)
+    if firmware not in FIRMWARES:
+        raise FleetConfigError(f"{path}: firmware: must be one of {', '.join(FIRMWARES)}, got {firmware!r}")
+    return FleetConfig(bind, broadcast, key, drones, expected, float(timeout), source, mqtt, stations, firmware)
 
 
 def _drones(entries, path: Path) -> dict[DroneId, int]:

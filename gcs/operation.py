@@ -134,13 +134,15 @@ async def run_show(
     resume: bool = False,
     agreement: BrokerStartAgreement | None = None,
     share: SlotRange | None = None,
+    workflow_type: type[ShowWorkflow] = ShowWorkflow,
 ) -> WorkflowResult:
     """Fly ``assets`` over ``link``: forward RTK while the workflow runs, take operator commands, record
     the flight log at ``log_path``; ``ui`` shows the dashboard (which then reads the operator's keys
     instead of stdin lines), ``mqtt`` (with the command HMAC ``mqtt_key``) bridges the view to a broker;
     ``resume`` reattaches to a fleet already flying this show (after a station restart) instead of starting it.
     Several stations: ``assets`` are this station's ``share`` of the show's slots (operators name show
-    slots), ``agreement`` sets the start time with the others, and a local abort reaches them all."""
+    slots), ``agreement`` sets the start time with the others, and a local abort reaches them all.
+    ``workflow_type`` is the workflow of the fleet's firmware (``gcs.skybrush.SkybrushWorkflow``)."""
     if mqtt is not None and mqtt_key is None:
         raise ValueError("an MQTT bridge needs the command key")
     if agreement is not None and mqtt is None:
@@ -149,7 +151,7 @@ async def run_show(
         # the dashboard is the one live display when it is on, so the upload then reports in log lines
         with upload_progress(sum(len(f) for f in assets.files), ui=False) as progress:
             local_operator = operator_commands(stdin and not ui)
-            workflow = ShowWorkflow(
+            workflow = workflow_type(
                 link, assets, options, show_frame_of(assets), gpstime.unix_to_gps, asyncio.Queue(), progress,
                 agree_start=agreement,
             )

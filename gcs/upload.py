@@ -132,8 +132,9 @@ async def upload_fleet(
     files: dict[DroneId, bytes],
     policy: UploadPolicy = UploadPolicy(),
     progress: Callable[[int], None] | None = None,
+    path: str = SHOW_FILE_PATH,
 ) -> UploadResult:
-    """Upload each drone's file, ``policy.concurrency`` drones at a time; never raises per drone."""
+    """Upload each drone's file to ``path``, ``policy.concurrency`` drones at a time; never raises per drone."""
     result = UploadResult()
     gate = asyncio.Semaphore(policy.concurrency)
     started = time.monotonic()
@@ -141,7 +142,7 @@ async def upload_fleet(
     async def one(drone: DroneId, data: bytes) -> None:
         async with gate:
             try:
-                await upload_file(link, drone, data, policy=policy, progress=progress)
+                await upload_file(link, drone, data, path, policy=policy, progress=progress)
                 result.verified.append(drone)
             except FtpError as exc:
                 result.failures[drone] = f"upload failed: {exc}"

@@ -169,6 +169,9 @@ class ShowWorkflow:
     ``unix_to_gps`` converts UNIX seconds to GPS seconds. ``agree_start`` (several stations) turns this
     station's proposed start time into the one the whole show agreed on."""
 
+    show_file_path = SHOW_FILE_PATH
+    """Where the drones keep their show file."""
+
     def __init__(
         self,
         link: MavlinkLink,
@@ -282,7 +285,7 @@ class ShowWorkflow:
         self.phase = "upload"
         files = {drone: self.assets.files[slot] for drone, slot in mapping.slots.items()}
         self.say(f"uploading {len(files)} show files ({sum(map(len, files.values()))} bytes)")
-        result = await upload_fleet(self.link, files, self.options.upload, self.progress)
+        result = await upload_fleet(self.link, files, self.options.upload, self.progress, self.show_file_path)
         for drone, reason in result.failures.items():
             self.result.fail(drone, reason)
         self.say(f"{len(result.verified)} verified by CRC32 in {result.elapsed_s:.2f} s, {len(result.failures)} failed")
@@ -379,7 +382,7 @@ class ShowWorkflow:
         intact = [drone for drone in drones if drone not in differing]
         if differing:
             self.say(f"{len(differing)} show files differ after the reboot: uploading them again")
-            upload = await upload_fleet(self.link, differing, self.options.upload)
+            upload = await upload_fleet(self.link, differing, self.options.upload, path=self.show_file_path)
             for drone, reason in upload.failures.items():
                 self.result.fail(drone, reason)
             intact += upload.verified
@@ -400,7 +403,7 @@ class ShowWorkflow:
         """The drone's CalcFileCRC32 of its show file, or None when it cannot say."""
         try:
             async with FtpClient(self.link, drone, self.options.upload.backoff) as ftp:
-                return await ftp.crc32(SHOW_FILE_PATH)
+                return await ftp.crc32(self.show_file_path)
         except FtpError as exc:
             log.warning("[%s] drone %s: no show file CRC: %s", self.phase, drone, exc)
             return None

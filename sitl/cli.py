@@ -34,6 +34,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--gusts", type=float, default=0.0, metavar="MPS2", help="wind gust strength, 1-sigma m/s^2 (default calm)")
     parser.add_argument("--duration", type=float, help="stop after this many seconds")
     parser.add_argument("--autopilot", choices=("px4", "ardupilot"), help="behave on MAVLink as stock PX4 or ArduPilot Copter (default: droneshow's firmware)")
+    parser.add_argument("--firmware", choices=("droneshow", "skybrush"), default="droneshow",
+                        help="the show firmware the drones run: droneshow's, or Skybrush's on ArduPilot Copter (default %(default)s)")
     parser.add_argument("--shards", type=int, default=1, help="run the fleet as this many processes (default 1)")
     parser.add_argument("--shard", help=argparse.SUPPRESS)  # I/K: this process runs shard I of K
 
@@ -68,6 +70,8 @@ def fleet_from_args(args: argparse.Namespace) -> SimFleet:
         if n is not None and n != len(takeoff):
             raise InputError(f"--drones: {n} differs from the {len(takeoff)} drones of {args.show}")
         n = len(takeoff)
+    if args.firmware == "skybrush" and args.autopilot is not None:
+        raise InputError("--autopilot: the Skybrush firmware runs on its own ArduPilot Copter model; drop --autopilot")
     if args.gusts < 0:
         raise InputError(f"--gusts: {args.gusts} must be >= 0")
     n = 10 if n is None else n
@@ -81,7 +85,7 @@ def fleet_from_args(args: argparse.Namespace) -> SimFleet:
     return SimFleet(drones.stop - drones.start, gcs=gcs, base_port=args.base_port, takeoff=takeoff[drones],
                     origin=origin, heading_deg=heading, faults=faults, signing_key=key,
                     airframe=Airframe(gust_std_mps2=args.gusts), record=args.record is not None,
-                    first_drone=drones.start, autopilot=args.autopilot)  # fmt: skip
+                    first_drone=drones.start, autopilot=args.autopilot, firmware=args.firmware)  # fmt: skip
 
 
 async def serve(fleet: SimFleet, record: Path | None, duration_s: float | None) -> int:
@@ -116,7 +120,8 @@ def run(args: argparse.Namespace) -> int:
 
 def _child_args(args: argparse.Namespace) -> list[str]:
     """The options every shard runs with (the parent keeps --record, --duration and --shards)."""
-    child = ["--gcs", args.gcs, "--base-port", str(args.base_port), "--spacing", str(args.spacing), "--gusts", str(args.gusts)]
+    child = ["--gcs", args.gcs, "--base-port", str(args.base_port), "--spacing", str(args.spacing), "--gusts", str(args.gusts),
+             "--firmware", args.firmware]
     for option, value in (("--drones", args.drones), ("--faults", args.faults), ("--show", args.show), ("--signing-key", args.signing_key), ("--autopilot", args.autopilot)):
         if value is not None:
             child += [option, str(value)]

@@ -52,7 +52,8 @@ class SimFleet:
     ``first_drone`` makes this fleet drones first_drone.. of a larger show (one shard of it):
     their ports, system ids and fault entries follow the show-wide drone number.
     ``autopilot`` ("px4" or "ardupilot", ``sitl.stock``) makes every drone behave on MAVLink as that
-    stock autopilot instead of running droneshow's firmware.
+    stock autopilot instead of running droneshow's firmware; ``firmware="skybrush"`` (``sitl.skybrush``)
+    makes every drone an ArduPilot Copter running Skybrush's show firmware.
     """
 
     def __init__(
@@ -73,9 +74,12 @@ class SimFleet:
         first_drone: int = 0,
         seed: int = 0,
         autopilot: str | None = None,
+        firmware: str = "droneshow",
     ) -> None:
         if n < 1:
             raise ValueError(f"a fleet needs at least one drone, got {n}")
+        if firmware not in ("droneshow", "skybrush") or (firmware == "skybrush" and autopilot is not None):
+            raise ValueError(f"firmware {firmware!r} with autopilot {autopilot!r}: skybrush runs on its own ArduPilot model")
         spots = grid_takeoff(n, float(takeoff)) if np.isscalar(takeoff) else np.asarray(takeoff, dtype=np.float64)
         if spots.shape != (n, 3):
             raise ValueError(f"takeoff must be ({n}, 3), got {spots.shape}")
@@ -95,6 +99,7 @@ class SimFleet:
         self.first_drone = first_drone
         self.seed = seed
         self.autopilot = autopilot
+        self.firmware = firmware
         self.vehicles: list[SimVehicle] = []
         self.endpoints: list[tuple[str, int]] = []
         self.world: World | None = None
@@ -125,6 +130,11 @@ class SimFleet:
         if self.autopilot is not None:
             vehicle_class = AUTOPILOTS[self.autopilot]
             world.scheduler = stream_scheduler(self.n, world.loop_time(), self.stream_rates_hz, seed=self.seed)
+        if self.firmware == "skybrush":
+            from sitl import skybrush
+
+            vehicle_class = skybrush.SkybrushVehicle
+            world.scheduler = skybrush.stream_scheduler(self.n, world.loop_time(), self.stream_rates_hz, seed=self.seed)
         self.world = world
         self.physics_gps_s = world.clock.true_gps_s()
         self.recorder = TruthRecorder(self.origin, self.dt_s) if self.record else None

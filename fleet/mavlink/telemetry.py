@@ -11,9 +11,11 @@ from collections.abc import Callable
 
 from fleet.mavlink.codec import MAVLinkMessage, mavlink2
 from fleet.mavlink.params import decode_param
+from fleet.skybrush.protocol import show_stage, status_of
 from fleet.state import DroneId, DroneState, FleetState
 
 _ARMED = mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
+_ARDUPILOT = mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA
 _UINT16_UNKNOWN = 0xFFFF
 _UINT32_UNKNOWN = 0xFFFFFFFF
 
@@ -21,7 +23,16 @@ _UINT32_UNKNOWN = 0xFFFFFFFF
 def _heartbeat(state: DroneState, m: MAVLinkMessage) -> None:
     state.base_mode = m.base_mode
     state.armed = bool(m.base_mode & _ARMED)
-    state.stage = m.custom_mode
+    state.custom_mode = m.custom_mode
+    # an ArduPilot's custom_mode is a Copter mode (the Skybrush firmware's show mode among them), not a show stage
+    state.stage = show_stage(m.custom_mode, state.armed, state.show_status) if m.autopilot == _ARDUPILOT else m.custom_mode
+
+
+def _data16(state: DroneState, m: MAVLinkMessage) -> None:
+    status = status_of(m)
+    if status is not None:
+        state.show_status = status
+        state.stage = show_stage(state.custom_mode, state.armed, status)
 
 
 def _sys_status(state: DroneState, m: MAVLinkMessage) -> None:
@@ -63,6 +74,7 @@ _UPDATERS: dict[str, Callable[[DroneState, MAVLinkMessage], None]] = {
     "GPS_RAW_INT": _gps_raw_int,
     "GLOBAL_POSITION_INT": _global_position_int,
     "PARAM_VALUE": _param_value,
+    "DATA16": _data16,
 }
 
 
