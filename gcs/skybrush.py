@@ -207,7 +207,8 @@ class SkybrushWorkflow(ShowWorkflow):
         """The start at a whole GPS second (the firmware's resolution), as SHOW_START_TIME (time of week)."""
         self.phase = "start"
         began_s = time.monotonic()
-        start_gps_s = float(math.ceil(self.fleet_gps_now_s(drones) + self.assets.policy.countdown_s + lead_s))
+        clock = drones or list(self.link.fleet)  # the fleet's GNSS time, even when no drone is ready (a NO-GO follows)
+        start_gps_s = float(math.ceil(self.fleet_gps_now_s(clock) + self.assets.policy.countdown_s + lead_s))
         if self.agree_start is not None:
             start_gps_s = float(math.ceil(await self.agree_start(start_gps_s)))
         outcome = await self.arduparams.set_fleet(drones, {ShowParam.START_TIME: time_of_week_s(start_gps_s)})

@@ -2,7 +2,9 @@
 ArduPilot Copter model with the firmware's show mode, show file, commands, parameters and status.
 
 ``stream_scheduler`` is the telemetry schedule of a fleet of them, at the rates the firmware asks of
-its ground link (status and position twice a second, GNSS and system status once).
+its ground link (status and position twice a second, GNSS and system status once); the stock streams
+a show fleet's ground link does without (attitude, local position, landed state, home, EKF origin)
+are off until a peer asks for them with SET_MESSAGE_INTERVAL, as a Skybrush fleet's SRx_ rates are set.
 """
 
 from __future__ import annotations
@@ -21,6 +23,11 @@ DEFAULT_RATES_HZ = {
     M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 2.0,
     M.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
     M.MAVLINK_MSG_ID_GPS_RAW_INT: 1.0,
+    M.MAVLINK_MSG_ID_ATTITUDE: 0.0,
+    M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 0.0,
+    M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 0.0,
+    M.MAVLINK_MSG_ID_HOME_POSITION: 0.0,
+    M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: 0.0,
 }
 
 
