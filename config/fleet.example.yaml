@@ -14,6 +14,10 @@ broadcast: "192.168.10.255:14555"
 # Every message the station sends is then signed (MAVLink 2 signing).
 signing_key_file: fleet.key
 
+# The show firmware the drones run: droneshow (the default) or skybrush (Skybrush's ArduPilot fork,
+# docs/skybrush.md: .skyb files, its commands and parameters, its status packets).
+firmware: droneshow
+
 # How many drones to wait for, and for how long.
 expected_drones: 3
 discover_timeout_s: 30

@@ -20,7 +20,7 @@ from pathlib import Path
 from fleet.mavlink.link import MavlinkLink
 from gcs.assets import assets_from_plan, show_plan_from
 from gcs.console import setup_logging
-from gcs.fleet_config import load_fleet_config
+from gcs.fleet_config import FleetConfigError, load_fleet_config
 from gcs.operation import default_log_path, forwarding_rtk, run_show
 from gcs.policy import ShowPolicy
 from gcs.stations import BrokerStartAgreement, check_station, configured_in_share, share_for, share_of, show_digest
@@ -40,6 +40,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     fleet = load_fleet_config(args.fleet)  # before planning, so a bad fleet file is reported first
+    if fleet.firmware != "droneshow":
+        raise FleetConfigError(f"{args.fleet}: firmware: reattach follows droneshow's firmware's show; not {fleet.firmware}")
     check_station(args.station, fleet.stations, args.fleet)
     # the same plan as the killed station's, so the same show files: a SHOWDIR is read back at once,
     # a show YAML is planned again first (seconds at hundreds of drones, while the show flies unmonitored)

@@ -31,6 +31,18 @@ class FleetCommandResult:
     def ok(self) -> bool:
         return not self.refused and not self.silent
 
+    @classmethod
+    def of_acks(cls, command: int, acks: dict[DroneId, MAVLinkMessage], silent: list[DroneId]) -> FleetCommandResult:
+        """The outcome of ``command`` from each answering drone's COMMAND_ACK and the silent ones."""
+        outcome = cls(command, silent=silent)
+        for drone, ack in acks.items():
+            if ack.result == MavResult.ACCEPTED:
+                outcome.accepted.append(drone)
+            else:
+                outcome.refused[drone] = ack.result
+            outcome.ack_detail[drone] = getattr(ack, "result_param2", 0)  # a MAVLink 1 ack has none
+        return outcome
+
     def failures(self) -> dict[DroneId, str]:
         """A one-line reason per drone that did not accept."""
         name = command_name(self.command)
@@ -65,14 +77,7 @@ class CommandClient:
         results, silent = await request_fleet(
             self.link, drones, make_request, {"COMMAND_ACK"}, read_reply, self.backoff
         )
-        outcome = FleetCommandResult(command, silent=silent)
-        for drone, ack in results.items():
-            if ack.result == MavResult.ACCEPTED:
-                outcome.accepted.append(drone)
-            else:
-                outcome.refused[drone] = ack.result
-            outcome.ack_detail[drone] = getattr(ack, "result_param2", 0)  # a MAVLink 1 ack has none
-        return outcome
+        return FleetCommandResult.of_acks(command, results, silent)
 
     async def command(self, drone: DroneId, command: int, params: Sequence[float] = ()) -> None:
         """Send ``command`` to one drone; raises CommandRejected or :class:`CommandTimeout` unless accepted."""

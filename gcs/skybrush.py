@@ -51,7 +51,6 @@ from gcs.mapping import SlotMapping
 from gcs.params import FleetParamResult
 from gcs.preflight import PreflightReport, PreflightRow, SlotExpectation, check_drone, fleet_clock_offset_s
 from gcs.retry import Backoff, request_fleet
-from gcs.upload import upload_fleet
 from gcs.workflow import OPERATOR_BACKOFF, ShowWorkflow
 
 STATUS_WAIT_S = 3.0
@@ -112,13 +111,7 @@ async def command_int_fleet(link, drones: Iterable[DroneId], command: int, frame
         return ack if ack.command == command and ack.result != MavResult.IN_PROGRESS else None
 
     results, silent = await request_fleet(link, drones, make_request, {"COMMAND_ACK"}, read_reply, backoff)
-    outcome = FleetCommandResult(command, silent=silent)
-    for drone, ack in results.items():
-        if ack.result == MavResult.ACCEPTED:
-            outcome.accepted.append(drone)
-        else:
-            outcome.refused[drone] = ack.result
-    return outcome
+    return FleetCommandResult.of_acks(command, results, silent)
 
 
 def skybrush_reasons(status: ShowStatus | None, start_tow_s: int | None) -> list[str]:
@@ -203,22 +196,14 @@ class SkybrushWorkflow(ShowWorkflow):
 
     # -- start time ------------------------------------------------------------------------------------
 
-    async def set_start_time(self, drones: list[DroneId], lead_s: float = 0.0) -> float:
-        """The start at a whole GPS second (the firmware's resolution), as SHOW_START_TIME (time of week)."""
-        self.phase = "start"
-        began_s = time.monotonic()
-        clock = drones or list(self.link.fleet)  # the fleet's GNSS time, even when no drone is ready (a NO-GO follows)
-        start_gps_s = float(math.ceil(self.fleet_gps_now_s(clock) + self.assets.policy.countdown_s + lead_s))
-        if self.agree_start is not None:
-            start_gps_s = float(math.ceil(await self.agree_start(start_gps_s)))
-        outcome = await self.arduparams.set_fleet(drones, {ShowParam.START_TIME: time_of_week_s(start_gps_s)})
-        for drone, reason in outcome.failures.items():
-            self.result.fail(drone, reason)
-        self.say(f"GPS start time {start_gps_s:.0f} s (time of week {time_of_week_s(start_gps_s)} s) set and read back on "
-                 f"{len(outcome.ok)}/{len(drones)} drones")  # fmt: skip
-        self.result.start_gps_s = start_gps_s
-        self.start_set_s = time.monotonic() - began_s
-        return start_gps_s
+    @staticmethod
+    def start_resolution(gps_s: float) -> float:
+        """The firmware holds whole seconds: the next whole GPS second."""
+        return float(math.ceil(gps_s - 1e-9))
+
+    async def write_start_time(self, drones: list[DroneId], start_gps_s: float) -> FleetParamResult:
+        """SHOW_START_TIME, the start's GPS time of week, read back."""
+        return await self.arduparams.set_fleet(drones, {ShowParam.START_TIME: time_of_week_s(start_gps_s)})
 
     # -- preflight -------------------------------------------------------------------------------------
 
@@ -282,30 +267,9 @@ class SkybrushWorkflow(ShowWorkflow):
             authorized = await self._authorize(ready, AuthorizationScope.LIVE)
             self.say(f"drone {drone}: {'authorised again' if authorized else 'not authorised again'}")
 
-    async def recheck_rebooted(self, drones: list[DroneId], mapping: SlotMapping, start_gps_s: float) -> list[DroneId]:
-        """After a reboot before the start: the show file checked by CRC (uploaded again if it differs),
-        origin and reload, and the start time set again; returns the drones that took all."""
-        self.phase = "recheck"
-        for drone in drones:
-            self.result.failures.pop(str(drone), None)
-        await self._request_streams(drones)
-        files = {drone: self.assets.files[mapping.slots[drone]] for drone in drones}
-        crcs = await asyncio.gather(*(self._file_crc(drone) for drone in drones))
-        differing = {drone: data for (drone, data), crc in zip(files.items(), crcs) if crc != mavftp_crc32(data)}
-        intact = [drone for drone in drones if drone not in differing]
-        if differing:
-            upload = await upload_fleet(self.link, differing, self.options.upload, path=self.show_file_path)
-            for drone, reason in upload.failures.items():
-                self.result.fail(drone, reason)
-            intact += upload.verified
-        ready = await self.set_show_params(intact)
-        outcome = await self.arduparams.set_fleet(ready, {ShowParam.START_TIME: time_of_week_s(start_gps_s)})
-        for drone, reason in outcome.failures.items():
-            self.result.fail(drone, reason)
-        self._note_boot_instants(outcome.ok)
-        self.phase = "recheck"
-        self.say(f"{len(outcome.ok)}/{len(drones)} rebooted drones rechecked and set again")
-        return outcome.ok
+    async def loaded_after_reboot(self, drones: list[DroneId], files: dict[DroneId, bytes]) -> list[DroneId]:
+        """All of them: the firmware reports no file CRC, and the reload that follows names a drone that refuses its file."""
+        return drones
 
     # -- operator and policy -----------------------------------------------------------------------------
 

@@ -335,16 +335,25 @@ class ShowWorkflow:
         """Set the GPS start time (fleet time now + countdown + ``lead_s``) on ``drones``, each read back."""
         self.phase = "start"
         began_s = time.monotonic()
-        start_gps_s = round(self.fleet_gps_now_s(drones) + self.assets.policy.countdown_s + lead_s, 3)
+        start_gps_s = self.start_resolution(self.fleet_gps_now_s(drones or list(self.link.fleet)) + self.assets.policy.countdown_s + lead_s)
         if self.agree_start is not None:
-            start_gps_s = round(await self.agree_start(start_gps_s), 3)
-        outcome = await self.params.set_start_time_fleet(drones, start_gps_s)
+            start_gps_s = self.start_resolution(await self.agree_start(start_gps_s))
+        outcome = await self.write_start_time(drones, start_gps_s)
         for drone, reason in outcome.failures.items():
             self.result.fail(drone, reason)
         self.say(f"GPS start time {start_gps_s:.3f} s set and read back on {len(outcome.ok)}/{len(drones)} drones")
         self.result.start_gps_s = start_gps_s
         self.start_set_s = time.monotonic() - began_s
         return start_gps_s
+
+    @staticmethod
+    def start_resolution(gps_s: float) -> float:
+        """A start time as the drones hold it: 1 ms steps."""
+        return round(gps_s, 3)
+
+    async def write_start_time(self, drones: list[DroneId], start_gps_s: float):
+        """Set ``start_gps_s`` on ``drones``, read back (a ``gcs.params.FleetParamResult``)."""
+        return await self.params.set_start_time_fleet(drones, start_gps_s)
 
     async def preflight(self, mapping: SlotMapping) -> PreflightReport:
         """The go/no-go table, from fresh boot times (SYSTEM_TIME on request), show CRCs and start times."""
@@ -386,18 +395,22 @@ class ShowWorkflow:
             for drone, reason in upload.failures.items():
                 self.result.fail(drone, reason)
             intact += upload.verified
-        await self.params.get_fleet(intact, P.SHOW_CRC)  # the loaded file's CRC, as the drone reports it
-        loaded = [d for d in intact if self.link.fleet[d].show_crc == mavftp_crc32(files[d])]
-        for drone in set(intact) - set(loaded):
-            self.result.fail(drone, f"show CRC {self.link.fleet[drone].show_crc:08x} after the reboot")
-        ready = await self.set_show_params(loaded)
-        outcome = await self.params.set_start_time_fleet(ready, start_gps_s)
+        ready = await self.set_show_params(await self.loaded_after_reboot(intact, files))
+        outcome = await self.write_start_time(ready, start_gps_s)
         for drone, reason in outcome.failures.items():
             self.result.fail(drone, reason)
         self._note_boot_instants(outcome.ok)
         self.phase = "recheck"
         self.say(f"{len(outcome.ok)}/{len(drones)} rebooted drones rechecked and set again")
         return outcome.ok
+
+    async def loaded_after_reboot(self, drones: list[DroneId], files: dict[DroneId, bytes]) -> list[DroneId]:
+        """The rebooted ``drones`` that loaded their show file again: SHOW_CRC, as each reports it, is the file's."""
+        await self.params.get_fleet(drones, P.SHOW_CRC)
+        loaded = [d for d in drones if self.link.fleet[d].show_crc == mavftp_crc32(files[d])]
+        for drone in set(drones) - set(loaded):
+            self.result.fail(drone, f"show CRC {self.link.fleet[drone].show_crc:08x} after the reboot")
+        return loaded
 
     async def _file_crc(self, drone: DroneId) -> int | None:
         """The drone's CalcFileCRC32 of its show file, or None when it cannot say."""

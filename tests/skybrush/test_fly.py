@@ -71,7 +71,7 @@ async def test_upload_is_checked_by_crc_and_the_origin_reload_and_start_time_rea
             assert vehicle.params[ShowParam.START_TIME] == int(start_gps_s) % 604800
             assert vehicle.params[ShowParam.START_AUTH] == 0  # not authorised before the go
         assert start_gps_s == int(start_gps_s)  # the firmware's start time has whole seconds
-        assert all(link.fleet[d].show_status.start_time_tow_s == int(start_gps_s) % 604800 for d in mapping.slots)
+        assert all(link.fleet[d].show_status.start_time_tow_ms == 1000 * (int(start_gps_s) % 604800) for d in mapping.slots)
 
 
 async def test_older_firmware_without_user_2_gets_the_origin_as_float32_parameters():
