@@ -89,6 +89,8 @@ class SkybrushVehicle(ArduCopterVehicle):
         self.show_stage = SkybrushStage.OFF
         self._motors_started = False
         self._start_anchor_gps_s: float | None = None
+        self._transform_key: tuple | None = None
+        self._transform = None
         self._handlers["FILE_TRANSFER_PROTOCOL"] = self._on_ftp
         if self.params[ShowParam.MODE_BOOT] & MODE_AT_BOOT:
             self._enter_show_mode()
@@ -176,8 +178,11 @@ class SkybrushVehicle(ArduCopterVehicle):
         return limit > 0 and float(np.hypot(*(takeoff - self.position)[:2])) > limit
 
     def _show_transform(self):
-        """Show frame (the origin and orientation as set now) into the world frame."""
-        return self.world.show_transform(self._origin(), float(self.params[ShowParam.ORIENTATION]))
+        """Show frame (the origin and orientation as set now) into the world frame; recomputed only when they change."""
+        key = (self._origin(), float(self.params[ShowParam.ORIENTATION]))
+        if self._transform_key != key:
+            self._transform_key, self._transform = key, self.world.show_transform(*key)
+        return self._transform
 
     # ---- commands, parameters, MAVFTP -------------------------------------------------------------
     def _on_command(self, m: MAVLinkMessage, addr) -> None:
