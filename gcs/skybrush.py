@@ -32,7 +32,7 @@ import numpy as np
 
 from fleet.mavlink.codec import AUTOPILOT_COMPONENT_ID, MAVLinkMessage, mavlink2
 from fleet.mavlink.commands import MavCmd, MavResult, command_int
-from fleet.mavlink.ftp import mavftp_crc32
+from fleet.mavlink.ftp import FtpError, mavftp_crc32
 from fleet.mavlink.params import param_id_bytes
 from fleet.skybrush.protocol import (
     RELOAD_SHOW,
@@ -47,6 +47,7 @@ from fleet.skybrush.protocol import (
 from fleet.skybrush.status import AuthorizationScope, ShowStatus, StatusFlag
 from fleet.state import DroneId, DroneState
 from gcs.commands import CommandClient, FleetCommandResult
+from gcs.ftp import FtpClient
 from gcs.mapping import SlotMapping
 from gcs.params import FleetParamResult
 from gcs.preflight import PreflightReport, PreflightRow, SlotExpectation, check_drone, fleet_clock_offset_s
@@ -55,6 +56,8 @@ from gcs.workflow import OPERATOR_BACKOFF, ShowWorkflow
 
 STATUS_WAIT_S = 3.0
 """How long preflight waits for every drone's status to show the start time just set (status comes at 2 Hz)."""
+CRC_READBACK = Backoff()
+"""Preflight's CalcFileCRC32 retries: up to 21 attempts, about 18 s for a drone that is gone."""
 ORIGIN_ROUNDING_WARN_M = 0.05
 """A parameter-set origin moved further than this by float32 rounding is named in the log."""
 
@@ -212,7 +215,7 @@ class SkybrushWorkflow(ShowWorkflow):
         self.phase = "preflight"
         drones = list(mapping.slots)
         await self.commands.command_fleet(drones, MavCmd.REQUEST_MESSAGE, (mavlink2.MAVLINK_MSG_ID_SYSTEM_TIME,))
-        crcs = await asyncio.gather(*(self._file_crc(drone) for drone in drones))
+        crcs = await asyncio.gather(*(self._readback_crc(drone) for drone in drones))
         self.file_crcs.update(zip(drones, crcs))
         start_tow = time_of_week_s(self.result.start_gps_s) if self.result.start_gps_s is not None else None
         await self._await_status(drones, start_tow)
@@ -235,6 +238,16 @@ class SkybrushWorkflow(ShowWorkflow):
             self.say(line)
         self.result.preflight = report
         return report
+
+    async def _readback_crc(self, drone: DroneId) -> int | None:
+        """The drone's CalcFileCRC32 of its show file, with the station's patient default retries (a loaded
+        drone answers late; the upload's own readback had its resume budget), None when it cannot say."""
+        try:
+            async with FtpClient(self.link, drone, CRC_READBACK) as ftp:
+                return await ftp.crc32(self.show_file_path)
+        except FtpError as exc:
+            self.say(f"drone {drone}: no show file CRC: {exc}")
+            return None
 
     async def _await_status(self, drones: list[DroneId], start_tow: int | None) -> None:
         """Wait (bounded) until every drone's status shows the start time just set, so preflight reads fresh flags."""
