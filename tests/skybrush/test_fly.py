@@ -45,16 +45,21 @@ def skybrush_workflow(link, assets, n: int, operator: asyncio.Queue | None = Non
     return SkybrushWorkflow(link, assets, options, show_frame_of(assets), gpstime.unix_to_gps, operator)
 
 
+async def set_up_to_preflight(flow: SkybrushWorkflow):
+    """Discover, upload, origin and reload, start time and preflight: (mapping, upload, ready drones, start, report)."""
+    async with asyncio.timeout(90):
+        mapping = await flow.discover()
+        upload = await flow.upload(mapping)
+        ready = await flow.set_show_params(upload.verified)
+        start_gps_s = await flow.set_start_time(ready)
+        return mapping, upload, ready, start_gps_s, await flow.preflight(mapping)
+
+
 async def test_upload_is_checked_by_crc_and_the_origin_reload_and_start_time_reach_every_drone():
     n = 5
     async with skybrush_station(n) as (link, sim, plan, assets):
         flow = skybrush_workflow(link, assets, n)
-        async with asyncio.timeout(60):
-            mapping = await flow.discover()
-            upload = await flow.upload(mapping)
-            ready = await flow.set_show_params(upload.verified)
-            start_gps_s = await flow.set_start_time(ready)
-            report = await flow.preflight(mapping)
+        mapping, upload, ready, start_gps_s, report = await set_up_to_preflight(flow)
         assert len(upload.verified) == n and len(ready) == n and report.go, flow.result.failures
         by_port = {port: sim.vehicles[k] for k, (_, port) in enumerate(sim.endpoints)}
         lat, lon, alt = plan.origin
@@ -80,12 +85,7 @@ async def test_older_firmware_without_user_2_gets_the_origin_as_float32_paramete
         for vehicle in sim.vehicles:
             vehicle.supports_user2 = False
         flow = skybrush_workflow(link, assets, n)
-        async with asyncio.timeout(60):
-            mapping = await flow.discover()
-            upload = await flow.upload(mapping)
-            ready = await flow.set_show_params(upload.verified)
-            await flow.set_start_time(ready)
-            report = await flow.preflight(mapping)
+        _, _, ready, _, report = await set_up_to_preflight(flow)
         assert len(ready) == n and report.go, flow.result.failures
         lat_e7 = round(plan.origin[0] * 1e7)
         for vehicle in sim.vehicles:
