@@ -92,9 +92,9 @@ async def send_setpoint(offboard: OffboardAsync, position: np.ndarray, velocity:
     )
 
 
-STALL_RECOVERY_S = 1.0
-"""Samples this soon after the sender itself ran a period late (a starved test process, not the
-autopilot) are not measured."""
+STALL_PERIODS, STALL_RECOVERY_S = 2, 0.5
+"""Samples this soon after the sender itself ran STALL_PERIODS periods late (a starved test process,
+not the autopilot) are not measured."""
 
 
 async def fly_circle(fleet, offboard: OffboardAsync, circle: Circle, duration_s: float, settle_s: float) -> np.ndarray:
@@ -110,7 +110,7 @@ async def fly_circle(fleet, offboard: OffboardAsync, circle: Circle, duration_s:
     stalled_at = -math.inf
     errors = []
     while (elapsed := loop.time() - start) < duration_s:
-        if elapsed - tick * period_s > period_s:  # a period late: skip what was missed, measure again once recovered
+        if elapsed - tick * period_s > STALL_PERIODS * period_s:  # late: skip what was missed, measure again once recovered
             stalled_at = elapsed
             tick = int(elapsed / period_s)
         await send_setpoint(offboard, *circle.state(elapsed))
