@@ -164,10 +164,10 @@ def assert_followed(errors: np.ndarray) -> None:
     assert p95 < FOLLOW_P95_M and worst < FOLLOW_MAX_M, f"followed the circle within {p95:.3f} m (p95), {worst:.3f} m (max)"
 
 
-async def follow_circle(fleet, system) -> np.ndarray:
-    """From a hover: start offboard (GUIDED on ArduPilot) on a 3 m circle at 0.8 rad/s through the hover
-    point, stream it for 8 s; the errors (m) of the true position after 3 s."""
-    offboard = OffboardAsync(system)
+async def follow_circle(fleet, offboard: OffboardAsync) -> np.ndarray:
+    """From a hover: start ``offboard`` (GUIDED on ArduPilot) on a 3 m circle at 0.8 rad/s through the hover
+    point, stream it for 8 s; the errors (m) of the true position after 3 s. MAVSDK keeps resending the
+    last setpoint while ``offboard`` lives."""
     circle = Circle(fleet.world.physics.position[0] - (3.0, 0.0, 0.0), 3.0, 0.8)
     await send_setpoint(offboard, *circle.state(0.0))
     await offboard.start()

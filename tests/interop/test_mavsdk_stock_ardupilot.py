@@ -82,7 +82,7 @@ async def test_guided_takeoff_then_land_disarms_on_touchdown(copter):
 async def test_guided_follows_a_moving_position_velocity_acceleration_setpoint(copter):
     fleet, system = copter
     await take_off(fleet, system, 3.0)
-    assert_followed(await follow_circle(fleet, system))  # MAVSDK's offboard is GUIDED on ArduPilot
+    assert_followed(await follow_circle(fleet, OffboardAsync(system)))  # MAVSDK's offboard is GUIDED on ArduPilot
     assert fleet.vehicles[0].mode == CopterMode.GUIDED
 
 

@@ -94,7 +94,7 @@ async def test_offboard_needs_setpoints_then_follows_a_moving_position_velocity_
     with pytest.raises(OffboardError, match="NO_SETPOINT_SET"):
         await offboard.start()
     await take_off(fleet, system)
-    assert_followed(await follow_circle(fleet, system))
+    assert_followed(await follow_circle(fleet, offboard))
     telemetry = TelemetryAsync(system)
     assert await first(telemetry.subscribe_flight_mode(), 5.0, lambda m: m == FlightMode.OFFBOARD) == FlightMode.OFFBOARD
     await offboard.stop()
