@@ -92,9 +92,9 @@ async def send_setpoint(offboard: OffboardAsync, position: np.ndarray, velocity:
     )
 
 
-STALL_RECOVERY_S = 1.0
-"""Samples this soon after the sender itself ran a period late (a starved test process, not the
-autopilot) are not measured."""
+STALL_PERIODS, STALL_RECOVERY_S = 2, 0.5
+"""Samples this soon after the sender itself ran STALL_PERIODS periods late (a starved test process,
+not the autopilot) are not measured."""
 
 
 async def fly_circle(fleet, offboard: OffboardAsync, circle: Circle, duration_s: float, settle_s: float) -> np.ndarray:
@@ -110,7 +110,7 @@ async def fly_circle(fleet, offboard: OffboardAsync, circle: Circle, duration_s:
     stalled_at = -math.inf
     errors = []
     while (elapsed := loop.time() - start) < duration_s:
-        if elapsed - tick * period_s > period_s:  # a period late: skip what was missed, measure again once recovered
+        if elapsed - tick * period_s > STALL_PERIODS * period_s:  # late: skip what was missed, measure again once recovered
             stalled_at = elapsed
             tick = int(elapsed / period_s)
         await send_setpoint(offboard, *circle.state(elapsed))
@@ -164,10 +164,10 @@ def assert_followed(errors: np.ndarray) -> None:
     assert p95 < FOLLOW_P95_M and worst < FOLLOW_MAX_M, f"followed the circle within {p95:.3f} m (p95), {worst:.3f} m (max)"
 
 
-async def follow_circle(fleet, system) -> np.ndarray:
-    """From a hover: start offboard (GUIDED on ArduPilot) on a 3 m circle at 0.8 rad/s through the hover
-    point, stream it for 8 s; the errors (m) of the true position after 3 s."""
-    offboard = OffboardAsync(system)
+async def follow_circle(fleet, offboard: OffboardAsync) -> np.ndarray:
+    """From a hover: start ``offboard`` (GUIDED on ArduPilot) on a 3 m circle at 0.8 rad/s through the hover
+    point, stream it for 8 s; the errors (m) of the true position after 3 s. MAVSDK keeps resending the
+    last setpoint while ``offboard`` lives."""
     circle = Circle(fleet.world.physics.position[0] - (3.0, 0.0, 0.0), 3.0, 0.8)
     await send_setpoint(offboard, *circle.state(0.0))
     await offboard.start()
