@@ -1,15 +1,17 @@
-"""Benchmark: the MQTT bridge publishing a large fleet to a real mosquitto, and a subscriber keeping up.
+"""Benchmark: the MQTT bridge publishing a large fleet to a real MQTT broker, and a subscriber keeping up.
 
     python benchmarks/mqtt_bridge.py [--seconds 10]
 
 Per fleet size, the bridge publishes every drone's retained state once per second (its default
-rate limit) to a password-protected mosquitto on loopback while a subscriber counts what
+rate limit) to a password-protected broker on loopback while a subscriber counts what
 arrives. The table shows the achieved per-drone state rate against the 1 Hz asked for, the
 bridge's CPU time per second, and the time from a signed command's publication to the abort
 callable running, measured in the same run. A second table covers several stations
 (``gcs/stations.py``): the time one start agreement round takes for K stations proposing at once,
 and the time from one station's :meth:`~gcs.mqtt.MqttBridge.send_command` abort to another
-station's abort callable while every station's bridge publishes 100 drones. Needs the mosquitto binary.
+station's abort callable while every station's bridge publishes 100 drones. The broker is the one
+``gcs.broker.local_broker`` picks (mosquitto, else amqtt; ``DRONESHOW_BROKER=mosquitto`` insists),
+named above the tables.
 """
 
 from __future__ import annotations
@@ -26,13 +28,12 @@ import aiomqtt
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "tests" / "ux"))
 
 from fleet.state import DroneId, FleetState  # noqa: E402
+from gcs.broker import local_broker  # noqa: E402
 from gcs.dashboard import OperatorActions, StationView  # noqa: E402
 from gcs.mqtt import BrokerConfig, MqttBridge, sign_command  # noqa: E402
 from gcs.stations import BrokerStartAgreement, SlotRange, StationsConfig  # noqa: E402
-from ux_helpers import Mosquitto  # noqa: E402
 
 KEY = bytes(range(32))
 USERS = {"station": "s", "operator": "o"}
@@ -137,7 +138,7 @@ def main() -> None:
     args = parser.parse_args()
     rows, station_rows = [], []
     with tempfile.TemporaryDirectory() as tmp:
-        broker = Mosquitto(Path(tmp), USERS)
+        broker = local_broker(Path(tmp), USERS)
         broker.start()
         try:
             for n in args.drones:
@@ -146,6 +147,7 @@ def main() -> None:
                 station_rows.append((k, *asyncio.run(measure_stations(broker.port, k))))
         finally:
             broker.stop()
+    print(f"broker: {type(broker).describe()}")
     print(f"{'drones':>6} | {'state rate Hz/drone':>19} | {'vs 1 Hz asked':>13} | {'CPU (this process)':>18} | {'command -> abort ms':>19}")
     print("-" * 88)
     for n, rate, cpu, latency in rows:

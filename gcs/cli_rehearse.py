@@ -191,13 +191,12 @@ async def _provision(link: MavlinkLink, n: int, key: bytes) -> dict:
 
 def _check_stations_options(args: argparse.Namespace) -> None:
     """``--stations K``: the options it cannot take, and the broker it needs, checked before anything starts."""
-    from gcs.broker import find_program
+    from gcs.broker import broker_class
 
     for option, value in (("--force", args.force), ("--signing-key", args.signing_key), ("--rtk-types", args.rtk_types)):
         if value:
             raise InputError(f"{option}: not with --stations (each station is a droneshow fly, which has no {option})")
-    find_program("mosquitto")
-    find_program("mosquitto_passwd")
+    broker_class()
 
 
 def _message_types(text: str | None) -> set[int] | None:

@@ -1,7 +1,7 @@
 """``droneshow rehearse SHOW --stations K``: one show flown by K stations, each on its own simulated network.
 
 The composition root of a several-station rehearsal: plans the show once (a SHOWDIR every process
-reads), starts a password-protected mosquitto on loopback (``gcs.broker``), K ``droneshow sitl``
+reads), starts a password-protected MQTT broker on loopback (``gcs.broker``), K ``droneshow sitl``
 processes (one network each, flying show slots in K contiguous shares, ``sitl.shards.shard_slice``) and
 K ``droneshow fly --station S --drones A-B`` processes, as K operators would in the field (stations
 A, B, ...). Operator lines typed here, and Ctrl-C, go to station A, which relays what concerns the
@@ -31,7 +31,7 @@ import yaml
 
 from fleet.mavlink.signing import write_key
 from fleet.show_clock import ShowClock
-from gcs.broker import Mosquitto
+from gcs.broker import local_broker
 from gcs.cli_rehearse import MAX_STATIONS, SITL_READY_TIMEOUT_S, stop_sitl, wait_ready
 from gcs.cli_replay import log_report
 from gcs.console import operator_commands
@@ -109,7 +109,7 @@ async def rehearse_stations(
         stations = [Station(n, share, _free_udp_port(), root / n, log_path.with_name(f"{log_path.stem}-{n}{log_path.suffix}"))
                     for n, share in zip(names, cuts)]
         pauses: list[tuple[bool, int]] = []
-        with Mosquitto(root / "broker", users) as broker:
+        with local_broker(root / "broker", users) as broker:
             recording = asyncio.create_task(_record_pauses(broker.port, users["rehearse"], key, plan.name, pauses))
             try:
                 for i, station in enumerate(stations):

@@ -28,7 +28,6 @@ from sitl.fleet import SimFleet
 
 sys.path.insert(0, str(Path(__file__).parent))
 sys.path.insert(0, str(Path(__file__).parents[1] / "ux"))
-from ux_helpers import needs_mosquitto  # noqa: E402
 from showkit import ring_show_yaml, small_assets  # noqa: E402
 
 REPO = Path(__file__).parents[2]
@@ -101,17 +100,16 @@ def test_the_fleet_file_mqtt_section_is_validated_and_needs_the_signing_key(tmp_
         load_fleet_config(fleet_file(tmp_path, "mqtt: {host: h, username: s, password: p}\n", key=False))
 
 
-@needs_mosquitto
 async def test_fly_with_a_signed_fleet_and_the_fleet_files_broker_publishes_states_and_logs_the_flight(tmp_path):
     from planner.show import plan_show
-    from ux_helpers import Mosquitto
+    from ux_helpers import local_broker
 
     n = 4
     show = tmp_path / "short.yaml"
     show.write_text(ring_show_yaml("short", n, allow_exclude=True, rtk_loss="hold"))
     plan = plan_show(show)
     users = {"station": "station-pw", "operator": "operator-pw"}
-    broker = Mosquitto(tmp_path, users)
+    broker = local_broker(tmp_path, users)
     broker.start()
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
         probe.bind(("127.0.0.1", 0))

@@ -25,7 +25,7 @@ from gcs.workflow import PAUSE_EXTRA_COPIES
 from reliability_kit import RUN_TIMEOUT_S, bad_wifi_from_now, commands_reaching, die_in, station, workflow
 
 sys.path.insert(0, str(Path(__file__).parents[1] / "ux"))
-from ux_helpers import Mosquitto, needs_mosquitto  # noqa: E402
+from ux_helpers import local_broker  # noqa: E402
 
 N = 20
 USERS = {"station": "station-pw", "operator": "operator-pw"}
@@ -59,9 +59,8 @@ async def until(predicate, timeout_s: float) -> None:
             await asyncio.sleep(0.05)  # polling the station's record, bounded by the timeout
 
 
-@needs_mosquitto
 async def test_a_silent_drone_is_shown_lost_is_not_retried_and_not_waited_for(tmp_path):
-    broker = Mosquitto(tmp_path, USERS)
+    broker = local_broker(tmp_path, USERS)
     broker.start()
     try:
         async with station(N) as (link, sim, assets):

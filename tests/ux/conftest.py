@@ -1,12 +1,11 @@
-"""The operator-experience tests' broker: a real mosquitto per test, with the test module's ``USERS``."""
+"""The operator-experience tests' broker: a real MQTT broker per test (mosquitto, else amqtt), with the
+test module's ``USERS``."""
 
 import pytest
-from ux_helpers import Mosquitto
+from ux_helpers import local_broker
 
 
 @pytest.fixture
 def broker(tmp_path, request):
-    mosquitto = Mosquitto(tmp_path, request.module.USERS)
-    mosquitto.start()
-    yield mosquitto
-    mosquitto.stop()
+    with local_broker(tmp_path, request.module.USERS) as started:
+        yield started

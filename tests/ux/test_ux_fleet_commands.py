@@ -15,14 +15,14 @@ from gcs.dashboard import OperatorActions, StationView
 from gcs.mqtt import FLEET_ECHO_TIMEOUT_S, BrokerConfig, CommandRefused, CommandVerifier, FleetCommand, MqttBridge, sign_fleet_command
 from gcs.stations import relay_pauses
 
-from ux_helpers import Mosquitto, needs_mosquitto
+from ux_helpers import LocalBroker
 
 KEY = bytes(range(32))
 USERS = {"station-a": "pw-a", "station-b": "pw-b", "operator": "pw-op"}
 NOTHING = OperatorActions(lambda: None, lambda: None, lambda: None)
 
 
-def bridge(broker: Mosquitto, name: str) -> MqttBridge:
+def bridge(broker: LocalBroker, name: str) -> MqttBridge:
     user = f"station-{name.lower()}"
     return MqttBridge(StationView(FleetState(), name="duo"), NOTHING, BrokerConfig("127.0.0.1", broker.port, user, USERS[user]),
                       KEY, station=name)
@@ -52,7 +52,6 @@ def test_a_fleet_command_is_signed_over_its_instant_and_args_and_a_forged_or_rep
             verifier.verify_fleet(bad)
 
 
-@needs_mosquitto
 async def test_every_station_acts_on_fleet_commands_in_the_brokers_order_its_own_once_and_refuses_the_rest(broker):
     bridges = {name: bridge(broker, name) for name in ("A", "B")}
     heard: dict[str, list[FleetCommand]] = {"A": [], "B": []}
@@ -95,7 +94,6 @@ async def test_every_station_acts_on_fleet_commands_in_the_brokers_order_its_own
     assert bridges["A"].counters["fleet_commands_unechoed"] == bridges["B"].counters["fleet_commands_unechoed"] == 0
 
 
-@needs_mosquitto
 async def test_without_the_brokers_echo_a_station_acts_on_its_own_command_once_and_the_others_get_it_later(broker):
     sender, receiver = bridge(broker, "A"), bridge(broker, "B")
     heard: dict[str, list[int]] = {"A": [], "B": []}
@@ -134,7 +132,6 @@ class PausingWorkflow:
         self.pauses.append((resume, at_gps_ms, by_operator))
 
 
-@needs_mosquitto
 async def test_a_stations_pause_and_continue_reach_every_station_with_their_instant_and_who_asked(broker):
     bridges = {name: bridge(broker, name) for name in ("A", "B")}
     flows = {name: PausingWorkflow() for name in bridges}

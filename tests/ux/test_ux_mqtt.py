@@ -34,7 +34,7 @@ from gcs.mqtt import (
 from gcs.retry import Backoff
 from sitl.fleet import SimFleet
 
-from ux_helpers import RTCM_CAPTURE, Mosquitto, needs_mosquitto
+from ux_helpers import RTCM_CAPTURE, LocalBroker
 
 sys.path.insert(0, str(Path(__file__).parents[1] / "gcs"))
 from showkit import small_assets  # noqa: E402  (the workflow tests' tiny hover show)
@@ -57,7 +57,7 @@ class Recorder:
         self.changed.set()
 
 
-def operator_client(broker: Mosquitto, user: str | None = "operator", password: str | None = None) -> aiomqtt.Client:
+def operator_client(broker: LocalBroker, user: str | None = "operator", password: str | None = None) -> aiomqtt.Client:
     return aiomqtt.Client("127.0.0.1", broker.port, username=user, password=password or USERS.get(user or ""),
                           timeout=5.0, identifier=f"test-{user}-{time.monotonic_ns()}")
 
@@ -73,7 +73,7 @@ async def collect(client: aiomqtt.Client, want: int, timeout_s: float) -> dict[s
     return seen
 
 
-async def start_bridge(view: StationView, recorder: Recorder, broker: Mosquitto, **kwargs):
+async def start_bridge(view: StationView, recorder: Recorder, broker: LocalBroker, **kwargs):
     bridge = MqttBridge(view, recorder.actions, BrokerConfig("127.0.0.1", broker.port, "station", USERS["station"]),
                         KEY, **kwargs)
     stop = asyncio.Event()
@@ -82,7 +82,6 @@ async def start_bridge(view: StationView, recorder: Recorder, broker: Mosquitto,
     return bridge, stop, task
 
 
-@needs_mosquitto
 async def test_a_subscriber_sees_every_drone_and_a_signed_abort_is_acted_on(broker):
     recorder = Recorder()
     async with MavlinkLink() as link, SimFleet(3, gcs=link.local_address) as sim:
@@ -113,7 +112,6 @@ async def test_a_subscriber_sees_every_drone_and_a_signed_abort_is_acted_on(brok
     assert bridge.counters["commands_accepted"] == 1
 
 
-@needs_mosquitto
 async def test_a_signed_abort_over_mqtt_lands_a_flying_fleet(broker):
     n = 4
     _, assets = small_assets(n)
@@ -148,7 +146,6 @@ async def test_a_signed_abort_over_mqtt_lands_a_flying_fleet(broker):
         assert np.linalg.norm(truth["positions"][-1, :, :2] - assets.takeoff[slots, :2], axis=1).max() < 0.3
 
 
-@needs_mosquitto
 async def test_forged_replayed_and_unauthenticated_commands_do_nothing(broker, caplog):
     recorder = Recorder()
     view = StationView(FleetState(), name="demo")
@@ -191,7 +188,6 @@ async def test_forged_replayed_and_unauthenticated_commands_do_nothing(broker, c
         await asyncio.wait_for(task, 10.0)
 
 
-@needs_mosquitto
 async def test_the_bridge_reconnects_after_a_broker_restart(broker):
     recorder = Recorder()
     fleet = FleetState()

@@ -14,7 +14,6 @@ from fleet.stage import ShowStage
 from sitl.fleet import SimFleet
 
 from test_ux_stations import KEY, REPO, USERS, free_udp_port, start_fly, station_fleet_file  # noqa: F401 (USERS: the broker's)
-from ux_helpers import needs_mosquitto
 
 sys.path.insert(0, str(Path(__file__).parents[1] / "gcs"))
 from showkit import ring_show_yaml  # noqa: E402
@@ -55,7 +54,6 @@ async def say(process: asyncio.subprocess.Process, line: str) -> None:
     await process.stdin.drain()
 
 
-@needs_mosquitto
 async def test_a_station_killed_in_a_pause_reattaches_its_share_into_the_pause_and_follows_the_other_station(tmp_path, broker):
     from planner.show import plan_show, save_show
 

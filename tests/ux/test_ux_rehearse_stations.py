@@ -1,5 +1,5 @@
 """``droneshow rehearse --stations 2`` end to end: two simulated networks, two ``droneshow fly`` stations
-and the mosquitto the command starts; the operator's ``hold`` at station A pauses both shares in step."""
+and the broker the command starts; the operator's ``hold`` at station A pauses both shares in step."""
 
 from __future__ import annotations
 
@@ -15,8 +15,6 @@ import pytest
 from scipy.spatial import cKDTree
 
 from fleet.stage import ShowStage
-
-from ux_helpers import needs_mosquitto
 
 sys.path.insert(0, str(Path(__file__).parents[1] / "gcs"))
 from showkit import ring_show_yaml  # noqa: E402
@@ -67,7 +65,6 @@ def hold_spread_steps_and_separation_while_paused(truth_path: Path) -> tuple[int
     return int(first_hold.max() - first_hold.min()), closest, len(paused) * float(truth["dt_s"])
 
 
-@needs_mosquitto
 async def test_rehearse_with_two_stations_holds_both_shares_in_one_step_from_station_a_and_lands_all(tmp_path):
     show = tmp_path / "duo.yaml"
     show.write_text(ring_show_yaml("duo", 20, hold_s=4))
@@ -110,7 +107,6 @@ drones:
 
 
 @pytest.mark.slow  # about 2 minutes: the show stays paused until the outage ends, then 5 s more
-@needs_mosquitto
 async def test_rehearse_with_two_stations_pauses_both_shares_when_a_drone_of_station_b_loses_rtk(tmp_path):
     show, faults = tmp_path / "duo.yaml", tmp_path / "rtk.yaml"
     show.write_text(ring_show_yaml("duo", 20, hold_s=4, rtk_loss="hold"))
@@ -131,7 +127,7 @@ async def test_rehearse_with_two_stations_pauses_both_shares_when_a_drone_of_sta
     spread_steps, closest, _ = hold_spread_steps_and_separation_while_paused(tmp_path / "t.npz")
     assert spread_steps <= 1 and closest >= 2.3, (spread_steps, closest)
 
-def test_rehearse_stations_without_mosquitto_or_with_options_it_cannot_take_is_one_line_and_exit_2(tmp_path, monkeypatch, capsys):
+def test_rehearse_stations_without_a_broker_or_with_options_it_cannot_take_is_one_line_and_exit_2(tmp_path, monkeypatch, capsys):
     import gcs.broker
     from gcs.cli import main
 
@@ -146,6 +142,9 @@ def test_rehearse_stations_without_mosquitto_or_with_options_it_cannot_take_is_o
         assert err.startswith("droneshow rehearse: error: ") and message in err and err.count("\n") == 1, err
     monkeypatch.setenv("PATH", str(tmp_path))  # neither on PATH nor in the Debian package's /usr/sbin
     monkeypatch.setattr(gcs.broker, "SBIN", tmp_path)
+    monkeypatch.setitem(sys.modules, "amqtt", None)  # and amqtt not installed either
+    monkeypatch.delenv("DRONESHOW_BROKER", raising=False)
     assert main(["rehearse", str(show), "--no-ui", "--no-stdin", "--stations", "2"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "mosquitto not found on PATH or in" in err and "apt-get install mosquitto" in err, err
+    assert "pip install amqtt" in err, err

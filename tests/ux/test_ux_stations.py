@@ -37,7 +37,7 @@ from gcs.stations import (
 )
 from sitl.fleet import SimFleet
 
-from ux_helpers import RTCM_CAPTURE, Mosquitto, needs_mosquitto
+from ux_helpers import RTCM_CAPTURE, LocalBroker
 
 sys.path.insert(0, str(Path(__file__).parents[1] / "gcs"))
 from showkit import ring_show_yaml, station, workflow  # noqa: E402
@@ -55,7 +55,7 @@ def free_udp_port() -> int:
         return probe.getsockname()[1]
 
 
-def station_fleet_file(directory: Path, name: str, port: int, broker: Mosquitto, sim: SimFleet | None = None,
+def station_fleet_file(directory: Path, name: str, port: int, broker: LocalBroker, sim: SimFleet | None = None,
                        stations: dict | None = None) -> Path:
     """Station ``name``'s fleet file; with ``sim``, its drones are pinned to their show slots by identity."""
     directory.mkdir(exist_ok=True)
@@ -83,7 +83,6 @@ async def start_fly(show: Path, fleet: Path, station: str, drones: str, log_path
     )
 
 
-@needs_mosquitto
 async def test_two_stations_fly_their_shares_from_one_start_and_a_local_abort_on_a_lands_both(tmp_path, broker):
     from planner.show import plan_show
 
@@ -147,7 +146,6 @@ async def test_two_stations_fly_their_shares_from_one_start_and_a_local_abort_on
     assert "ABORT by operator" in outputs["B"] and "ABORT by operator" in outputs["A"]
 
 
-@needs_mosquitto
 async def test_a_station_that_cannot_agree_aborts_every_station_when_the_show_allows_no_exclusion(tmp_path, broker):
     from planner.show import plan_show
 
@@ -252,13 +250,12 @@ def test_a_proposal_is_signed_and_a_tampered_or_garbled_one_is_refused():
         Proposal.decode(payload, KEY, "other-show", 6)
 
 
-def agreement(broker: Mosquitto, station: str, share: str, digest: str = "d1", timeout_s: float = 10.0, names=("A", "B")):
+def agreement(broker: LocalBroker, station: str, share: str, digest: str = "d1", timeout_s: float = 10.0, names=("A", "B")):
     user = f"station-{station.lower()}"
     return BrokerStartAgreement(BrokerConfig("127.0.0.1", broker.port, user, USERS[user]), KEY, "duo", 6, station,
                                 StationsConfig(tuple(names), timeout_s), SlotRange.parse(share, 6), digest, COUNTDOWN_S)
 
 
-@needs_mosquitto
 async def test_stations_take_the_latest_proposal_round_after_round(broker):
     a, b = agreement(broker, "A", "1-3"), agreement(broker, "B", "4-6")
     first = {"A": 1_400_000_010.0, "B": 1_400_000_012.5}
@@ -284,7 +281,6 @@ async def test_stations_take_the_latest_proposal_round_after_round(broker):
     assert a.counters["proposals_refused"] >= 1 and a.counters["proposals_unknown_station"] >= 1  # survived, counted
 
 
-@needs_mosquitto
 async def test_another_show_or_an_overlapping_share_is_refused_and_a_silent_station_times_out(broker):
     async with asyncio.timeout(30):
         results = await asyncio.gather(agreement(broker, "A", "1-3", "d1")(1_400_000_000.0),
@@ -299,7 +295,6 @@ async def test_another_show_or_an_overlapping_share_is_refused_and_a_silent_stat
             await agreement(broker, "A", "1-3", timeout_s=2.0)(1_400_000_100.0)
 
 
-@needs_mosquitto
 async def test_a_leftover_proposal_of_an_earlier_run_is_not_taken_for_a_station(broker):
     with pytest.raises(StationAgreementError):  # B proposed, gave up and crashed: its proposal stays retained
         await agreement(broker, "B", "4-6", names=("B", "C"), timeout_s=1.0)(1_400_000_000.0)
@@ -309,7 +304,6 @@ async def test_a_leftover_proposal_of_an_earlier_run_is_not_taken_for_a_station(
     assert a.counters["proposals_stale"] == 1
 
 
-@needs_mosquitto
 async def test_a_station_abort_reaches_the_other_not_twice_itself_and_an_operator_abort_reaches_both(broker):
     from gcs.dashboard import OperatorActions, StationView
     from gcs.mqtt import MqttBridge
@@ -373,7 +367,6 @@ def agreement_of(station: str, share: SlotRange) -> BrokerStartAgreement:
     return BrokerStartAgreement(BrokerConfig(), KEY, "duo", 500, station, StationsConfig(("A", "B")), share, "d", 5.0)
 
 
-@needs_mosquitto
 async def test_an_abort_sent_before_the_bridge_is_connected_goes_out_once_it_is(broker):
     from fleet.state import FleetState
     from gcs.dashboard import OperatorActions, StationView
@@ -448,7 +441,6 @@ def test_bad_station_settings_are_one_line_errors_with_exit_2(tmp_path, capsys):
     assert "gives 127.0.0.1:15001/4 slot 3, outside this share (show slots 0..2, 0-based)" in capsys.readouterr().err
 
 
-@needs_mosquitto
 async def test_an_aborted_station_proposes_nothing_and_an_unreachable_broker_is_a_bounded_error(broker):
     from gcs.retry import Backoff
 

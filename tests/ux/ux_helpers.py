@@ -1,5 +1,5 @@
-"""Shared helpers for the operator-experience tests: recorded rich output, a real mosquitto broker
-(``gcs.broker.Mosquitto``, the one ``droneshow rehearse --stations`` starts)."""
+"""Shared helpers for the operator-experience tests: recorded rich output, a real MQTT broker
+(``gcs.broker.local_broker``, the one ``droneshow rehearse --stations`` starts)."""
 
 from __future__ import annotations
 
@@ -8,23 +8,11 @@ import io
 from collections.abc import Callable
 from pathlib import Path
 
-import pytest
 from rich.console import Console
 
-from gcs.broker import BrokerMissing, Mosquitto, find_program  # noqa: F401 (Mosquitto: the tests' broker)
+from gcs.broker import LocalBroker, local_broker  # noqa: F401 (the tests' broker)
 
 RTCM_CAPTURE = Path(__file__).resolve().parents[1] / "data" / "rtcm" / "pygpsdata-RTCM3.log"
-
-
-def _has_mosquitto() -> bool:
-    try:
-        find_program("mosquitto"), find_program("mosquitto_passwd")
-    except BrokerMissing:
-        return False
-    return True
-
-
-needs_mosquitto = pytest.mark.skipif(not _has_mosquitto(), reason="the mosquitto broker is not installed (apt-get install mosquitto)")
 
 
 def recording_console(width: int = 140) -> Console:
