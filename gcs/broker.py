@@ -147,8 +147,8 @@ for one rehearsal and holds logins made for it."""
 
 
 class Amqtt(LocalBroker):
-    """amqtt, run as ``python -m amqtt.scripts.broker_script`` with its password-file login plugin,
-    which refuses a wrong password and a connection without a username."""
+    """amqtt, run as ``python -m gcs.broker CONFIG`` (:func:`run_amqtt`) with its password-file login
+    plugin, which refuses a wrong password, an unknown user and a connection without a username."""
 
     name = "amqtt"
 
@@ -171,10 +171,10 @@ class Amqtt(LocalBroker):
     def describe(cls) -> str:
         if importlib.util.find_spec("amqtt") is None:
             raise BrokerMissing("amqtt is not installed: pip install amqtt (in the dev extra: pip install '.[dev]')")
-        return f"amqtt {importlib.metadata.version('amqtt')} ({sys.executable} -m amqtt.scripts.broker_script)"
+        return f"amqtt {importlib.metadata.version('amqtt')} ({sys.executable} -m gcs.broker)"
 
     def command(self) -> list[str]:
-        return [sys.executable, "-m", "amqtt.scripts.broker_script", "-c", str(self.config)]
+        return [sys.executable, "-m", "gcs.broker", str(self.config)]
 
 
 BROKERS: dict[str, type[LocalBroker]] = {"mosquitto": Mosquitto, "amqtt": Amqtt}
@@ -204,3 +204,33 @@ def broker_class() -> type[LocalBroker]:
 def local_broker(directory: Path, users: dict[str, str]) -> LocalBroker:
     """The chosen broker (:func:`broker_class`), configured in ``directory`` and not started yet."""
     return broker_class()(directory, users)
+
+
+def run_amqtt(config: Path) -> None:
+    """Run amqtt with the YAML ``config`` until the process is terminated, sending retained messages
+    as MQTT says: amqtt 0.12 also sends, at every connection, the retained messages matching any
+    client's subscription (at QoS 0, so a station would hear a proposal twice, or one for a topic it
+    never subscribed to); here a client gets them only for its own subscriptions (MQTT-3.3.1-6)."""
+    import asyncio
+    import logging
+
+    from amqtt.broker import Broker
+
+    class SubscribersOnlyBroker(Broker):
+        async def _publish_retained_messages_for_subscription(self, subscription, session) -> None:
+            subscribers = self._subscriptions.get(subscription[0], ())
+            if any(s.client_id == session.client_id for s, _ in subscribers):
+                await super()._publish_retained_messages_for_subscription(subscription, session)
+
+    async def serve() -> None:
+        broker = SubscribersOnlyBroker(yaml.safe_load(Path(config).read_text()))
+        await broker.start()
+        await asyncio.Event().wait()  # until SIGTERM from LocalBroker.stop()
+
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(message)s")
+    logging.getLogger("transitions").setLevel(logging.WARNING)
+    asyncio.run(serve())
+
+
+if __name__ == "__main__":
+    run_amqtt(Path(sys.argv[1]))

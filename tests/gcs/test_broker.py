@@ -36,12 +36,19 @@ async def test_each_installed_broker_refuses_unknown_logins_and_delivers_retaine
                 async with aiomqtt.Client("127.0.0.1", broker.port, username=username, password=password, timeout=5.0):
                     pass
         async with aiomqtt.Client("127.0.0.1", broker.port, username="station", password="station-pw", timeout=5.0) as station:
+            await station.subscribe("droneshow/t/stations/+/phase", qos=1)  # as a station does, before it publishes
             await station.publish("droneshow/t/stations/A/phase", b"show", qos=1, retain=True)
         async with aiomqtt.Client("127.0.0.1", broker.port, username="operator", password="operator-pw", timeout=5.0) as operator:
             await operator.subscribe("droneshow/t/stations/+/phase", qos=1)
+            await operator.publish("droneshow/t/stations/Z/phase", b"end", qos=1)  # not retained: marks the end
+            heard = []
             async with asyncio.timeout(5.0):
-                message = await anext(aiter(operator.messages))
-    assert (str(message.topic), message.payload, message.retain, message.qos) == ("droneshow/t/stations/A/phase", b"show", True, 1)
+                async for message in operator.messages:
+                    heard.append((str(message.topic), message.payload, message.retain, message.qos))
+                    if {m[1] for m in heard} == {b"show", b"end"}:
+                        break
+    # the retained state once, at the subscription's QoS 1: not again at connection (amqtt 0.12 alone would)
+    assert sorted(heard) == [("droneshow/t/stations/A/phase", b"show", True, 1), ("droneshow/t/stations/Z/phase", b"end", False, 1)]
 
 
 def test_mosquitto_is_chosen_when_found_else_amqtt_and_the_environment_variable_insists(tmp_path, monkeypatch):
