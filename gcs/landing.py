@@ -50,6 +50,9 @@ ACTIVATION_BACKOFF = Backoff(max_retries=12, base_timeout_s=0.25, factor=1.0, ma
 """Activation retries: every 0.25 s for 3.25 s."""
 ROUNDS = 3
 """Landing rounds (the first, then those that stayed) before the station gives up and says who is still up."""
+LANDING_ON_THEIR_OWN = (ShowStage.LANDING, ShowStage.LANDED, ShowStage.RTL)
+"""Stages in which a drone is already coming down by a command of its own (e.g. ``land SLOT``): the planned
+landing leaves it to that, rather than waiting rounds for a drone that refuses a landing file."""
 DOWN_TIMEOUT_S = 120.0
 """How long a round waits for its drones to be down before the next round plans for those still up."""
 
@@ -89,7 +92,8 @@ async def land_show(workflow, drones: list[DroneId]) -> LandingOutcome:
     if workflow.show_clock.target_rate != 0.0:
         # acknowledged before the planning thread competes with the link for the interpreter (0.1 s on a clean link)
         await workflow.pause_show(drones, sample, resume=False, by_operator=True)
-    to_land = [d for d, armed, done in zip(drones, sample.armed, sample.done) if armed and not done]
+    to_land = [d for d, armed, done, stage in zip(drones, sample.armed, sample.done, sample.stage)
+               if armed and not done and stage not in LANDING_ON_THEIR_OWN]
     try:
         for _ in range(ROUNDS):
             if not to_land:
