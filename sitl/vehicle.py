@@ -74,7 +74,7 @@ class SimVehicle(DroneEndpoint):
         self.autopilot.update(true_gps_s, dt_s)
         if self.autopilot.battery_pct <= 0.0 and self.airborne and not self.motor_failed:
             self.fail_motor()
-        self.tick()
+        self.tick(self.autopilot.gnss.gps_time(true_gps_s))
 
     def die(self) -> None:
         """The drone stops answering and falls."""

@@ -325,9 +325,11 @@ class DroneCore:
         self.stage = ShowStage.LANDED
         self.armed = False
 
-    def tick(self) -> None:
-        """Advance the stage machine and send the setpoint of now (before the autopilot moves on)."""
-        self.gps_time_s = self.autopilot.gps_time_s()
+    def tick(self, gps_time_s: float | None = None) -> None:
+        """Advance the stage machine and send the setpoint for GPS time ``gps_time_s`` (default: the
+        autopilot's GNSS time now). A simulator gives the time its physics step belongs to, so that a
+        drone ticked late in a long step gets the setpoint of the step, not of the moment it was ticked."""
+        self.gps_time_s = self.autopilot.gps_time_s() if gps_time_s is None else gps_time_s
         if self.motor_failed:
             return
         stage = self.stage
