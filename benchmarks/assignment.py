@@ -1,5 +1,5 @@
 """The capped assignment's solver: OR-Tools' cost-scaling assignment (the planner's) against scipy's
-dense linear_sum_assignment on the reduced capped matrix (the planner's solver until session 4).
+dense linear_sum_assignment on the reduced capped matrix (the planner's solver before OR-Tools').
 
     python benchmarks/assignment.py [--sizes 2000,5000] [--cases torus,...]
 
@@ -30,7 +30,7 @@ EXPONENT = 3.0
 
 
 def scipy_capped(distances: np.ndarray, cap_m: float) -> np.ndarray:
-    """The session-3 solver: disallowed legs cost 2n + 1, the matrix is row/column reduced, then dense Hungarian."""
+    """The earlier solver: disallowed legs cost 2n + 1, the matrix is row/column reduced, then dense Hungarian."""
     n = len(distances)
     cost = np.where(distances <= cap_m * (1 + 1e-12), (distances / cap_m) ** EXPONENT, 2.0 * n + 1.0)
     return reduced_assignment(cost)

@@ -4,7 +4,7 @@
 
 Each case's start and end formations are written as CSVs, then `droneshow plan START END -o
 PLAN.npz` runs in its own process, start-up, reading, planning, verification and writing
-included, as a user would run it (issue 3's targets: 500 drones <= 2 s, 2,000 <= 10 s, 5,000
+included, as a user would run it (the targets: 500 drones <= 2 s, 2,000 <= 10 s, 5,000
 <= 45 s and 4 GB). Run it on an idle machine: the figures are wall-clock.
 """
 

@@ -20,7 +20,7 @@ found again among the legs that can pass near them, and the drones before the fi
 the new scheduling order differs keep their departures (via ``earliest``). Candidates that
 reschedule fewer drones are tried first.
 
-Measured (T / bound without -> with the search, session 3): benchmark cases at 100 drones helix
+Measured (T / bound without -> with the search): benchmark cases at 100 drones helix
 1.216 -> 1.107, sphere 1.141 -> 1.063, lattice 1.073 -> 1.064, for 0.10-0.16 s of CPU; 20 random
 100-drone pairs (2.8 m spacing) worst 1.209 -> 1.097; 12 random 200-drone pairs worst 1.297 ->
 1.089. The 500-drone benchmark plans are unchanged (no affordable exchange within search_drones).
