@@ -293,6 +293,9 @@ class SkybrushWorkflow(ShowWorkflow):
             self._show_monitor.alert("fleet: rtk_loss: hold cannot pause a Skybrush show: the drones fly on; 'hold' or 'land' if needed")
         return False
 
+    plans_landing = False
+    """The Skybrush firmware takes no landing file: ``land`` is its own LAND, vertical."""
+
     async def operator_command(self, line: str, drones: list[DroneId], mapping: SlotMapping) -> None:
         """``abort`` (authorisation revoked everywhere, then the show's abort action), ``hold`` (LOITER), ``land [SLOT]``, ``return``."""
         words = line.split()

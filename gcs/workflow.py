@@ -172,6 +172,9 @@ class ShowWorkflow:
 
     show_file_path = SHOW_FILE_PATH
     """Where the drones keep their show file."""
+    plans_landing = True
+    """``land`` of the whole show flies a planned landing (``gcs.landing``); drones that take no landing
+    file (another firmware) are sent NAV_LAND instead."""
 
     def __init__(
         self,
@@ -681,7 +684,7 @@ class ShowWorkflow:
         if verb in ("hold", "continue") and started:  # the show's time pauses or continues, in step
             await self.pause_show(drones, self.last_sample, resume=verb == "continue", by_operator=True)
             return
-        if verb == "land" and started and not (asked == "land" and len(words) > 1):  # the whole show: planned
+        if verb == "land" and started and self.plans_landing and not (asked == "land" and len(words) > 1):  # planned
             await land_show(self, drones)
             return
         if verb not in commands:

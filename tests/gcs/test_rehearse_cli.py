@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 import yaml
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -15,6 +16,7 @@ from showkit import ring_show_yaml  # noqa: E402
 REPO = Path(__file__).parents[2]
 
 
+@pytest.mark.xdist_group("processes")
 def test_a_100_drone_rehearsal_lands_every_drone_on_time_and_apart(tmp_path):
     report_path = tmp_path / "r.json"
     run = subprocess.run(

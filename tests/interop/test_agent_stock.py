@@ -128,6 +128,7 @@ async def test_a_stalled_setpoint_loop_stops_offboard_so_the_px4_holds_instead_o
     assert vehicle.mode.name == "HOLD" and vehicle.setpoint.received_s < stalled_at + SETPOINT_STALL_S + 0.15
 
 
+@pytest.mark.xdist_group("processes")
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
 def test_a_5_drone_rehearsal_with_one_agent_per_stock_autopilot_lands_every_drone_on_its_plan(autopilot, tmp_path):
     show = tmp_path / "ring.yaml"

@@ -10,6 +10,8 @@ import re
 import sys
 from pathlib import Path
 
+import pytest
+
 from fleet.stage import ShowStage
 from sitl.fleet import SimFleet
 
@@ -54,6 +56,7 @@ async def say(process: asyncio.subprocess.Process, line: str) -> None:
     await process.stdin.drain()
 
 
+@pytest.mark.xdist_group("processes")
 async def test_a_station_killed_in_a_pause_reattaches_its_share_into_the_pause_and_follows_the_other_station(tmp_path, broker):
     from planner.show import plan_show, save_show
 

@@ -65,6 +65,7 @@ def hold_spread_steps_and_separation_while_paused(truth_path: Path) -> tuple[int
     return int(first_hold.max() - first_hold.min()), closest, len(paused) * float(truth["dt_s"])
 
 
+@pytest.mark.xdist_group("processes")
 async def test_rehearse_with_two_stations_holds_both_shares_in_one_step_from_station_a_and_lands_all(tmp_path):
     show = tmp_path / "duo.yaml"
     show.write_text(ring_show_yaml("duo", 20, hold_s=4))
