@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks.pause_separation import closest_pairs
+from gcs.flown import closest_pairs
 from config import config_path
 from fleet.stage import ShowStage
 from gcs.assets import assets_from_plan

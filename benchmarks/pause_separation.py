@@ -16,24 +16,8 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from fleet.stage import ShowStage
+from gcs.flown import closest_pairs
 
-AIRBORNE_M = 0.5
-
-
-def closest_pairs(positions: np.ndarray) -> tuple[np.ndarray, list[tuple[int, int] | None]]:
-    """Per frame of positions (k, n, 3): the smallest distance between two airborne drones (inf with
-    fewer than two), and which two."""
-    distances, pairs = np.full(len(positions), np.inf), []
-    for k, frame in enumerate(positions):
-        up = np.flatnonzero(frame[:, 2] > AIRBORNE_M)
-        if up.size < 2:
-            pairs.append(None)
-            continue
-        d, j = cKDTree(frame[up]).query(frame[up], k=2)
-        i = int(np.argmin(d[:, 1]))
-        distances[k] = d[i, 1]
-        pairs.append((int(up[i]), int(up[j[i, 1]])))
-    return distances, pairs
 
 
 def phases(stages: np.ndarray) -> tuple[int, int, int]:

@@ -35,7 +35,7 @@ sys.path.insert(0, str(REPO))
 from config import config_path  # noqa: E402
 from fleet import gpstime  # noqa: E402
 from fleet.stage import ShowStage  # noqa: E402
-from pause_separation import closest_pairs  # noqa: E402
+from gcs.flown import closest_pairs  # noqa: E402
 
 BASELINE = "5eaaff9"
 """main before the pause was relayed between stations: each station paused only its own share."""

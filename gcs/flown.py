@@ -10,6 +10,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+AIRBORNE_M = 0.5
+"""Above this height (m) a drone counts as airborne for ``closest_pairs``."""
 MOTION_THRESHOLD_M = 0.05
 """A planned drone has started moving once it is this far from its first position."""
 
@@ -123,3 +125,19 @@ def simulator_timing(truth: dict[str, np.ndarray]) -> dict[str, float]:
         "sim_max_step_gap_ms": round(1000 * float(gaps_s.max()), 1),
         "sim_late_steps": int(np.sum(gaps_s > 2 * float(truth["dt_s"]))),
     }
+
+
+def closest_pairs(positions: np.ndarray) -> tuple[np.ndarray, list[tuple[int, int] | None]]:
+    """Per frame of positions (k, n, 3): the smallest distance between two airborne drones (inf with
+    fewer than two), and which two."""
+    distances, pairs = np.full(len(positions), np.inf), []
+    for k, frame in enumerate(positions):
+        up = np.flatnonzero(frame[:, 2] > AIRBORNE_M)
+        if up.size < 2:
+            pairs.append(None)
+            continue
+        d, j = cKDTree(frame[up]).query(frame[up], k=2)
+        i = int(np.argmin(d[:, 1]))
+        distances[k] = d[i, 1]
+        pairs.append((int(up[i]), int(up[j[i, 1]])))
+    return distances, pairs

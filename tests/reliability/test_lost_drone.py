@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 
 import aiomqtt
+import pytest
 from rich.console import Console
 
 from fleet.mavlink.commands import MavCmd
@@ -59,6 +60,7 @@ async def until(predicate, timeout_s: float) -> None:
             await asyncio.sleep(0.05)  # polling the station's record, bounded by the timeout
 
 
+@pytest.mark.xdist_group("processes")
 async def test_a_silent_drone_is_shown_lost_is_not_retried_and_not_waited_for(tmp_path):
     broker = local_broker(tmp_path, USERS)
     broker.start()

@@ -8,11 +8,11 @@ import asyncio
 
 import numpy as np
 
-from benchmarks.pause_separation import closest_pairs
 from config import config_path
 from fleet.mavlink.link import MavlinkLink
 from fleet.stage import ShowStage
 from gcs.assets import assets_from_plan
+from gcs.flown import closest_pairs
 from planner.show import plan_show
 from reliability_kit import RUN_TIMEOUT_S, forwarding_rtk, sim_columns, workflow
 from sitl.fleet import SimFleet

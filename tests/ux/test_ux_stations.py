@@ -83,6 +83,7 @@ async def start_fly(show: Path, fleet: Path, station: str, drones: str, log_path
     )
 
 
+@pytest.mark.xdist_group("processes")
 async def test_two_stations_fly_their_shares_from_one_start_and_a_local_abort_on_a_lands_both(tmp_path, broker):
     from planner.show import plan_show
 
