@@ -149,7 +149,7 @@ async def fly_landing(
                             landing_separation_m())
     flying = [d for d in drones if slots[d] not in staying]
     now_elapsed_s = workflow.fleet_gps_now_s(drones) - workflow.result.start_gps_s
-    at_s = float(np.float32(max(rest_elapsed_s, now_elapsed_s + LANDING_LEAD_S)))
+    at_s = float32_not_before(max(rest_elapsed_s, now_elapsed_s + LANDING_LEAD_S))
     refused = await _activate(workflow, flying, show_id, at_s)
     stay = [d for d in drones if slots[d] in staying] + refused
     _monitor_from(workflow, landing.positions, formation, [slots[d] for d in stay], at_s, at_s - now_elapsed_s)
@@ -157,6 +157,12 @@ async def fly_landing(
     activated_at_s = time.monotonic() - commanded_s + max(0.0, at_s - now_elapsed_s)
     return LandingRound(landing.method, [d for d in flying if d not in refused], stay, planned_s, delivered_s,
                         activated_at_s, landing.duration_s), stay
+
+
+def float32_not_before(value: float) -> float:
+    """``value`` as the float32 a MAVLink command carries, rounded up: the instant is never before ``value``."""
+    rounded = np.float32(value)
+    return float(rounded if float(rounded) >= value else np.nextafter(rounded, np.float32(np.inf)))
 
 
 def landing_separation_m() -> float:

@@ -34,6 +34,9 @@ synchronised pause normally comes first (it sees the fix in GPS_RAW_INT at 1 Hz 
 _SHOW_STAGES = (ShowStage.TAKEOFF, ShowStage.SHOW, ShowStage.LANDING, ShowStage.HOLD)  # HOLD: paused (no hold point)
 LANDING_START_TOLERANCE_M = 0.5
 """A landing file is flown only if it starts this close to where the paused show holds the drone."""
+LANDING_REST_RATE = 1e-3
+"""A paused show counts as at rest for a landing below this clock rate (3 mm/s at 3 m/s): an instant sent as
+float32 can fall a fraction of a microsecond before the pause ramp's end."""
 FRAME_TOLERANCES = {P.SHOW_ORIG_LAT: 1, P.SHOW_ORIG_LON: 1, P.SHOW_ORIG_ALT: 0.01, P.SHOW_HEADING: 0.01}
 """How far (degE7, degE7, m, deg) a written show-frame parameter may be from the file header's value."""
 _NOT_SET = np.zeros(3)
@@ -229,7 +232,8 @@ class DroneCore:
         now_s = self.autopilot.gps_time_s() - self._show_start_s
         start_s = max(at_s, now_s) if math.isfinite(at_s) else now_s
         held_at = self.program.setpoint(float(self.show_clock.show_time(start_s)))[0]
-        if self.show_clock.rate(start_s) != (0.0, 0.0) or np.linalg.norm(held_at - self.landing[0].first_point) > LANDING_START_TOLERANCE_M:
+        at_rest = self.show_clock.paused(start_s) and self.show_clock.rate(start_s)[0] < LANDING_REST_RATE
+        if not at_rest or np.linalg.norm(held_at - self.landing[0].first_point) > LANDING_START_TOLERANCE_M:
             return MavResult.DENIED, 0
         self._landing_at_s = start_s
         return MavResult.ACCEPTED, max(0, round(1000 * (now_s - at_s))) if math.isfinite(at_s) else 0

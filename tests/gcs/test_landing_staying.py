@@ -1,4 +1,4 @@
-"""gcs.landing.staying_slots: who stays paused when some drones did not get their landing file."""
+"""gcs.landing: who stays paused when some drones did not get their landing file, and the instant sent."""
 
 import numpy as np
 
@@ -24,3 +24,12 @@ def test_a_drone_whose_landing_passes_one_that_stays_stays_too_and_so_on():
 def test_everyone_delivered_nobody_stays():
     tracks = np.stack([straight((0.0, 0.0, 10.0), (0.0, 0.0, 0.0)), straight((3.0, 0.0, 10.0), (3.0, 0.0, 0.0))], axis=1)
     assert staying_slots(tracks, np.arange(2), np.array([], dtype=np.int64), clearance_m=2.75) == set()
+
+
+def test_an_activation_instant_rounds_up_to_a_float32_never_before_the_rest():
+    from gcs.landing import float32_not_before
+
+    for value in (10.896999979019165, 7.5, 1e-3, 1234.56789):
+        sent = float32_not_before(value)
+        assert sent >= value and float(np.float32(sent)) == sent and sent - value < 1e-3
+    assert float32_not_before(7.5) == 7.5  # exact in float32: unchanged

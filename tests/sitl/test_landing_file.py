@@ -54,12 +54,13 @@ async def test_a_landing_file_written_while_armed_is_flown_from_the_named_instan
         await elapsed_at_least(fleet, start_gps_s, 6.0)
         await FtpPeer(peer, drone).upload(LANDING_FILE_PATH, data)  # armed and flying: kept
         assert (await command(peer, drone, activate(LANDING_ID, math.nan))).result == MavResult.DENIED  # not paused
-        pause_at_s = 7.0
+        pause_at_s = float(np.float32(6.9))  # as the command carries it
         assert (await command(peer, drone, pause_continue(1, 1, False, pause_at_s))).result == MavResult.ACCEPTED
         rest_s = pause_at_s + PAUSE_RAMP_S
+        assert float(np.float32(rest_s)) < rest_s  # the rest instant as float32 falls a hair before the ramp's end
         assert (await command(peer, drone, activate(LANDING_ID + 1, rest_s))).result == MavResult.TEMPORARILY_REJECTED
         assert (await command(peer, drone, activate(LANDING_ID, rest_s - 1.0))).result == MavResult.DENIED  # still ramping
-        ack = await command(peer, drone, activate(LANDING_ID, rest_s))
+        ack = await command(peer, drone, activate(LANDING_ID, rest_s))  # sent as float32: still at rest
         assert ack.result == MavResult.ACCEPTED and ack.result_param2 == 0
         await stage_of(peer, drone, ShowStage.LANDING, timeout_s=rest_s + 5.0)
         await stage_of(peer, drone, ShowStage.LANDED, timeout_s=(len(landing) * DT) + 10.0)

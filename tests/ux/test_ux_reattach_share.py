@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 
+from fleet.show_clock import PAUSE_RAMP_S
 from fleet.stage import ShowStage
 from sitl.fleet import SimFleet
 
@@ -85,6 +86,8 @@ async def test_a_station_killed_in_a_pause_reattaches_its_share_into_the_pause_a
                 await say(a, "hold")
                 paused = await out_a.match(PAUSED_AT)
                 await sims["A"].wait_until(lambda _: all(v.stage == ShowStage.HOLD for v in every), timeout_s=30)
+                # at rest: the pause ramp is over (monitor lines count elapsed time since the start)
+                await out_a.match(MONITOR, where=lambda m: float(m["t"]) >= float(paused["at"]) + PAUSE_RAMP_S)
                 b.kill()  # station B dies while the show is paused
                 await b.wait()
                 re_b = await asyncio.create_subprocess_exec(
