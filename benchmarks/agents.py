@@ -35,7 +35,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from config import config_path  # noqa: E402
 from gcs.assets import assets_from_plan, show_plan_from  # noqa: E402
-from gcs.cli_rehearse import BUNDLED_CAPTURE, rehearse  # noqa: E402
+from gcs.cli.rehearse import BUNDLED_CAPTURE, rehearse  # noqa: E402
 from gcs.rehearse_agents import AgentFaults, AgentOptions  # noqa: E402
 
 DEMO = config_path("shows", "demo.yaml")

@@ -34,7 +34,7 @@ from fleet import gpstime  # noqa: E402
 from fleet.mavlink.link import MavlinkLink  # noqa: E402
 from fleet.state import DroneState  # noqa: E402
 from gcs.assets import assets_from_plan, show_plan_from  # noqa: E402
-from gcs.cli_rehearse import BUNDLED_CAPTURE, CAPTURE_PERIOD_S, _stop, _wait_ready  # noqa: E402
+from gcs.cli.rehearse import BUNDLED_CAPTURE, CAPTURE_PERIOD_S, _stop, _wait_ready  # noqa: E402
 from gcs.operation import forwarding_rtk, show_frame_of  # noqa: E402
 from gcs.workflow import ShowWorkflow, WorkflowOptions  # noqa: E402
 from planner.show import save_show  # noqa: E402

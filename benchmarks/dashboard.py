@@ -27,7 +27,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from fleet.stage import ShowStage  # noqa: E402
 from fleet.state import DroneId, FleetState  # noqa: E402
-from gcs.dashboard import Dashboard, StationView, stage_name  # noqa: E402
+from gcs.dashboard import Dashboard, stage_name  # noqa: E402
+from gcs.station_view import StationView  # noqa: E402
 from gcs.flightlog import FlightLog, drone_record  # noqa: E402
 
 SIZES = (100, 500, 1000, 2000)

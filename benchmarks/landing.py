@@ -34,7 +34,7 @@ from gcs.flown import closest_pairs
 from config import config_path
 from fleet.stage import ShowStage
 from gcs.assets import assets_from_plan
-from gcs.cli_rehearse import BUNDLED_CAPTURE, rehearse
+from gcs.cli.rehearse import BUNDLED_CAPTURE, rehearse
 from planner.config import load_planner_config
 from planner.landing import formation_at, plan_landing
 from planner.show import plan_show

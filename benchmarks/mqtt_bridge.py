@@ -31,7 +31,7 @@ sys.path.insert(0, str(ROOT))
 
 from fleet.state import DroneId, FleetState  # noqa: E402
 from gcs.broker import local_broker  # noqa: E402
-from gcs.dashboard import OperatorActions, StationView  # noqa: E402
+from gcs.station_view import OperatorActions, StationView  # noqa: E402
 from gcs.mqtt import BrokerConfig, MqttBridge, sign_command  # noqa: E402
 from gcs.stations import BrokerStartAgreement, SlotRange, StationsConfig  # noqa: E402
 

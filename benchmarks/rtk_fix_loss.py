@@ -16,7 +16,7 @@ import time
 import numpy as np
 
 from fleet.mavlink.link import MavlinkLink
-from gcs.cli_rehearse import BUNDLED_CAPTURE, CAPTURE_PERIOD_S
+from gcs.cli.rehearse import BUNDLED_CAPTURE, CAPTURE_PERIOD_S
 from gcs.rtk import RtkForwarder, file_source
 from sitl.faults import load_faults
 from sitl.fleet import SimFleet

@@ -4,7 +4,7 @@
 
 For each fleet size the demo show is planned (not timed; ``--showdir`` takes shows planned before
 by ``droneshow plan-show`` instead), then written both ways in the same run:
-``droneshow export``'s .skyb files and .skyc (gcs.cli_export.export_skyb) and droneshow's own show
+``droneshow export``'s .skyb files and .skyc (gcs.cli.export.export_skyb) and droneshow's own show
 files (gcs.assets.assets_from_plan, the baseline), timed by the wall clock and in CPU seconds
 (this process and its workers, which the machine's load does not inflate). libskybrush (tests/skybrush's peer, built with
 cmake) plays every .skyb at every 25 Hz sample; the table gives the worst distance from the plan,
@@ -32,7 +32,7 @@ sys.path.insert(0, str(REPO / "tests" / "skybrush"))
 from config import config_path  # noqa: E402
 from fleet.skybrush import convert, skyb, skyc  # noqa: E402
 from gcs.assets import assets_from_plan  # noqa: E402
-from gcs.cli_export import export_skyb  # noqa: E402
+from gcs.cli.export import export_skyb  # noqa: E402
 from planner.show import load_show, plan_show  # noqa: E402
 from skybrushkit import build_sampler, libskybrush_source, sample_with_libskybrush  # noqa: E402
 

@@ -35,7 +35,7 @@ from planner.errors import InputError
 
 if TYPE_CHECKING:
     from fleet.mavlink.link import MavlinkLink
-    from gcs.dashboard import Event, StationView
+    from gcs.station_view import Event, StationView
 
 KINDS = frozenset({"show", "phase", "telemetry", "command", "ack", "alert", "event"})
 _FSYNC_KINDS = frozenset({"show", "phase", "command", "ack", "alert"})

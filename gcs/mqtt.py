@@ -38,7 +38,7 @@ from dataclasses import dataclass, field
 import aiomqtt
 
 from fleet.state import DroneId
-from gcs.dashboard import Event, OperatorActions, StationView
+from gcs.station_view import Event, OperatorActions, StationView
 from gcs.flightlog import drone_record
 from gcs.retry import Backoff
 from planner.errors import InputError

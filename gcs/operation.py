@@ -19,7 +19,8 @@ from fleet import gpstime
 from fleet.geo import geodetic_to_show
 from fleet.mavlink.link import MavlinkLink
 from gcs.console import operator_commands, upload_progress
-from gcs.dashboard import Dashboard, EventTap, OperatorActions, StationView
+from gcs.dashboard import Dashboard
+from gcs.station_view import EventTap, OperatorActions, StationView
 from gcs.flightlog import FlightLog, FlightRecorder
 from gcs.mqtt import BrokerConfig, MqttBridge
 from gcs.reattach import reattach

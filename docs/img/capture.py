@@ -38,7 +38,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 from fleet import gpstime  # noqa: E402
 from fleet.mavlink.link import MavlinkLink  # noqa: E402
 from gcs.assets import assets_from_plan  # noqa: E402
-from gcs.dashboard import Dashboard, EventTap, OperatorActions, StationView  # noqa: E402
+from gcs.dashboard import Dashboard  # noqa: E402
+from gcs.station_view import EventTap, OperatorActions, StationView  # noqa: E402
 from gcs.flightlog import FlightLog, FlightRecorder  # noqa: E402
 from gcs.operation import show_frame_of  # noqa: E402
 from gcs.rtk import RtkForwarder, file_source  # noqa: E402

@@ -3,7 +3,8 @@
 import asyncio
 
 from fleet.state import FleetState
-from gcs.dashboard import Dashboard, OperatorActions, StationView
+from gcs.dashboard import Dashboard
+from gcs.station_view import OperatorActions, StationView
 
 
 def test_the_c_key_confirmed_puts_continue_on_the_operator_queue_and_is_not_offered_without_the_action():

@@ -18,7 +18,7 @@ import yaml
 from fleet.mavlink.link import MavlinkLink
 from fleet.mavlink.signing import write_key
 from fleet.stage import ShowStage
-from gcs.dashboard import EventTap
+from gcs.station_view import EventTap
 from gcs.fleet_config import FleetConfigError, load_fleet_config
 from gcs.flightlog import read_flight_log
 from gcs.mqtt import MqttConfigError

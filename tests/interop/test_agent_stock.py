@@ -25,7 +25,7 @@ stock = pytest.importorskip("sitl.stock")
 from fleet.drone.autopilot import Activity  # noqa: E402
 from fleet.drone.mavsdk_autopilot import SETPOINT_STALL_S, MavsdkAutopilot  # noqa: E402
 from gcs.assets import assets_from_plan, show_plan_from  # noqa: E402
-from gcs.cli_rehearse import BUNDLED_CAPTURE, rehearse  # noqa: E402
+from gcs.cli.rehearse import BUNDLED_CAPTURE, rehearse  # noqa: E402
 from gcs.rehearse_agents import AgentFaults, AgentOptions  # noqa: E402
 from sitl.fleet import SimFleet  # noqa: E402
 

@@ -19,7 +19,8 @@ from rich.console import Console
 
 from fleet.mavlink.commands import MavCmd
 from fleet.stage import ShowStage
-from gcs.dashboard import Dashboard, OperatorActions, StationView
+from gcs.dashboard import Dashboard
+from gcs.station_view import OperatorActions, StationView
 from gcs.flightlog import FlightLog, FlightRecorder, read_flight_log
 from gcs.mqtt import BrokerConfig, MqttBridge, drone_topic_id, topic_root
 from gcs.workflow import PAUSE_EXTRA_COPIES

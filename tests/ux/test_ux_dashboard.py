@@ -10,7 +10,8 @@ import time
 from fleet.mavlink.link import MavlinkLink
 from fleet.stage import ShowStage
 from fleet.state import DroneId, FleetState
-from gcs.dashboard import Dashboard, DashboardLimits, EventTap, OperatorActions, StationView, countdown_text, drone_condition
+from gcs.dashboard import Dashboard, DashboardLimits, countdown_text, drone_condition
+from gcs.station_view import EventTap, OperatorActions, StationView
 from gcs.rtk import RtkForwarder, file_source
 from sitl.faults import FaultPlan
 from sitl.fleet import SimFleet

@@ -11,7 +11,7 @@ import aiomqtt
 import pytest
 
 from fleet.state import FleetState
-from gcs.dashboard import OperatorActions, StationView
+from gcs.station_view import OperatorActions, StationView
 from gcs.mqtt import FLEET_ECHO_TIMEOUT_S, BrokerConfig, CommandRefused, CommandVerifier, FleetCommand, MqttBridge, sign_fleet_command
 from gcs.stations import relay_pauses
 

@@ -134,7 +134,7 @@ def test_a_killed_writer_leaves_only_whole_lines(tmp_path):
 
 
 def test_recorder_logs_a_phase_that_begins_between_snapshots(tmp_path):
-    from gcs.dashboard import StationView
+    from gcs.station_view import StationView
     from gcs.flightlog import FlightRecorder
 
     phase = ["discover"]

@@ -20,7 +20,7 @@ from fleet.state import DroneId, FleetState
 from gcs.operation import show_frame_of
 from gcs.rtk import RtkForwarder, file_source
 from gcs.workflow import ShowWorkflow, WorkflowOptions
-from gcs.dashboard import OperatorActions, StationView
+from gcs.station_view import OperatorActions, StationView
 from gcs.mqtt import (
     BrokerConfig,
     CommandRefused,

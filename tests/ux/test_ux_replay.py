@@ -15,9 +15,9 @@ from fleet.mavlink.codec import mavlink2
 from fleet.mavlink.link import MavlinkLink
 from fleet.stage import ShowStage
 from gcs.cli import main
-from gcs.cli_replay import log_report, play
+from gcs.cli.replay import log_report, play
 from gcs.commands import CommandClient
-from gcs.dashboard import StationView
+from gcs.station_view import StationView
 from gcs.flightlog import FlightLog, FlightRecorder, read_flight_log
 from sitl.fleet import SimFleet
 

@@ -140,7 +140,7 @@ async def test_two_stations_fly_their_shares_from_one_start_and_a_local_abort_on
     commands = {name: [(r["command"], r["source"]) for r in read_flight_log(path).records if r["kind"] == "command"]
                 for name, path in logs.items()}
     assert commands["B"] == [("abort", "mqtt")]  # station B acted on A's abort, once
-    from gcs.cli_replay import log_report
+    from gcs.cli.replay import log_report
 
     replayed = log_report(read_flight_log(logs["B"]))  # B's log says whose share it is and rebuilds its outcome
     assert replayed.extra["station"] == "station B, slots 4-6" and replayed.landed == replayed.drones == 3
@@ -306,7 +306,7 @@ async def test_a_leftover_proposal_of_an_earlier_run_is_not_taken_for_a_station(
 
 
 async def test_a_station_abort_reaches_the_other_not_twice_itself_and_an_operator_abort_reaches_both(broker):
-    from gcs.dashboard import OperatorActions, StationView
+    from gcs.station_view import OperatorActions, StationView
     from gcs.mqtt import MqttBridge
     from fleet.state import FleetState
 
@@ -351,7 +351,8 @@ async def test_a_station_abort_reaches_the_other_not_twice_itself_and_an_operato
 
 def test_the_dashboard_header_says_which_station_and_share_it_shows():
     from fleet.state import FleetState
-    from gcs.dashboard import Dashboard, StationView
+    from gcs.dashboard import Dashboard
+    from gcs.station_view import StationView
     from gcs.operation import station_label
 
     from ux_helpers import recording_console
@@ -370,7 +371,7 @@ def agreement_of(station: str, share: SlotRange) -> BrokerStartAgreement:
 
 async def test_an_abort_sent_before_the_bridge_is_connected_goes_out_once_it_is(broker):
     from fleet.state import FleetState
-    from gcs.dashboard import OperatorActions, StationView
+    from gcs.station_view import OperatorActions, StationView
     from gcs.mqtt import MqttBridge
 
     fired = asyncio.Event()

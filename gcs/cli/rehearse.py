@@ -8,7 +8,7 @@ With ``--signing-key FILE`` the simulated fleet starts keyless, as drones fresh 
 station provisions the key with SETUP_SIGNING (``gcs.provision``) and signs everything from then on.
 
 ``--stations K`` flies the show with K stations, K simulated networks and a mosquitto broker
-(``gcs.cli_rehearse_stations``), in plain log lines.
+(``gcs.cli.rehearse_stations``), in plain log lines.
 """
 
 from __future__ import annotations
@@ -107,7 +107,7 @@ def run(args: argparse.Namespace) -> int:
     plan = show_plan_from(show_path, args.drones)
     log_path = args.log if args.log is not None else default_log_path(plan.name)
     if several:  # each station encodes its own share's show files
-        from gcs.cli_rehearse_stations import rehearse_stations
+        from gcs.cli.rehearse_stations import rehearse_stations
 
         log.info("[plan] %s: %d drones, %.1f s", plan.name, plan.positions.shape[1], (plan.positions.shape[0] - 1) * plan.dt)
         report = asyncio.run(rehearse_stations(plan, args.stations, args.faults, rtk_source, stdin=not args.no_stdin,

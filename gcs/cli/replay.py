@@ -25,7 +25,8 @@ from fleet.geo import geodetic_to_show
 from fleet.mavlink.codec import mavlink2
 from fleet.stage import ShowStage
 from fleet.state import DroneId, FleetState
-from gcs.dashboard import Dashboard, StationView, stage_name
+from gcs.dashboard import Dashboard, stage_name
+from gcs.station_view import StationView
 from gcs.flightlog import LogContents, apply_drone_record, parse_drone_id, read_flight_log
 from planner.errors import InputError
 

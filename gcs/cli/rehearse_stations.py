@@ -32,8 +32,8 @@ import yaml
 from fleet.mavlink.signing import write_key
 from fleet.show_clock import ShowClock
 from gcs.broker import local_broker
-from gcs.cli_rehearse import MAX_STATIONS, SITL_READY_TIMEOUT_S, stop_sitl, wait_ready
-from gcs.cli_replay import log_report
+from gcs.cli.rehearse import MAX_STATIONS, SITL_READY_TIMEOUT_S, stop_sitl, wait_ready
+from gcs.cli.replay import log_report
 from gcs.console import operator_commands
 from gcs.flightlog import read_flight_log
 from gcs.mqtt import CommandRefused, CommandVerifier, topic_root

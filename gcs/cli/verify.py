@@ -57,7 +57,7 @@ def _format_value(value) -> str:
 def run(args: argparse.Namespace) -> int:
     limits = load_planner_config(args.config).limits
     if Path(args.plan).is_dir():
-        from planner.cli_verify_show import verify_showdir
+        from gcs.cli.verify_show import verify_showdir
 
         return verify_showdir(args.plan, limits, args.json)
     if not (args.start and args.end):

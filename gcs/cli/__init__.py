@@ -16,21 +16,21 @@ from planner.errors import InputError
 
 # name -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
-    "plan": ("planner.cli_plan", "plan one formation transition into a PLAN.npz"),
-    "verify": ("planner.cli_verify", "check a PLAN.npz against every limit"),
-    "plan-show": ("planner.cli_show", "plan a whole show (takeoff, formations, landing) into a SHOWDIR"),
-    "sitl": ("sitl.cli", "run a simulated fleet that speaks MAVLink 2 over UDP"),
-    "upload": ("gcs.cli_upload", "upload and verify show files on a fleet"),
-    "rehearse": ("gcs.cli_rehearse", "fly a show on a simulated fleet that it starts"),
-    "fly": ("gcs.cli_fly", "fly a show on a real fleet"),
-    "reattach": ("gcs.cli_reattach", "take over a fleet already flying a show, after a station restart"),
-    "keygen": ("gcs.cli_keygen", "write a new 32-byte MAVLink signing key (mode 0600)"),
-    "provision": ("gcs.cli_provision", "give every drone of a fleet the fleet file's signing key (SETUP_SIGNING)"),
-    "preview": ("gcs.cli_preview", "write an interactive 3D preview (HTML) or still frames of a show or plan"),
-    "replay": ("gcs.cli_replay", "play a flight log back through the dashboard and rebuild the report"),
-    "export": ("gcs.cli_export", "write a planned show as Skybrush files: a .skyb per drone and a .skyc"),
-    "import": ("gcs.cli_import", "turn a Skybrush show (.skyc, or .skyb files) into a SHOWDIR, verified"),
-    "agent": ("fleet.drone.cli_agent", "on a drone's companion computer: fly shows on its stock PX4 or ArduPilot through MAVSDK"),
+    "plan": ("gcs.cli.plan", "plan one formation transition into a PLAN.npz"),
+    "verify": ("gcs.cli.verify", "check a PLAN.npz against every limit"),
+    "plan-show": ("gcs.cli.plan_show", "plan a whole show (takeoff, formations, landing) into a SHOWDIR"),
+    "sitl": ("gcs.cli.sitl", "run a simulated fleet that speaks MAVLink 2 over UDP"),
+    "upload": ("gcs.cli.upload", "upload and verify show files on a fleet"),
+    "rehearse": ("gcs.cli.rehearse", "fly a show on a simulated fleet that it starts"),
+    "fly": ("gcs.cli.fly", "fly a show on a real fleet"),
+    "reattach": ("gcs.cli.reattach", "take over a fleet already flying a show, after a station restart"),
+    "keygen": ("gcs.cli.keygen", "write a new 32-byte MAVLink signing key (mode 0600)"),
+    "provision": ("gcs.cli.provision", "give every drone of a fleet the fleet file's signing key (SETUP_SIGNING)"),
+    "preview": ("gcs.cli.preview", "write an interactive 3D preview (HTML) or still frames of a show or plan"),
+    "replay": ("gcs.cli.replay", "play a flight log back through the dashboard and rebuild the report"),
+    "export": ("gcs.cli.export", "write a planned show as Skybrush files: a .skyb per drone and a .skyc"),
+    "import": ("gcs.cli.import_show", "turn a Skybrush show (.skyc, or .skyb files) into a SHOWDIR, verified"),
+    "agent": ("gcs.cli.agent", "on a drone's companion computer: fly shows on its stock PX4 or ArduPilot through MAVSDK"),
 }
 
 
@@ -66,6 +66,3 @@ def build_parser_for(argv: list[str]) -> argparse.ArgumentParser:
             importlib.import_module(module_name).add_arguments(command_parser)
     return parser
 
-
-if __name__ == "__main__":
-    sys.exit(main())
