@@ -52,7 +52,8 @@ from gcs.mapping import SlotMapping
 from gcs.params import FleetParamResult
 from gcs.preflight import PreflightReport, PreflightRow, SlotExpectation, check_drone, fleet_clock_offset_s
 from gcs.retry import Backoff, request_fleet
-from gcs.workflow import OPERATOR_BACKOFF, ShowWorkflow
+from gcs.operator_commands import OPERATOR_BACKOFF
+from gcs.workflow import ShowWorkflow
 
 STATUS_WAIT_S = 3.0
 """How long preflight waits for every drone's status to show the start time just set (status comes at 2 Hz)."""

@@ -10,7 +10,6 @@ the station's own clock never decides when the drones start.
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import logging
 import time
 from collections.abc import Awaitable, Callable
@@ -19,30 +18,30 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fleet.mavlink import params as P
-from fleet.mavlink.codec import AUTOPILOT_COMPONENT_ID, mavlink2
-from fleet.mavlink.commands import MavCmd, MavResult, pause_continue
-from fleet.mavlink.ftp import FtpError, mavftp_crc32
+from fleet.mavlink.codec import mavlink2
+from fleet.mavlink.commands import MavCmd
+from fleet.mavlink.ftp import mavftp_crc32
 from fleet.mavlink.link import MavlinkLink
 from fleet.show_clock import ShowClock
-from fleet.stage import ShowStage
-from fleet.state import LINK_LOST_S, DroneId
+from fleet.state import DroneId
 from gcs.commands import CommandClient
-from gcs.landing import LandingOutcome, land_show
+from gcs.landing import LandingOutcome
 from gcs.mapping import SlotMapping, map_by_id, map_by_position
-from gcs.monitor import DroneFault, MonitorLimits, MonitorSample, ShowMonitor, ToShowFrame, holding_on_rtk_loss
+from gcs.monitor import DroneFault, MonitorLimits, MonitorSample, ShowMonitor, ToShowFrame
 from gcs.params import ParamClient
 from gcs.policy import ShowPolicy
-from gcs.ftp import FtpClient
 from gcs.preflight import (
     RTK_FIXED,
     PreflightLimits,
     PreflightReport,
     SlotExpectation,
-    boot_instant_s,
     fleet_clock_offset_s,
     run_preflight,
 )
-from gcs.retry import Backoff
+from gcs.operator_commands import OperatorCommands
+from gcs.reboot_recovery import REARM_MARGIN_S, RebootRecovery
+from gcs.show_outcome import ShowOutcome
+from gcs.show_pause import RTK_RESUME_AFTER_S, ShowPause
 from gcs.upload import SHOW_FILE_PATH, UploadPolicy, UploadResult, upload_fleet
 
 log = logging.getLogger("droneshow.workflow")
@@ -51,24 +50,8 @@ StartAgreement = Callable[[float], Awaitable[float]]
 """Several stations, one show: takes this station's proposed GPS start time (s) and returns the start
 time that every station of the show sets on its drones."""
 
-REARM_MARGIN_S = 1.0
-"""A drone that rebooted during the countdown is armed again only if at least this long remains before the start."""
 START_RESETS = 3
 """How many times a start time that ran out during preflight is set anew before it is a no-go."""
-PAUSE_LEAD_S = 1.0
-"""A pause (or continue) begins this long after the station sends it, on every drone at once. It covers
-the copies and retries below: at 20 % uplink loss a drone misses all 3 copies and the 4 attempts of
-the first 0.75 s with p = 0.2**7 < 2e-5 (a drone that gets it late applies it at once, and is reported)."""
-RTK_RESUME_AFTER_S = 5.0
-"""Under ``rtk_loss: hold``, a show paused because a drone lost RTK fixed continues by itself once every
-drone has been RTK fixed again for this long: its own planned ending lands it collision-free, which a
-vertical landing from a 3D formation (``land``, or the landing timeout) is not."""
-PAUSE_EXTRA_COPIES = 2
-"""Unacknowledged DO_PAUSE_CONTINUEs sent to every drone before the acknowledged one (repeats are harmless)."""
-PAUSE_BACKOFF = Backoff(max_retries=12, base_timeout_s=0.25, factor=1.0, max_timeout_s=0.25, skip_lost_s=LINK_LOST_S)
-"""Pause retries: every 0.25 s for 3.25 s, so that several fall within the lead (a LOST drone: the first only)."""
-OPERATOR_BACKOFF = Backoff(max_retries=12, base_timeout_s=0.3, factor=1.5, max_timeout_s=2.0, skip_lost_s=LINK_LOST_S)
-"""Operator commands (abort, land, return) are repeated this long until acknowledged (a LOST drone: sent once)."""
 
 
 def telemetry_streams(position_rate_hz: float) -> list[tuple[int, float]]:
@@ -164,7 +147,7 @@ class WorkflowResult:
         self.failures[key] = f"{self.failures[key]}; {reason}" if key in self.failures else reason
 
 
-class ShowWorkflow:
+class ShowWorkflow(ShowPause, OperatorCommands, RebootRecovery, ShowOutcome):
     """Runs one show over ``link``. ``operator`` delivers operator commands as text lines:
     ``abort``, ``hold``, ``continue``, ``land SLOT``, ``return``. ``to_show_frame`` converts WGS84 to the show frame;
     ``unix_to_gps`` converts UNIX seconds to GPS seconds. ``agree_start`` (several stations) turns this
@@ -204,21 +187,11 @@ class ShowWorkflow:
         self.booted_at_upload_s: dict[DroneId, float] = {}
         """Each verified drone's boot instant (station monotonic s) when its upload was verified: a later
         change means it rebooted, losing its start time and authorisation."""
-        self.show_held = False
-        """Whether the whole show was paused (by the operator, or on a drone's RTK loss) and not continued since."""
-        self.paused_on_rtk_loss = False
-        """The show is paused because a drone lost RTK fixed, and no operator command came since: it
-        continues by itself once RTK fixed is back everywhere (RTK_RESUME_AFTER_S)."""
-        self._rtk_back_since_s: float | None = None
-        self.share_pause: Callable[[bool, int, bool], None] | None = None
-        """Several stations: sends a continue (True) or pause (False) at a GPS instant (ms), and whether the
-        operator asked for it, to every station, this one included; each applies it by :meth:`fleet_pause`."""
-        self._fleet_pauses: list[tuple[bool, int]] = []
-        self._clock_changed = asyncio.Event()
         self.landing: LandingOutcome | None = None
         """The planned landing (gcs.landing), once commanded: the show does not continue after it."""
         self.landing_delay_s = 0.0
         """How much later than the planned end a planned landing (gcs.landing) ends: the landing timeout waits for it."""
+        self._init_pause()
         self._show_monitor: ShowMonitor | None = None
         self.monitored: list[DroneId] = []
         """The drones the monitor watches (in :attr:`last_sample`'s order), once the show is flying."""
@@ -306,12 +279,6 @@ class ShowWorkflow:
         self._note_boot_instants(result.verified)
         return result
 
-    def _note_boot_instants(self, drones: list[DroneId]) -> None:
-        for drone in drones:
-            booted_s = boot_instant_s(self.link.fleet[drone])
-            if booted_s is not None:
-                self.booted_at_upload_s[drone] = booted_s
-
     async def set_show_params(self, drones: list[DroneId]) -> list[DroneId]:
         """Origin, heading, RTK policy and authorisation on every drone, each read back; returns those that took all."""
         self.phase = "params"
@@ -389,50 +356,6 @@ class ShowWorkflow:
             self.say(line)
         self.result.preflight = report
         return report
-
-    async def recheck_rebooted(self, drones: list[DroneId], mapping: SlotMapping, start_gps_s: float) -> list[DroneId]:
-        """After a reboot before the start: check each drone's show file (CalcFileCRC32; uploaded again if
-        it differs), set its show parameters and the show's start time again; returns the drones that took all."""
-        self.phase = "recheck"
-        self.say(f"{len(drones)} drones rebooted since the upload: checking their show files, setting their parameters again")
-        for drone in drones:  # what failed on them before the reboot (a parameter, the start time) is set again now
-            self.result.failures.pop(str(drone), None)
-        await self._request_streams(drones)  # a reboot resets the rates
-        files = {drone: self.assets.files[mapping.slots[drone]] for drone in drones}
-        crcs = await asyncio.gather(*(self._file_crc(drone) for drone in drones))
-        differing = {drone: data for (drone, data), crc in zip(files.items(), crcs) if crc != mavftp_crc32(data)}
-        intact = [drone for drone in drones if drone not in differing]
-        if differing:
-            self.say(f"{len(differing)} show files differ after the reboot: uploading them again")
-            upload = await upload_fleet(self.link, differing, self.options.upload, path=self.show_file_path)
-            for drone, reason in upload.failures.items():
-                self.result.fail(drone, reason)
-            intact += upload.verified
-        ready = await self.set_show_params(await self.loaded_after_reboot(intact, files))
-        outcome = await self.write_start_time(ready, start_gps_s)
-        for drone, reason in outcome.failures.items():
-            self.result.fail(drone, reason)
-        self._note_boot_instants(outcome.ok)
-        self.phase = "recheck"
-        self.say(f"{len(outcome.ok)}/{len(drones)} rebooted drones rechecked and set again")
-        return outcome.ok
-
-    async def loaded_after_reboot(self, drones: list[DroneId], files: dict[DroneId, bytes]) -> list[DroneId]:
-        """The rebooted ``drones`` that loaded their show file again: SHOW_CRC, as each reports it, is the file's."""
-        await self.params.get_fleet(drones, P.SHOW_CRC)
-        loaded = [d for d in drones if self.link.fleet[d].show_crc == mavftp_crc32(files[d])]
-        for drone in set(drones) - set(loaded):
-            self.result.fail(drone, f"show CRC {self.link.fleet[drone].show_crc:08x} after the reboot")
-        return loaded
-
-    async def _file_crc(self, drone: DroneId) -> int | None:
-        """The drone's CalcFileCRC32 of its show file, or None when it cannot say."""
-        try:
-            async with FtpClient(self.link, drone, self.options.upload.backoff) as ftp:
-                return await ftp.crc32(self.show_file_path)
-        except FtpError as exc:
-            log.warning("[%s] drone %s: no show file CRC: %s", self.phase, drone, exc)
-            return None
 
     def cleared_to_fly(self, report: PreflightReport) -> list[DroneId]:
         """The drones that fly: all on GO; on NO-GO the passing ones if exclusion is allowed and asked for."""
@@ -520,199 +443,6 @@ class ShowWorkflow:
         self.result.monitor_cpu_fraction = (time.process_time() - cpu_start_s) / wall_s if wall_s > 0 else 0.0
         self.phase = "end"
         self._report_outcome(drones, sample, monitor)
-
-    def _show_hold_due(self, sample: MonitorSample) -> bool:
-        """Under ``rtk_loss: hold``, whether a drone flies the show without RTK fixed (or is in HOLD on its
-        own): then the whole show pauses, in step, before that drone's fallback pauses it alone."""
-        if self.assets.policy.rtk_loss != "hold" or self.show_held or self.result.aborted or sample.t_s < 0:
-            return False
-        return bool(holding_on_rtk_loss(sample).any())
-
-    def _rtk_resume_due(self, sample: MonitorSample) -> bool:
-        """Whether a show paused on RTK loss (and not since commanded by the operator) should continue:
-        no drone has been without RTK fixed for RTK_RESUME_AFTER_S."""
-        if not self.paused_on_rtk_loss or self.result.aborted or holding_on_rtk_loss(sample).any():
-            self._rtk_back_since_s = None
-            return False
-        now_s = time.monotonic()
-        if self._rtk_back_since_s is None:
-            self._rtk_back_since_s = now_s
-        return now_s - self._rtk_back_since_s >= RTK_RESUME_AFTER_S
-
-    async def _hold_show(self, drones: list[DroneId], sample: MonitorSample, monitor: ShowMonitor) -> None:
-        """Pause the whole show in step (:meth:`pause_show`) because a drone lost RTK fixed; the operator then lands or continues."""
-        held = [f"{drones[i]} slot {monitor.slots[i]}" for i in np.flatnonzero(holding_on_rtk_loss(sample))]
-        named = ", ".join(held[:3]) + (f" and {len(held) - 3} more" if len(held) > 3 else "")
-        monitor.alert(
-            f"fleet: {named} without RTK fixed at show time {sample.show_time_s:.1f} s: pausing the whole show "
-            f"(rtk_loss: hold); it continues once RTK fixed is back for {RTK_RESUME_AFTER_S:.0f} s, or 'continue' / 'land'"
-        )
-        await self.pause_show(drones, sample, resume=False)
-
-    async def pause_show(self, drones: list[DroneId], sample: MonitorSample, resume: bool, by_operator: bool = False) -> None:
-        """Pause (or continue) the show's time on every flying drone in step, from the instant PAUSE_LEAD_S
-        from now (:meth:`apply_pause`); with several stations (:attr:`share_pause`) on every station's drones,
-        returning once this station's clock has it (at most PAUSE_LEAD_S later)."""
-        at_gps_ms = round((self.fleet_gps_now_s(drones) + PAUSE_LEAD_S) * 1000)
-        if self.share_pause is None:
-            await self.apply_pause(drones, sample, resume, at_gps_ms)
-        elif self.show_clock.target_rate == float(resume):
-            self._say_unchanged(resume)
-        else:
-            self.show_held = not resume
-            self.share_pause(resume, at_gps_ms, by_operator)
-            with contextlib.suppress(TimeoutError):
-                async with asyncio.timeout(PAUSE_LEAD_S):
-                    while self.show_clock.target_rate != float(resume):
-                        await self._clock_changed.wait()
-
-    def _say_unchanged(self, resume: bool) -> None:
-        self.say(f"{'continue' if resume else 'pause'}: the show is {'not paused' if resume else 'already paused'}")
-
-    def fleet_pause(self, resume: bool, at_gps_ms: int, by_operator: bool) -> None:
-        """A pause or continue for every station's drones (:attr:`share_pause`), applied in the order they
-        come; one an operator asked for ends this station's waiting for RTK fixed to continue by itself."""
-        if by_operator:
-            self.paused_on_rtk_loss = False
-        self._fleet_pauses.append((resume, at_gps_ms))
-
-    async def apply_pause(self, drones: list[DroneId], sample: MonitorSample, resume: bool, at_gps_ms: int) -> None:
-        """DO_PAUSE_CONTINUE to every flying drone naming the instant ``at_gps_ms`` (GPS ms),
-        PAUSE_EXTRA_COPIES unacknowledged copies, then acknowledged with PAUSE_BACKOFF. A drone that
-        applied it late is reported (an alert and ``result.pause_late_ms``)."""
-        verb = "continue" if resume else "pause"
-        at_s = float(np.float32(at_gps_ms / 1000 - self.result.start_gps_s))  # as the drones read it
-        if not self.show_clock.change_rate(at_s, float(resume)):
-            self._say_unchanged(resume)
-            return
-        self._clock_changed.set()  # wakes every pause_show waiting for it
-        self._clock_changed.clear()
-        self.show_held = not resume
-        flying = [d for d, armed, done in zip(drones, sample.armed, sample.done) if armed and not done]
-        for _ in range(PAUSE_EXTRA_COPIES):
-            for drone in flying:
-                self.link.send(drone, pause_continue(drone.sysid, AUTOPILOT_COMPONENT_ID, resume, at_s))
-        outcome = await CommandClient(self.link, PAUSE_BACKOFF).command_fleet(flying, MavCmd.DO_PAUSE_CONTINUE, (float(resume), at_s))
-        late_ms = {d: ms for d, ms in outcome.ack_detail.items() if ms > 0}
-        self.say(
-            f"show {verb} at {at_s:.3f} s after the start: {len(outcome.accepted)}/{len(flying)} acknowledged, "
-            f"{len(late_ms)} applied it late"
-        )
-        for drone, ms in late_ms.items():
-            self.result.pause_late_ms[str(drone)] = ms
-            self._show_monitor.alert(f"drone {drone}: {verb} applied {ms} ms late, out of step with the show")
-        for drone, result in outcome.refused.items():  # e.g. already landing on 'land SLOT': not a failure
-            self.say(f"drone {drone}: {verb} refused ({MavResult(result).name}, stage {ShowStage(self.link.fleet[drone].stage).name})")
-        for drone in outcome.silent:
-            self.result.fail(drone, f"show {verb} not acknowledged")
-
-    def _rebooted(self, drones: list[DroneId]) -> set[DroneId]:
-        """The disarmed ``drones`` whose boot instant moved since their upload (they lost start time and arming)."""
-        tolerance_s = self.options.preflight.reboot_tolerance_s
-        out = set()
-        for drone in drones:
-            state, at_upload_s = self.link.fleet[drone], self.booted_at_upload_s.get(drone)
-            booted_s = boot_instant_s(state)
-            if not state.armed and None not in (booted_s, at_upload_s) and abs(booted_s - at_upload_s) > tolerance_s:
-                out.add(drone)
-        return out
-
-    async def _rearm(self, drone: DroneId, mapping: SlotMapping, start_gps_s: float) -> None:
-        """A drone that rebooted during the countdown: recheck it, set it again and arm it, if there is time."""
-        phase = self.phase
-        self.say(f"drone {drone} slot {mapping.slots[drone]} rebooted during the countdown: rechecking it")
-        ready = await self.recheck_rebooted([drone], mapping, start_gps_s)
-        self.phase = phase
-        if not ready:
-            return
-        if start_gps_s - self.fleet_gps_now_s([drone]) < REARM_MARGIN_S:
-            self.result.fail(drone, "rebooted during the countdown: no time left to arm it again")
-            return
-        outcome = await self.commands.command_fleet(ready, MavCmd.COMPONENT_ARM_DISARM, (1,))
-        for failed, reason in outcome.failures().items():
-            self.result.fail(failed, reason)
-        self.say(f"drone {drone}: {'armed again' if outcome.accepted else 'not armed again'}")
-
-    def _report_outcome(self, drones: list[DroneId], sample: MonitorSample, monitor: ShowMonitor) -> None:
-        """Landed drones, a failure line with the last known position of every other one, alerts and RTK figures."""
-        done = dict(zip(drones, sample.done & (sample.stage == ShowStage.LANDED)))
-        self.result.landed = [d for d in drones if done[d]]
-        up = [d for d in drones if not done[d]]
-        now_s = time.monotonic()
-        lost = {d for d, is_lost in zip(drones, sample.lost) if is_lost}
-        for drone, position in zip(up, self.positions_of(up) if up else []):
-            state = self.link.fleet[drone]
-            stage = f"stage {ShowStage(state.stage).name}"
-            self.result.last_known_m[str(drone)] = [round(float(v), 2) for v in position]
-            self.result.fail(
-                drone,
-                f"not landed and disarmed ({'LOST, last ' + stage if drone in lost else stage}); last known position "
-                f"x={position[0]:.1f} y={position[1]:.1f} z={position[2]:.1f} m (show frame), "
-                f"lat {state.lat_deg:.7f} lon {state.lon_deg:.7f}, heard {state.link_age_s(now_s):.1f} s ago",
-            )
-        self.result.alerts = monitor.alerts
-        self.result.faults = {str(d): fault for d, fault in monitor.faults.items()}
-        self.result.rtk_fixed_fraction = monitor.rtk_fixed_fraction
-        self.result.rtk_not_fixed_s = {str(d): round(s, 1) for d, s in zip(drones, monitor.rtk_not_fixed_s.tolist())}
-        self.say(
-            f"{len(self.result.landed)}/{len(drones)} landed and disarmed, {len(monitor.alerts)} alerts, "
-            f"{monitor.rtk_not_fixed_s.sum():.1f} drone-seconds without RTK fixed, "
-            f"station CPU {100 * self.result.monitor_cpu_fraction:.0f} % of a core while monitoring"
-        )
-
-    async def operator_command(self, line: str, drones: list[DroneId], mapping: SlotMapping) -> None:
-        """Serve one operator command, sending it until every drone acknowledges or is reported."""
-        words = line.split()
-        if not words:
-            return
-        self.paused_on_rtk_loss = False  # the operator decides from now on
-        verb = asked = words[0].lower()
-        by_slot = {slot: drone for drone, slot in mapping.slots.items()}
-        if verb == "abort":
-            self.result.aborted = True
-            verb = self.assets.policy.abort
-            self.say(f"ABORT by operator: all {verb}")
-        commands = {
-            "land": (MavCmd.NAV_LAND, ()),
-            "hold": (MavCmd.DO_SET_MODE, (0, ShowStage.HOLD)),  # before the start: cancels the wait
-            "return": (MavCmd.NAV_RETURN_TO_LAUNCH, ()),
-        }
-        started = self.last_sample is not None and self.last_sample.t_s >= 0
-        if verb == "continue" and self.landing is not None:
-            self.say("continue: the show is landing (a planned landing was commanded)")
-            return
-        if verb in ("hold", "continue") and started:  # the show's time pauses or continues, in step
-            await self.pause_show(drones, self.last_sample, resume=verb == "continue", by_operator=True)
-            return
-        if verb == "land" and started and self.plans_landing and not (asked == "land" and len(words) > 1):  # planned
-            await land_show(self, drones)
-            return
-        if verb not in commands:
-            self.say(f"unknown operator command {line!r} (abort | hold | continue | land [SLOT] | return)")
-            return
-        targets = drones
-        if asked == "land" and len(words) > 1:
-            try:
-                targets = [by_slot[int(words[1])]]
-            except (ValueError, KeyError):
-                self.say(f"land: no drone flies slot {words[1]!r}")
-                return
-        command, params = commands[verb]
-        outcome = await CommandClient(self.link, OPERATOR_BACKOFF).command_fleet(targets, command, params)
-        self.say(f"{verb}: {len(outcome.accepted)}/{len(targets)} acknowledged")
-        for drone, reason in outcome.failures().items():
-            self.result.fail(drone, reason)
-            log.warning("[%s] drone %s: %s", self.phase, drone, reason)
-
-    def _abort_requested(self) -> bool:
-        """Whether an operator asked to abort so far; other commands before the flight are dropped."""
-        lines = []
-        while not self.operator.empty():
-            lines.append(self.operator.get_nowait())
-        for line in lines:
-            if line.split()[:1] != ["abort"]:
-                self.say(f"operator command {line!r} ignored: nothing is flying yet")
-        return any(line.split()[:1] == ["abort"] for line in lines)
 
     # -- the whole show --------------------------------------------------------------------------
 

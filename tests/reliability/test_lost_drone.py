@@ -23,7 +23,7 @@ from gcs.dashboard import Dashboard
 from gcs.station_view import OperatorActions, StationView
 from gcs.flightlog import FlightLog, FlightRecorder, read_flight_log
 from gcs.mqtt import BrokerConfig, MqttBridge, drone_topic_id, topic_root
-from gcs.workflow import PAUSE_EXTRA_COPIES
+from gcs.show_pause import PAUSE_EXTRA_COPIES
 from reliability_kit import RUN_TIMEOUT_S, bad_wifi_from_now, commands_reaching, die_in, station, workflow
 
 sys.path.insert(0, str(Path(__file__).parents[1] / "ux"))

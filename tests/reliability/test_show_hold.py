@@ -16,7 +16,7 @@ from fleet.show_clock import PAUSE_RAMP_S
 from fleet.stage import ShowStage
 from gcs.assets import assets_from_plan
 from gcs.flown import min_separation_m, plan_at
-from gcs.workflow import PAUSE_LEAD_S
+from gcs.show_pause import PAUSE_LEAD_S
 from reliability_kit import RUN_TIMEOUT_S, forwarding_rtk, sim_columns, when_all_in_stage, workflow
 from sitl.faults import RtkOutage
 from sitl.fleet import DEFAULT_ORIGIN, SimFleet
