@@ -12,14 +12,12 @@ import struct
 import subprocess
 import sys
 import termios
-from pathlib import Path
 
 import pytest
 
 from gcs.flightlog import read_flight_log
 
-sys.path.insert(0, str(Path(__file__).parent))
-from showkit import REPO, ring_show_yaml  # noqa: E402
+from showkit import REPO, ring_show_yaml
 
 
 @pytest.mark.slow

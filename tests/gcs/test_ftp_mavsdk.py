@@ -12,8 +12,8 @@ from gcs.ftp import FtpClient
 from gcs.upload import SHOW_FILE_PATH, UploadPolicy, upload_fleet
 
 mavsdk = pytest.importorskip("mavsdk")
-from mavsdk import Configuration, Mavsdk  # noqa: E402
-from mavsdk.plugins.ftp_server import FtpServer  # noqa: E402
+from mavsdk import Configuration, Mavsdk
+from mavsdk.plugins.ftp_server import FtpServer
 
 
 @pytest.fixture

@@ -8,7 +8,6 @@ import logging
 import os
 import socket
 import time
-from collections.abc import Callable
 
 from pymavlink.dialects.v20 import ardupilotmega as pymavlink2
 
@@ -21,18 +20,13 @@ from fleet.mavlink.timesync import Timesync
 from fleet.state import DroneId
 from gcs.commands import CommandClient
 from sitl.fleet import SimFleet
+from testkit import wait_until
 
 KEY = os.urandom(32)
 STATION = (255, 190)  # the station's system and component ids
 OTHER_STATION = (254, 190)  # another key holder: its own signing stream, so it cannot make the station's look replayed
 STATION_STREAM = (0, *STATION)  # (link id, system, component) of the station's signed frames
 TELEMETRY = {"HEARTBEAT", "SYS_STATUS", "GLOBAL_POSITION_INT", "GPS_RAW_INT", "SYSTEM_TIME", "BATTERY_STATUS"}
-
-
-async def wait_until(condition: Callable[[], bool], timeout_s: float = 5.0) -> None:
-    async with asyncio.timeout(timeout_s):
-        while not condition():
-            await asyncio.sleep(0.01)  # the link has no change notification for counters; bounded by the timeout
 
 
 def loopback_socket() -> socket.socket:

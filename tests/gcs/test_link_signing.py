@@ -7,7 +7,6 @@ import asyncio
 import secrets
 import socket
 import time
-from collections.abc import Callable
 
 from fleet.mavlink.codec import MavCodec, mavlink2
 from fleet.mavlink.commands import MavCmd
@@ -17,6 +16,7 @@ from fleet.mavlink.timesync import Timesync
 from fleet.state import DroneId
 from gcs.commands import CommandClient
 from sitl.fleet import SimFleet
+from testkit import wait_until
 
 KEY = bytes(range(32))
 
@@ -24,12 +24,6 @@ KEY = bytes(range(32))
 def heartbeat(codec: MavCodec) -> bytes:
     message = mavlink2.MAVLink_heartbeat_message(mavlink2.MAV_TYPE_QUADROTOR, mavlink2.MAV_AUTOPILOT_PX4, 0, 0, 0, 3)
     return codec.encode(message)
-
-
-async def wait_until(condition: Callable[[], bool], timeout_s: float = 5.0) -> None:
-    async with asyncio.timeout(timeout_s):
-        while not condition():
-            await asyncio.sleep(0.01)  # the link has no change notification for counters; bounded by the timeout
 
 
 async def answer_challenge(sock: socket.socket, codec: MavCodec, timeout_s: float = 5.0) -> None:

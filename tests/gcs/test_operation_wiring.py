@@ -7,7 +7,6 @@ import asyncio
 import json
 import logging
 import socket
-import subprocess
 import sys
 from pathlib import Path
 
@@ -26,26 +25,19 @@ from gcs.operation import run_show
 from gcs.workflow import WorkflowOptions
 from sitl.fleet import SimFleet
 
-sys.path.insert(0, str(Path(__file__).parent))
-sys.path.insert(0, str(Path(__file__).parents[1] / "ux"))
-from showkit import ring_show_yaml, small_assets  # noqa: E402
+from showkit import ring_show_yaml, small_assets
+from testkit import REPO, run_droneshow
 
-REPO = Path(__file__).parents[2]
 CAPTURE = Path(__file__).parents[1] / "data" / "rtcm" / "pygpsdata-RTCM3.log"
-
-
-def droneshow(*args: str, timeout_s: float) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "gcs.cli", *args], cwd=REPO, capture_output=True, text=True,
-                          timeout=timeout_s)
 
 
 def test_a_rehearsal_log_replays_to_a_report_with_the_same_landed_count(tmp_path):
     show, log, report, replayed = (tmp_path / name for name in ("short.yaml", "flight.jsonl", "r.json", "r2.json"))
     show.write_text(ring_show_yaml("short", 12, allow_exclude=True, rtk_loss="hold"))
-    rehearsal = droneshow("rehearse", str(show), "--no-ui", "--no-stdin", "--drones", "12", "--log", str(log),
+    rehearsal = run_droneshow("rehearse", str(show), "--no-ui", "--no-stdin", "--drones", "12", "--log", str(log),
                           "--report", str(report), timeout_s=120)
     assert rehearsal.returncode == 0, rehearsal.stdout[-3000:] + rehearsal.stderr[-3000:]
-    replay = droneshow("replay", str(log), "--no-ui", "--report", str(replayed), timeout_s=60)
+    replay = run_droneshow("replay", str(log), "--no-ui", "--report", str(replayed), timeout_s=60)
     assert replay.returncode == 0, replay.stderr[-3000:]
     flown, rebuilt = json.loads(report.read_text()), json.loads(replayed.read_text())
     assert flown["landed"] == flown["drones"] == 12

@@ -4,9 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import os
-import socket
 import sys
-from pathlib import Path
 
 import pytest
 
@@ -17,8 +15,9 @@ from gcs.commands import CommandClient, CommandTimeout
 from gcs.provision import provision_fleet
 from gcs.retry import Backoff
 from sitl.fleet import SimFleet
+from testkit import REPO
+from testkit import free_udp_port
 
-REPO = Path(__file__).parents[2]
 KEY = bytes(range(32))
 NEW_KEY = bytes(range(100, 132))
 QUICK = Backoff(max_retries=4, base_timeout_s=0.2, factor=1.5, max_timeout_s=0.5)
@@ -61,12 +60,6 @@ async def test_a_signed_link_rotates_the_fleet_to_a_new_key():
             assert all(key_of(v) == NEW_KEY for v in sim.vehicles) and link.signing_key == NEW_KEY
             ok = await CommandClient(link).command_fleet(drones, MavCmd.SET_MESSAGE_INTERVAL, (33, 200_000))
             assert ok.ok
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
 
 
 async def test_droneshow_provision_gives_a_keyless_fleet_the_fleet_files_key(tmp_path):

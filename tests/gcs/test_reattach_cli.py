@@ -7,8 +7,6 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import re
-import socket
-import sys
 import time
 from pathlib import Path
 
@@ -18,8 +16,9 @@ from fleet import gpstime
 from fleet.mavlink import params as P
 from fleet.stage import ShowStage
 from sitl.fleet import SimFleet
+from testkit import start_droneshow
+from testkit import free_udp_port
 
-REPO = Path(__file__).parents[2]
 CAPTURE = Path(__file__).parents[1] / "data" / "rtcm" / "pygpsdata-RTCM3.log"
 N = 6
 HOVER_SHOW = f"""\
@@ -33,19 +32,6 @@ policy: {{abort: land, allow_exclude: false, rtk_required: false, countdown_s: 5
 """
 MONITOR_LINE = re.compile(r"\[show\] t=\s*(?P<t>-?[\d.]+) s\s+(?P<stages>.*?)\s+max dev (?P<dev>[\d.]+) m.*RTK (?P<rtk>\d+)/")
 FIXED_LINE = re.compile(MONITOR_LINE.pattern.replace(r"(?P<rtk>\d+)", f"(?P<rtk>{N})"))
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
-        probe.bind(("127.0.0.1", 0))
-        return probe.getsockname()[1]
-
-
-async def droneshow(*args: str, stdin=asyncio.subprocess.DEVNULL) -> asyncio.subprocess.Process:
-    return await asyncio.create_subprocess_exec(
-        sys.executable, "-m", "gcs.cli", *args, cwd=REPO, stdin=stdin,
-        stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.STDOUT,
-    )  # fmt: skip
 
 
 async def line_matching(process: asyncio.subprocess.Process, pattern: re.Pattern, seen: list[str]) -> re.Match:
@@ -93,7 +79,7 @@ async def test_a_station_killed_mid_show_is_replaced_by_droneshow_reattach_whose
     fleet.write_text(yaml.safe_dump({"bind": f"127.0.0.1:{port}", "expected_drones": N, "discover_timeout_s": 20,
                                      "rtk_source": f"file:{CAPTURE}"}))
     async with SimFleet(N, gcs=("127.0.0.1", port), takeoff=plan.takeoff, origin=plan.origin) as sim:
-        async with reaped(await droneshow("fly", str(show), "--fleet", str(fleet), "--no-ui", "--log", str(tmp_path / "fly.jsonl"))) as fly:
+        async with reaped(await start_droneshow("fly", str(show), "--fleet", str(fleet), "--no-ui", "--log", str(tmp_path / "fly.jsonl"))) as fly:
             # killed in the ring's hover (6 m): the drones' straight legs end there, so z tells they arrived
             await sim.wait_until(lambda s: all(v.stage == ShowStage.SHOW and v.position[2] > 5.9 for v in s.vehicles), 120)
             fly.kill()  # SIGKILL: no cleanup, no landing command
@@ -104,7 +90,7 @@ async def test_a_station_killed_mid_show_is_replaced_by_droneshow_reattach_whose
         assert all(v.armed and v.stage == ShowStage.SHOW for v in sim.vehicles)
 
         seen: list[str] = []
-        reattach = await droneshow("reattach", str(tmp_path / "showdir"), "--fleet", str(fleet), "--no-ui", "--log", str(tmp_path / "re.jsonl"),
+        reattach = await start_droneshow("reattach", str(tmp_path / "showdir"), "--fleet", str(fleet), "--no-ui", "--log", str(tmp_path / "re.jsonl"),
                                    stdin=asyncio.subprocess.PIPE)
         async with reaped(reattach):
             async with asyncio.timeout(60):

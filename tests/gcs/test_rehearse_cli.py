@@ -5,15 +5,13 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 import yaml
 
-sys.path.insert(0, str(Path(__file__).parent))
-from showkit import ring_show_yaml  # noqa: E402
+from showkit import ring_show_yaml
+from testkit import REPO
 
-REPO = Path(__file__).parents[2]
 
 
 @pytest.mark.xdist_group("processes")

@@ -23,9 +23,9 @@ from gcs.fleet_config import FleetConfigError, load_fleet_config
 from gcs.retry import Backoff
 from gcs.rtk import RtkForwarder, RtkSourceError, file_source, open_source
 from sitl.fleet import SimFleet
+from testkit import REPO
 
 DATA = Path(__file__).parents[1] / "data" / "rtcm"
-REPO = Path(__file__).parents[2]
 
 
 @contextlib.asynccontextmanager

@@ -4,7 +4,6 @@ signs everything the keyed drones act on; a wrong key is a clear NO-GO and nothi
 from __future__ import annotations
 
 import asyncio
-import socket
 import sys
 from pathlib import Path
 
@@ -16,18 +15,12 @@ from fleet.mavlink.signing import write_key
 from fleet.stage import ShowStage
 from sitl.fleet import SimFleet
 
-sys.path.insert(0, str(Path(__file__).parent))
-from showkit import CAPTURE, REPO, ring_show_yaml  # noqa: E402
+from showkit import CAPTURE, REPO, ring_show_yaml
+from testkit import free_udp_port
 
 N = 3
 STATION_STREAM = (0, 255, 190)  # (link id, system, component) of the station's signed frames
 FLY_TIMEOUT_S = 120.0
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
-        probe.bind(("127.0.0.1", 0))
-        return probe.getsockname()[1]
 
 
 def keyless_fleet_file(tmp_path: Path, port: int, discover_timeout_s: float) -> Path:

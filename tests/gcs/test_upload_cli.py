@@ -7,14 +7,12 @@ import signal
 import socket
 import subprocess
 import sys
-from pathlib import Path
 
 from planner.show import ShowPlan, save_show
 
-sys.path.insert(0, str(Path(__file__).parent))
-from showkit import small_plan  # noqa: E402
+from showkit import small_plan
+from testkit import REPO
 
-REPO = Path(__file__).parents[2]
 CAPTURE = REPO / "tests" / "data" / "rtcm" / "pygpsdata-RTCM3.log"
 
 

@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import asyncio
 import re
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,8 +14,7 @@ from gcs.flown import start_shifts_s
 from gcs.upload import upload_file
 from gcs.workflow import WorkflowOptions
 
-sys.path.insert(0, str(Path(__file__).parent))
-from showkit import station, workflow  # noqa: E402
+from showkit import station, workflow
 
 
 async def test_the_whole_workflow_flies_and_lands_every_drone():
@@ -119,7 +116,6 @@ async def test_an_abort_during_the_show_brings_every_drone_down():
         assert result.aborted
         assert sorted(result.landed) == sorted(result.flying) and len(result.flying) == n
         truth = sim.recorder.arrays()
-        t_s = truth["gps_time_s"] - result.start_gps_s
         # the show paused in step and every drone came down on the planned landing (gcs.landing), on its own spot
         assert flow.show_clock.target_rate == 0.0
         slots = [{d.port: s for d, s in result.mapping.slots.items()}[port] for _, port in sim.endpoints]

@@ -4,13 +4,12 @@ from __future__ import annotations
 
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
+from testkit import REPO
 
 pytest.importorskip("mavsdk")
 
-REPO = Path(__file__).resolve().parents[2]
 
 
 def test_bad_agent_arguments_are_one_line_and_exit_2():

@@ -22,17 +22,16 @@ import pytest
 pytest.importorskip("mavsdk")
 stock = pytest.importorskip("sitl.stock")
 
-from fleet.drone.autopilot import Activity  # noqa: E402
-from fleet.drone.mavsdk_autopilot import SETPOINT_STALL_S, MavsdkAutopilot  # noqa: E402
-from gcs.assets import assets_from_plan, show_plan_from  # noqa: E402
-from gcs.cli.rehearse import BUNDLED_CAPTURE, rehearse  # noqa: E402
-from gcs.rehearse_agents import AgentFaults, AgentOptions  # noqa: E402
-from sitl.fleet import SimFleet  # noqa: E402
+from fleet.drone.autopilot import Activity
+from fleet.drone.mavsdk_autopilot import SETPOINT_STALL_S, MavsdkAutopilot
+from gcs.assets import assets_from_plan, show_plan_from
+from gcs.cli.rehearse import BUNDLED_CAPTURE, rehearse
+from gcs.rehearse_agents import AgentFaults, AgentOptions
+from sitl.fleet import SimFleet
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "gcs"))
-from showkit import ring_show_yaml  # noqa: E402
+from showkit import ring_show_yaml
+from testkit import REPO
 
-REPO = Path(__file__).resolve().parents[2]
 TICK_S = 0.04
 
 

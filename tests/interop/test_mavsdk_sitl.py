@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import asyncio
 import base64
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -15,24 +14,23 @@ import pytest
 
 mavsdk = pytest.importorskip("mavsdk.asyncio")
 
-from mavsdk.asyncio import ComponentType, Configuration, Mavsdk  # noqa: E402
-from mavsdk.asyncio.plugins.action import ActionAsync  # noqa: E402
-from mavsdk.asyncio.plugins.ftp import FtpAsync  # noqa: E402
-from mavsdk.asyncio.plugins.param import ParamAsync  # noqa: E402
-from mavsdk.asyncio.plugins.rtk import RtkAsync  # noqa: E402
-from mavsdk.asyncio.plugins.telemetry import TelemetryAsync  # noqa: E402
-from mavsdk.plugins.rtk import RtcmData  # noqa: E402
-from mavsdk.plugins.telemetry import FixType  # noqa: E402
+from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+from mavsdk.asyncio.plugins.action import ActionAsync
+from mavsdk.asyncio.plugins.ftp import FtpAsync
+from mavsdk.asyncio.plugins.param import ParamAsync
+from mavsdk.asyncio.plugins.rtk import RtkAsync
+from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+from mavsdk.plugins.rtk import RtcmData
+from mavsdk.plugins.telemetry import FixType
 
-from fleet.mavlink import params as P  # noqa: E402
-from fleet.mavlink.ftp import mavftp_crc32  # noqa: E402
-from fleet.mavlink.rtcm import RtcmStreamParser  # noqa: E402
-from sitl.fleet import SimFleet  # noqa: E402
-from sitl.gnss import GnssConfig  # noqa: E402
-from fleet.drone.show_loader import SHOW_PATH  # noqa: E402
+from fleet.mavlink import params as P
+from fleet.mavlink.ftp import mavftp_crc32
+from fleet.mavlink.rtcm import RtcmStreamParser
+from sitl.fleet import SimFleet
+from sitl.gnss import GnssConfig
+from fleet.drone.show_loader import SHOW_PATH
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "sitl"))
-from sitl_helpers import hop_positions, show_file_bytes  # noqa: E402
+from sitl_helpers import hop_positions, show_file_bytes
 
 RTCM_CAPTURE = Path(__file__).resolve().parents[1] / "data" / "rtcm" / "pygpsdata-RTCM3.log"
 FAST_RTK = GnssConfig(float_after_s=0.3, fixed_after_s=1.0, silence_s=2.0)

@@ -7,28 +7,25 @@ Truth comes from the simulator's physics, never from what the model reports.
 from __future__ import annotations
 
 import asyncio
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 pytest.importorskip("mavsdk.asyncio")
 
-from mavsdk.asyncio.autopilot import Autopilot  # noqa: E402
-from mavsdk.asyncio.plugins.action import ActionAsync  # noqa: E402
-from mavsdk.asyncio.plugins.offboard import OffboardAsync  # noqa: E402
-from mavsdk.asyncio.plugins.param import ParamAsync  # noqa: E402
-from mavsdk.asyncio.plugins.telemetry import TelemetryAsync  # noqa: E402
-from mavsdk.plugins.offboard import OffboardError  # noqa: E402
-from mavsdk.plugins.telemetry import FixType, FlightMode, LandedState  # noqa: E402
+from mavsdk.asyncio.autopilot import Autopilot
+from mavsdk.asyncio.plugins.action import ActionAsync
+from mavsdk.asyncio.plugins.offboard import OffboardAsync
+from mavsdk.asyncio.plugins.param import ParamAsync
+from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+from mavsdk.plugins.offboard import OffboardError
+from mavsdk.plugins.telemetry import FixType, FlightMode, LandedState
 
-from sitl.faults import LinkFaults  # noqa: E402
-from sitl.physics import FlightMode as PhysicsMode  # noqa: E402
-from sitl.stock.px4 import Px4Mode  # noqa: E402
+from sitl.faults import LinkFaults
+from sitl.physics import FlightMode as PhysicsMode
+from sitl.stock.px4 import Px4Mode
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from stock_helpers import assert_followed, first, fly_away_and_return, follow_circle, reach_rtk_fixed, send_setpoint, stock_drone  # noqa: E402
+from stock_helpers import assert_followed, first, fly_away_and_return, follow_circle, reach_rtk_fixed, send_setpoint, stock_drone
 
 @pytest.fixture
 async def px4():

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import sys
-from pathlib import Path
 
 import numpy as np
 import yaml
@@ -16,8 +14,7 @@ from gcs.workflow import WorkflowResult
 from sitl.faults import LinkFaults, RtkOutage
 from sitl.fleet import SimFleet
 
-sys.path.insert(0, str(Path(__file__).parents[1] / "gcs"))
-from showkit import REPO, forwarding_rtk, station, workflow  # noqa: E402,F401  (the reliability tests' station)
+from showkit import REPO, forwarding_rtk, station, workflow  # noqa: F401 (the reliability tests' station)
 
 RUN_TIMEOUT_S = 120.0
 

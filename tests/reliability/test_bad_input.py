@@ -2,10 +2,8 @@
 
 from __future__ import annotations
 
-import asyncio
 import dataclasses
 import os
-import sys
 
 import pytest
 import yaml
@@ -13,17 +11,10 @@ import yaml
 from fleet import showfile
 from gcs.upload import upload_file
 from reliability_kit import REPO, station, workflow
+from testkit import droneshow_output
 from sitl.fleet import SimFleet
 
 CLI_TIMEOUT_S = 60.0
-
-
-async def droneshow(*args: str) -> tuple[int, str, str]:
-    process = await asyncio.create_subprocess_exec(
-        sys.executable, "-m", "gcs.cli", *args, cwd=REPO, stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE
-    )
-    out, err = await asyncio.wait_for(process.communicate(), CLI_TIMEOUT_S)
-    return process.returncode, out.decode(), err.decode()
 
 
 def fleet_file(tmp_path, sim: SimFleet, **overrides) -> str:
@@ -97,7 +88,7 @@ CASES = {
 async def test_bad_input_is_one_line_exit_2_and_no_drone_hears_anything(tmp_path, case):
     make_args, words = CASES[case]
     async with SimFleet(2, gcs=("127.0.0.1", 9), record=False) as sim:
-        code, _, err = await droneshow(*make_args(tmp_path, sim))
+        code, _, err = await droneshow_output(*make_args(tmp_path, sim), timeout_s=CLI_TIMEOUT_S)
         assert_refused(code, err, *words)
         assert all(v.codec.received == 0 and v.rejected == 0 for v in sim.vehicles)
 
@@ -105,7 +96,7 @@ async def test_bad_input_is_one_line_exit_2_and_no_drone_hears_anything(tmp_path
 async def test_a_bad_fault_file_is_refused_by_the_simulator_with_one_line(tmp_path):
     faults = tmp_path / "faults.yaml"
     faults.write_text("fleet:\n  link:\n    loss_up: 1.5\n")
-    code, out, err = await droneshow("sitl", "--drones", "2", "--faults", str(faults))
+    code, out, err = await droneshow_output("sitl", "--drones", "2", "--faults", str(faults), timeout_s=CLI_TIMEOUT_S)
     assert_refused(code, err, "fleet.link.loss_up")
     assert "ready" not in out
 
@@ -113,7 +104,7 @@ async def test_a_bad_fault_file_is_refused_by_the_simulator_with_one_line(tmp_pa
 async def test_rehearse_refuses_a_bad_fault_file_before_starting_anything(tmp_path):
     faults = tmp_path / "faults.yaml"
     faults.write_text("fleet:\n  link:\n    loss_up: 1.5\n")
-    code, out, err = await droneshow("rehearse", "--no-ui", "--no-stdin", "--drones", "10", "--faults", str(faults))
+    code, out, err = await droneshow_output("rehearse", "--no-ui", "--no-stdin", "--drones", "10", "--faults", str(faults), timeout_s=CLI_TIMEOUT_S)
     assert_refused(code, err, "loss_up")
     assert "[sitl]" not in out + err
 
@@ -123,7 +114,7 @@ async def test_a_fleet_file_whose_key_others_can_read_is_refused(tmp_path):
     key.write_bytes(os.urandom(32))
     os.chmod(key, 0o644)
     async with SimFleet(1, gcs=("127.0.0.1", 9), record=False) as sim:
-        code, _, err = await droneshow("upload", bad_showdir(tmp_path), "--fleet", fleet_file(tmp_path, sim, signing_key_file="fleet.key"))
+        code, _, err = await droneshow_output("upload", bad_showdir(tmp_path), "--fleet", fleet_file(tmp_path, sim, signing_key_file="fleet.key"), timeout_s=CLI_TIMEOUT_S)
         assert_refused(code, err, "group/others")
         assert sim.vehicles[0].codec.received == 0
 
@@ -133,8 +124,8 @@ async def test_a_signing_key_given_to_fly_that_others_can_read_is_refused_before
     key.write_bytes(os.urandom(32))
     os.chmod(key, 0o644)
     async with SimFleet(1, gcs=("127.0.0.1", 9), record=False) as sim:
-        code, out, err = await droneshow("fly", bad_show_yaml(tmp_path), "--fleet", fleet_file(tmp_path, sim),
-                                         "--signing-key", str(key), "--no-ui")
+        code, out, err = await droneshow_output("fly", bad_show_yaml(tmp_path), "--fleet", fleet_file(tmp_path, sim),
+                                         "--signing-key", str(key), "--no-ui", timeout_s=CLI_TIMEOUT_S)
         assert_refused(code, err, "group/others")
         assert "spacing_m" not in err  # the key is checked before the (bad) show is planned
         assert sim.vehicles[0].codec.received == 0

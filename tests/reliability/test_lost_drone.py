@@ -9,9 +9,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
-import sys
 import time
-from pathlib import Path
 
 import aiomqtt
 import pytest
@@ -26,8 +24,7 @@ from gcs.mqtt import BrokerConfig, MqttBridge, drone_topic_id, topic_root
 from gcs.show_pause import PAUSE_EXTRA_COPIES
 from reliability_kit import RUN_TIMEOUT_S, bad_wifi_from_now, commands_reaching, die_in, station, workflow
 
-sys.path.insert(0, str(Path(__file__).parents[1] / "ux"))
-from ux_helpers import local_broker  # noqa: E402
+from ux_helpers import local_broker
 
 N = 20
 USERS = {"station": "station-pw", "operator": "operator-pw"}

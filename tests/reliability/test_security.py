@@ -27,8 +27,7 @@ from planner.errors import InputError
 from reliability_kit import REPO, RUN_TIMEOUT_S, flown_figures, landed_at_s, station, when_all_in_stage, workflow
 
 ATTACKER = Path(__file__).with_name("attacker.py")
-sys.path.insert(0, str(ATTACKER.parent))
-from attacker import FORGED  # noqa: E402
+from attacker import FORGED
 STATION_STREAM = (0, 255, 190)  # (link id, system, component) of the station's signed frames
 
 

@@ -37,7 +37,7 @@ async def test_a_drone_with_a_key_answers_only_signed_frames_and_rejects_replays
 
 async def test_a_keyed_drone_signs_with_timestamps_that_keep_up_with_its_gnss_clock(peer):
     """A station started later refuses a new stream over a minute behind its clock, so the drone's must keep up."""
-    async with SimFleet(1, gcs=peer.address, signing_key=KEY) as fleet:
+    async with SimFleet(1, gcs=peer.address, signing_key=KEY):
         enable_signing(peer.mav, KEY)
         started = timestamp_now()
         heartbeat = await peer.expect(

@@ -5,13 +5,11 @@ from __future__ import annotations
 
 import shutil
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).parent))
-from skybrushkit import build_sampler, libskybrush_source  # noqa: E402
+from skybrushkit import build_sampler, libskybrush_source
 
 
 @pytest.fixture(scope="session")

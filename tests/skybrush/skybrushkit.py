@@ -13,8 +13,8 @@ from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
+from testkit import REPO
 
-REPO = Path(__file__).parents[2]
 SAMPLER_SOURCE = Path(__file__).with_name("sbsample.c")
 RECORD = np.dtype([("xyz", "<f4", 3), ("rgb", "u1", 4)])
 """One sample as sbsample.c writes it: x, y, z float32 metres, r, g, b, has_lights uint8."""

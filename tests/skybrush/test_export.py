@@ -6,14 +6,11 @@ from __future__ import annotations
 import json
 import zipfile
 
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-sys.path.insert(0, str(Path(__file__).parent))
-from skybrushkit import droneshow, sample_with_libskybrush  # noqa: E402
+from skybrushkit import droneshow, sample_with_libskybrush
 
 DRONES = 25
 

@@ -6,11 +6,8 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import sys
-from pathlib import Path
 
 import numpy as np
-import pytest
 
 from fleet import gpstime
 from fleet.mavlink.ftp import mavftp_crc32
@@ -25,8 +22,7 @@ from gcs.upload import upload_file
 from gcs.workflow import WorkflowOptions
 from sitl.fleet import SimFleet
 
-sys.path.insert(0, str(Path(__file__).parents[1] / "gcs"))
-from showkit import CAPTURE, small_plan  # noqa: E402
+from showkit import CAPTURE, small_plan
 
 
 @contextlib.asynccontextmanager

@@ -6,16 +6,14 @@ from __future__ import annotations
 import base64
 import io
 import json
-import sys
 import zipfile
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-sys.path.insert(0, str(Path(__file__).parent))
-from skybrushkit import libskybrush_source  # noqa: E402
-from skybrushkit import droneshow, sample_with_libskybrush  # noqa: E402
+from skybrushkit import libskybrush_source
+from skybrushkit import droneshow, sample_with_libskybrush
 
 SOURCE = libskybrush_source()
 FIXTURES = SOURCE / "test" / "fixtures" if SOURCE else Path("missing")

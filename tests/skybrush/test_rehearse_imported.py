@@ -7,10 +7,8 @@ import subprocess
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).parents[1] / "gcs"))
-sys.path.insert(0, str(Path(__file__).parent))
-from showkit import ring_show_yaml  # noqa: E402
-from skybrushkit import droneshow  # noqa: E402
+from showkit import ring_show_yaml
+from skybrushkit import droneshow
 
 REPO = Path(__file__).parents[2]
 

@@ -10,9 +10,9 @@ import time
 import pytest
 
 os.environ.setdefault("MAVLINK20", "1")
-from pymavlink import mavutil  # noqa: E402
+from pymavlink import mavutil
 
-from fleet.skybrush import status  # noqa: E402
+from fleet.skybrush import status
 
 
 def _free_port() -> int:

@@ -202,10 +202,7 @@ def test_countdown_and_alerts_from_the_monitor_log():
 
 
 async def test_dashboard_keys_land_one_drone_then_hold_and_land_the_rest_of_a_flying_fleet():
-    import sys
-    from pathlib import Path
 
-    sys.path.insert(0, str(Path(__file__).parents[1] / "gcs"))
     from showkit import station, workflow
 
     n = 3

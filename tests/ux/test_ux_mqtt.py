@@ -6,9 +6,7 @@ import asyncio
 import contextlib
 import json
 import math
-import sys
 import time
-from pathlib import Path
 
 import aiomqtt
 import numpy as np
@@ -36,8 +34,7 @@ from sitl.fleet import SimFleet
 
 from ux_helpers import RTCM_CAPTURE, LocalBroker
 
-sys.path.insert(0, str(Path(__file__).parents[1] / "gcs"))
-from showkit import small_assets  # noqa: E402  (the workflow tests' tiny hover show)
+from showkit import small_assets  # the workflow tests' tiny hover show
 
 KEY = bytes(range(32))
 USERS = {"station": "station-pw", "operator": "operator-pw"}

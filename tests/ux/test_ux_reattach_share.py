@@ -8,7 +8,6 @@ import asyncio
 import contextlib
 import re
 import sys
-from pathlib import Path
 
 import pytest
 
@@ -18,8 +17,7 @@ from sitl.fleet import SimFleet
 
 from test_ux_stations import KEY, REPO, USERS, free_udp_port, start_fly, station_fleet_file  # noqa: F401 (USERS: the broker's)
 
-sys.path.insert(0, str(Path(__file__).parents[1] / "gcs"))
-from showkit import ring_show_yaml  # noqa: E402
+from showkit import ring_show_yaml
 
 MONITOR = re.compile(r"\[show\] t=\s*(?P<t>-?[\d.]+) s\s+(?P<stages>.*?)\s+max dev (?P<dev>[\d.]+) m")
 PAUSED_AT = re.compile(r"show pause at (?P<at>[\d.]+) s after the start")

@@ -16,9 +16,8 @@ from scipy.spatial import cKDTree
 
 from fleet.stage import ShowStage
 
-sys.path.insert(0, str(Path(__file__).parents[1] / "gcs"))
-from showkit import ring_show_yaml  # noqa: E402
-from test_reattach_cli import reaped  # noqa: E402
+from showkit import ring_show_yaml
+from test_reattach_cli import reaped
 
 REPO = Path(__file__).parents[2]
 MONITOR = re.compile(r"^(?P<station>[AB]) \| .*\[show\] t=\s*(?P<t>-?[\d.]+) s")

@@ -10,7 +10,6 @@ import json
 import logging
 import os
 import signal
-import socket
 import sys
 from pathlib import Path
 
@@ -39,20 +38,14 @@ from sitl.fleet import SimFleet
 
 from ux_helpers import RTCM_CAPTURE, LocalBroker
 
-sys.path.insert(0, str(Path(__file__).parents[1] / "gcs"))
-from showkit import ring_show_yaml, station, workflow  # noqa: E402
+from showkit import ring_show_yaml, station, workflow
+from testkit import free_udp_port
 
 REPO = Path(__file__).parents[2]
 KEY = bytes(range(32))
 COUNTDOWN_S = 5.0
 USERS = {"station-a": "pw-a", "station-b": "pw-b", "operator": "pw-op"}
 SHOW = ring_show_yaml("duo", 6, hold_s=20)
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
-        probe.bind(("127.0.0.1", 0))
-        return probe.getsockname()[1]
 
 
 def station_fleet_file(directory: Path, name: str, port: int, broker: LocalBroker, sim: SimFleet | None = None,

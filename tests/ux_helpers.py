@@ -12,7 +12,7 @@ from rich.console import Console
 
 from gcs.broker import LocalBroker, local_broker  # noqa: F401 (the tests' broker)
 
-RTCM_CAPTURE = Path(__file__).resolve().parents[1] / "data" / "rtcm" / "pygpsdata-RTCM3.log"
+RTCM_CAPTURE = Path(__file__).resolve().parent / "data" / "rtcm" / "pygpsdata-RTCM3.log"
 
 
 def recording_console(width: int = 140) -> Console:

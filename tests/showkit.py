@@ -6,7 +6,6 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import dataclasses
-from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -23,8 +22,8 @@ from gcs.workflow import ShowAssets, ShowWorkflow, WorkflowOptions
 from planner.show import show_id_of
 from sitl.faults import faults_from_dict, load_faults
 from sitl.fleet import DEFAULT_ORIGIN, SimFleet, grid_takeoff
+from testkit import REPO
 
-REPO = Path(__file__).parents[2]
 FAULTS_DIR = REPO / "config" / "faults"
 CAPTURE = REPO / "tests" / "data" / "rtcm" / "pygpsdata-RTCM3.log"
 
