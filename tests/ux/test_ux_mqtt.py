@@ -59,12 +59,13 @@ def operator_client(broker: LocalBroker, user: str | None = "operator", password
                           timeout=5.0, identifier=f"test-{user}-{time.monotonic_ns()}")
 
 
-async def collect(client: aiomqtt.Client, want: int, timeout_s: float) -> dict[str, dict]:
-    """Payloads by topic until ``want`` distinct topics arrived."""
+async def collect(client: aiomqtt.Client, want: int, timeout_s: float, only: set[str] | None = None) -> dict[str, dict]:
+    """Payloads by topic until ``want`` distinct topics (of ``only``, when given) arrived."""
     seen: dict[str, dict] = {}
     async with asyncio.timeout(timeout_s):
         async for message in client.messages:
-            seen[message.topic.value] = json.loads(message.payload)
+            if only is None or message.topic.value in only:
+                seen[message.topic.value] = json.loads(message.payload)
             if len(seen) >= want:
                 return seen
     return seen
@@ -99,7 +100,8 @@ async def test_a_subscriber_sees_every_drone_and_a_signed_abort_is_acted_on(brok
                 await client.publish("droneshow/demo/cmd", sign_command(KEY, "demo", "abort"), qos=1)
                 await asyncio.wait_for(recorder.changed.wait(), 5.0)
                 assert recorder.calls == ["abort"]
-                replies = await collect(client, 2, timeout_s=5.0)
+                replies = await collect(client, 2, timeout_s=5.0,  # the drones' states keep coming meanwhile
+                                        only={"droneshow/demo/cmd/result", "droneshow/demo/events/command"})
                 assert replies["droneshow/demo/cmd/result"]["accepted"] is True
                 assert replies["droneshow/demo/events/command"]["text"] == "abort"
                 assert replies["droneshow/demo/events/command"]["source"] == "mqtt"
