@@ -12,11 +12,12 @@ transition. The whole trajectory is verified against the limits before it is ret
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
 import zlib
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import Executor, ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -27,7 +28,8 @@ from planner.config import PlannerConfig, load_planner_config
 from planner.errors import InputError
 from planner.yaml_input import read_yaml
 from planner.reshuffle import land_on_spots, land_when_clear, straight_moves
-from planner.scheduled import NoValidPlanError, plan_scheduled, planning_limits, verify_tracks
+from planner.scheduled import NoValidPlanError, plan_scheduled, planning_limits
+from planner.verify import verify_plan
 
 GENERATORS = {
     "sphere": formations.sphere,
@@ -174,19 +176,19 @@ def _formation(where: str, index: int, raw, n: int, base_dir: Path) -> _Formatio
 # ---- planning --------------------------------------------------------------------------------
 
 
-def _plan_task(args):
-    start, end, config, assignment = args
-    return plan_scheduled(start, end, config, assignment)
-
-
 def _fade(first: np.ndarray, last: np.ndarray, steps: int) -> np.ndarray:
     """(steps, n, 3) uint8 colours fading linearly from ``first`` to ``last`` (n, 3)."""
     w = np.linspace(0.0, 1.0, steps)[:, None, None]
     return np.rint(first[None].astype(np.float64) * (1 - w) + last[None].astype(np.float64) * w).astype(np.uint8)
 
 
-def plan_show(show_yaml, n_drones: int | None = None, config: PlannerConfig | None = None) -> ShowPlan:
-    """Plan the show described by ``show_yaml``; ``n_drones`` overrides its ``drones:`` (generated formations only)."""
+def plan_show(show_yaml, n_drones: int | None = None, config: PlannerConfig | None = None,
+              executor: Executor | None = None) -> ShowPlan:
+    """Plan the show described by ``show_yaml``; ``n_drones`` overrides its ``drones:`` (generated formations only).
+
+    ``executor`` plans the independent parts (the transitions and both returns); by default a
+    local process pool with one process per core. Any executor gives the same plan.
+    """
     path = Path(show_yaml)
     where = str(path)
     raw = _mapping(where, "(top level)", read_yaml(path, ShowError))
@@ -218,29 +220,37 @@ def plan_show(show_yaml, n_drones: int | None = None, config: PlannerConfig | No
         formations.check_separation(spec.points, separation, name=f"{where}: formations[{k}] ({spec.name})")
     policy = validate_policy(where, raw.get("policy"))
     name = str(raw.get("name", path.stem))
-    return _plan(name, n, config, origin, spacing, altitude, row_interval, ground_color, specs, policy)
+    return _plan(name, n, config, origin, spacing, altitude, row_interval, ground_color, specs, policy, executor)
 
 
-def _plan(name, n, config, origin, spacing, altitude, row_interval, ground_color, specs, policy) -> ShowPlan:
-    dt = float(config.dt_s)
-    ground = formations.takeoff_grid(n, spacing)
+def _local_pool() -> ProcessPoolExecutor:
+    return ProcessPoolExecutor(max_workers=os.cpu_count() or 1)
+
+
+def _takeoff(ground: np.ndarray, air: np.ndarray, row_interval_s: float, ground_colors: np.ndarray, dt: float, config):
+    """("takeoff", positions, colors): rows (along +x) climb one after another from ``ground`` to ``air`` (n, 3)."""
     row = np.unique(np.round(ground[:, 0], 6), return_inverse=True)[1]
-    air = ground + np.array([0.0, 0.0, altitude])
-    takeoff_steps = np.rint(row * row_interval / dt).astype(np.int64)
-    segments: list[tuple[str, np.ndarray, np.ndarray]] = []  # (phase, positions, colors)
+    takeoff_steps = np.rint(row * row_interval_s / dt).astype(np.int64)
     climb = straight_moves(ground, air, dt, planning_limits(config), takeoff_steps)
     climb = np.concatenate([climb, climb[-1:]])  # a closing sample at rest, so the show's timeline is unchanged
-    ground_colors = np.broadcast_to(ground_color, (n, 3))
-    segments.append(("takeoff", climb, np.broadcast_to(ground_colors, climb.shape).copy()))
+    return "takeoff", climb, np.broadcast_to(ground_colors, climb.shape).copy()
 
-    starts = [air] + [spec.points for spec in specs[:-1]]
-    # the fallback return to the takeoff grid (free assignment, then the reshuffle) is independent too
-    tasks = [(s, spec.points, config, None) for s, spec in zip(starts, specs)] + [(specs[-1].points, air, config, None)]
-    with ProcessPoolExecutor(max_workers=min(len(tasks), os.cpu_count() or 1)) as pool:
-        *futures, free_home = [pool.submit(_plan_task, task) for task in tasks]
+
+def _plan(name, n, config, origin, spacing, altitude, row_interval, ground_color, specs, policy, executor) -> ShowPlan:
+    dt = float(config.dt_s)
+    ground = formations.takeoff_grid(n, spacing)
+    air = ground + np.array([0.0, 0.0, altitude])
+    ground_colors = np.broadcast_to(ground_color, (n, 3))
+    with contextlib.nullcontext(executor) if executor is not None else _local_pool() as pool:
+        # the free return to the takeoff grid (for the fallback ending) is independent of the
+        # transitions and usually the longest plan of all, so it starts first
+        free_home = pool.submit(plan_scheduled, specs[-1].points, air, config)
+        starts = [air] + [spec.points for spec in specs[:-1]]
+        transitions = [pool.submit(plan_scheduled, s, spec.points, config) for s, spec in zip(starts, specs)]
+        segments = [_takeoff(ground, air, row_interval, ground_colors, dt, config)]  # (phase, positions, colors)
         slot = np.arange(n)  # drone k sits on row slot[k] of the current formation
         color = ground_colors.copy()
-        for spec, future in zip(specs, futures):
+        for spec, future in zip(specs, transitions):
             plan = future.result()
             moves = plan.positions[:, slot]
             slot = plan.assignment[slot]
@@ -250,8 +260,9 @@ def _plan(name, n, config, origin, spacing, altitude, row_interval, ground_color
             hold = int(round(spec.hold_s / dt))
             if hold:
                 segments.append((f"hold:{spec.name}", np.repeat(moves[-1:], hold + 1, axis=0), np.repeat(color[None], hold + 1, axis=0)))
-        staged = staged_return(specs[-1].points, slot, ground, altitude, dt, config)
+        staged = pool.submit(staged_return, specs[-1].points, slot, ground, altitude, dt, config)
         layered = layered_return(free_home.result(), slot, air, altitude, dt, config)
+        staged = staged.result()
     ending = min((e for e in (staged, layered) if e is not None), key=lambda e: sum(len(pos) - 1 for _, pos in e))
     for phase, pos in ending:
         fade = _fade(color, ground_colors, len(pos)) if phase == "return" else np.broadcast_to(ground_colors, pos.shape).copy()
@@ -324,7 +335,8 @@ def layered_return(home, slot: np.ndarray, air: np.ndarray, altitude_m: float, d
 
 
 def _verify_show(positions: np.ndarray, dt: float, ground: np.ndarray, config) -> dict:
-    report = verify_tracks(positions, dt, ground, ground, config.limits)
+    # every drone lands where it took off: the bottleneck leg is 0 m, no need to match ground to ground
+    report = verify_plan(positions, dt, ground, ground, config.limits, path_ratio=False, bottleneck_m=0.0)
     if not report.ok:
         raise ShowError(f"show plan fails verification: {'; '.join(report.violations[:3])}")
     return {"ok": bool(report.ok), "violations": list(report.violations), "figures": _plain(report.figures)}
