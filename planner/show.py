@@ -2,9 +2,10 @@
 
 The show YAML (see config/shows/demo.yaml) is validated once; errors are one line naming the key.
 Drone k takes off from ``takeoff[k]`` and lands there again. Transitions between formations are
-planned in parallel (one process per core) with scheduled-lines. Each drone lands on its own
-spot: either it flies straight to above it (staged at its formation height less one drop) and
-descends, or, where scheduled-lines finds no such plan, the drones return to the takeoff grid
+planned in parallel with scheduled-lines, by a ``concurrent.futures`` executor (a local process
+pool, one process per core, unless the caller passes another, e.g. a Dask cluster's). Each drone
+lands on its own spot: either it flies straight to above it (staged at its formation height less
+one drop) and descends, or, where scheduled-lines finds no such plan, the drones return to the takeoff grid
 with a free assignment and the layered reshuffle (planner.reshuffle) brings them to their spots;
 the shorter of the two is kept. Each drone shows its target's colour, fading linearly during a
 transition. The whole trajectory is verified against the limits before it is returned.

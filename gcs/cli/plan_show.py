@@ -1,11 +1,20 @@
-"""``droneshow plan-show SHOW.yaml -o SHOWDIR/ [--drones N]``: plan, verify and write a whole show."""
+"""``droneshow plan-show SHOW.yaml -o SHOWDIR/ [--drones N] [--executor dask://HOST:PORT]``: plan, verify and write a whole show."""
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import time
+from collections.abc import Iterator
+from concurrent.futures import Executor
+from urllib.parse import urlsplit
 
 from config import config_path
+from planner.errors import InputError
+
+CONNECT_TIMEOUT_S = 5.0
+"""How long plan-show tries to reach a Dask scheduler before it gives up: a scheduler on the
+same network answers within milliseconds, and Dask retries the connection until this runs out."""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -13,6 +22,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("-o", "--output", required=True, help="SHOWDIR to write (created if missing)")
     parser.add_argument("--drones", type=int, default=None, help="number of drones (regenerates generated formations)")
     parser.add_argument("--config", default=None, help="planner YAML (default: config/planner.yaml)")
+    parser.add_argument(
+        "--executor", default="local",
+        help="where the transitions are planned: local (a process pool, one process per core; the default) "
+             "or dask://HOST:PORT (the scheduler of a running Dask cluster; needs droneshow[cluster])",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -21,16 +35,55 @@ def run(args: argparse.Namespace) -> int:
 
     began = time.perf_counter()
     config = load_planner_config(args.config) if args.config else None
-    show = plan_show(args.show or config_path("shows", "demo.yaml"), n_drones=args.drones, config=config)
+    with open_executor(args.executor) as executor:
+        show = plan_show(args.show or config_path("shows", "demo.yaml"), n_drones=args.drones, config=config,
+                         executor=executor)
     save_show(args.output, show)
-    figures = show.report.get("figures", {})
     print(
         f"show {show.name!r} id {show.show_id:#010x}: {show.positions.shape[1]} drones, {show.duration_s:.1f} s, "
         f"verified ({len(show.report.get('violations', []))} violations), planned in {time.perf_counter() - began:.1f} s"
     )
     for name, t0, t1 in show.phases:
         print(f"  {t0:7.2f} - {t1:7.2f} s  {name}")
+    figures = show.report.get("figures", {})
     if figures:
         print("  " + ", ".join(f"{k} {v:.3f}" if isinstance(v, float) else f"{k} {v}" for k, v in figures.items() if not isinstance(v, (dict, list))))
     print(f"wrote {args.output}")
     return 0
+
+
+@contextlib.contextmanager
+def open_executor(spec: str) -> Iterator[Executor | None]:
+    """The executor that ``--executor`` names: None for ``local`` (plan_show's own process pool), or a
+    connected Dask cluster's. InputError in one line for a bad address or an unreachable scheduler."""
+    if spec == "local":
+        yield None
+        return
+    address = _dask_address(spec)
+    try:
+        from distributed import Client
+    except ImportError:
+        raise InputError(f"--executor {spec}: needs the 'distributed' package (pip install 'droneshow[cluster]')") from None
+    try:
+        client = Client(address, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
+    except (OSError, TimeoutError) as exc:
+        raise InputError(f"--executor {spec}: no Dask scheduler reachable at {address} ({exc})") from None
+    try:
+        yield client.get_executor(pure=False)
+    finally:
+        client.close()
+
+
+def _dask_address(spec: str) -> str:
+    """``dask://HOST:PORT`` -> the scheduler's ``tcp://HOST:PORT``; InputError naming what is wrong."""
+    parts = urlsplit(spec)
+    if parts.scheme != "dask":
+        raise InputError(f"--executor {spec}: must be 'local' or dask://HOST:PORT")
+    try:
+        port = parts.port
+    except ValueError:
+        port = None
+    if not parts.hostname or not port or parts.path not in ("", "/") or parts.query:
+        raise InputError(f"--executor {spec}: must be dask://HOST:PORT, with the scheduler's host and port")
+    host = f"[{parts.hostname}]" if ":" in parts.hostname else parts.hostname
+    return f"tcp://{host}:{port}"

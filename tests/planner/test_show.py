@@ -3,6 +3,7 @@
 import json
 import subprocess
 import sys
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -158,7 +159,8 @@ def test_without_a_staged_return_the_layered_reshuffle_still_lands_each_drone_on
     import planner.show as show_module
 
     monkeypatch.setattr(show_module, "staged_return", lambda *args: None)
-    layered = plan_show(DEMO, n_drones=16)
+    with ThreadPoolExecutor(max_workers=2) as threads:  # threads see the patched module; a process pool would not
+        layered = plan_show(DEMO, n_drones=16, executor=threads)
     assert [p[0] for p in layered.phases][-3:] == ["return", "reshuffle", "landing"]
     np.testing.assert_allclose(layered.positions[-1], layered.takeoff, atol=1e-9)
     assert layered.report["ok"] and layered.report["violations"] == []

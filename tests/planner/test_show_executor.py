@@ -1,0 +1,97 @@
+"""plan-show's executors: a Dask cluster on 127.0.0.1 plans the same show, byte for byte, as the local pool."""
+
+import hashlib
+import socket
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import pytest
+
+from config import config_path
+from gcs.cli import main
+from gcs.cli.plan_show import CONNECT_TIMEOUT_S
+from planner.show import plan_show
+
+distributed = pytest.importorskip("distributed")
+
+DEMO = config_path("shows", "demo.yaml")
+DRONES = "16"
+
+
+def plan_show_cli(output: Path, *extra: str, timeout: float = 120) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "gcs.cli", "plan-show", "-o", str(output), "--drones", DRONES, *extra],
+        capture_output=True, text=True, timeout=timeout,
+    )
+
+
+def digests(showdir: Path) -> dict[str, str]:
+    """sha256 of every file in a SHOWDIR, by relative path."""
+    return {str(p.relative_to(showdir)): hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(showdir.rglob("*")) if p.is_file()}
+
+
+def closed_tcp_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                  scheduler_port=0, dashboard_address="127.0.0.1:0") as local:
+        yield local
+
+
+@pytest.mark.xdist_group("processes")
+@pytest.mark.timeout(240)
+def test_dask_cluster_plans_the_same_showdir_as_the_local_pool(cluster, tmp_path):
+    address = cluster.scheduler_address.replace("tcp://", "dask://")
+    on_cluster = plan_show_cli(tmp_path / "cluster", "--executor", address)
+    assert on_cluster.returncode == 0, on_cluster.stderr
+    local = plan_show_cli(tmp_path / "local")
+    assert local.returncode == 0, local.stderr
+    files = digests(tmp_path / "local")
+    assert len(files) == int(DRONES) + 3  # show.npz, show.json, report.json and one CSV per drone
+    assert digests(tmp_path / "cluster") == files
+    # the cluster did plan them: the transitions, the free return and the staged return
+    planned = cluster.scheduler.task_prefixes
+    assert sum(planned["plan_scheduled"].state_counts.values()) >= 4 and "staged_return" in planned
+
+
+def test_any_executor_plans_the_same_show():
+    default = plan_show(DEMO, n_drones=12)
+    with ThreadPoolExecutor(max_workers=3) as threads:
+        threaded = plan_show(DEMO, n_drones=12, executor=threads)
+    assert threaded.positions.tobytes() == default.positions.tobytes()
+    assert threaded.colors.tobytes() == default.colors.tobytes() and threaded.show_id == default.show_id
+
+
+@pytest.mark.timeout(120)
+def test_unreachable_scheduler_is_one_line_and_exit_2_within_the_connect_timeout(tmp_path):
+    began = time.monotonic()
+    result = plan_show_cli(tmp_path / "out", "--executor", f"dask://127.0.0.1:{closed_tcp_port()}", timeout=90)
+    elapsed = time.monotonic() - began
+    assert result.returncode == 2
+    assert result.stderr.count("\n") == 1 and "no Dask scheduler reachable" in result.stderr, result.stderr
+    assert "Traceback" not in result.stderr
+    assert CONNECT_TIMEOUT_S <= elapsed < CONNECT_TIMEOUT_S + 30  # start-up and imports aside
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("spec, says", [
+    ("dask://127.0.0.1", "must be dask://HOST:PORT"),
+    ("dask://:8786", "must be dask://HOST:PORT"),
+    ("dask://127.0.0.1:port", "must be dask://HOST:PORT"),
+    ("dask://127.0.0.1:70000", "must be dask://HOST:PORT"),
+    ("ray://127.0.0.1:6379", "must be 'local' or dask://HOST:PORT"),
+    ("cluster", "must be 'local' or dask://HOST:PORT"),
+])
+def test_malformed_executor_is_one_line_and_exit_2(tmp_path, capsys, spec, says):
+    assert main(["plan-show", "-o", str(tmp_path / "out"), "--drones", DRONES, "--executor", spec]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and says in err and spec in err
+    assert not (tmp_path / "out").exists()
