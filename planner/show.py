@@ -357,8 +357,17 @@ def _plain(value):
 # ---- SHOWDIR ---------------------------------------------------------------------------------
 
 
-def save_show(directory, show: ShowPlan) -> None:
-    """Write show.npz, show.json, report.json and drones/drone_NNNN.csv (time_ms,x,y,z,r,g,b) into ``directory``."""
+CSV_CHUNK_DRONES = 50
+"""Drones per batch of CSV files that one writer formats (formatting is the cost: about 17 ms per
+drone of the 139 s, 1,000-drone demo; batches this size keep two writers busy from 100 drones on)."""
+
+
+def save_show(directory, show: ShowPlan, writers: Executor | None = None) -> None:
+    """Write show.npz, show.json, report.json and drones/drone_NNNN.csv (time_ms,x,y,z,r,g,b) into ``directory``.
+
+    ``writers``: local processes (they write into ``directory``) that format the CSV files in
+    batches of CSV_CHUNK_DRONES drones; by default this process formats them all.
+    """
     directory = Path(directory)
     (directory / "drones").mkdir(parents=True, exist_ok=True)
     np.savez(directory / "show.npz", positions=show.positions, colors=show.colors, dt=np.float64(show.dt), takeoff=show.takeoff)
@@ -374,12 +383,24 @@ def save_show(directory, show: ShowPlan) -> None:
     }
     (directory / "show.json").write_text(json.dumps(meta, indent=2) + "\n")
     (directory / "report.json").write_text(json.dumps(show.report, indent=2) + "\n")
-    steps = show.positions.shape[0]
-    time_ms = np.rint(np.arange(steps) * show.dt * 1000)
-    row_format = "%d,%.3f,%.3f,%.3f,%d,%d,%d\n" * steps  # one formatting call per drone, not one per row
-    for k in range(show.positions.shape[1]):
-        table = np.column_stack([time_ms, show.positions[:, k], show.colors[:, k]])
-        (directory / "drones" / f"drone_{k:04d}.csv").write_text("time_ms,x,y,z,r,g,b\n" + row_format % tuple(table.ravel().tolist()))
+    time_ms = np.rint(np.arange(show.positions.shape[0]) * show.dt * 1000)
+    firsts = range(0, show.positions.shape[1], CSV_CHUNK_DRONES)
+    batches = [(directory, first, time_ms, show.positions[:, first : first + CSV_CHUNK_DRONES],
+                show.colors[:, first : first + CSV_CHUNK_DRONES]) for first in firsts]
+    if writers is None:
+        for batch in batches:
+            _write_drone_csvs(*batch)
+    else:
+        for written in [writers.submit(_write_drone_csvs, *batch) for batch in batches]:
+            written.result()
+
+
+def _write_drone_csvs(directory: Path, first: int, time_ms: np.ndarray, positions: np.ndarray, colors: np.ndarray) -> None:
+    """drones/drone_NNNN.csv of drones first, first + 1, ...: positions and colors (steps, k, 3), time_ms (steps,)."""
+    row_format = "%d,%.3f,%.3f,%.3f,%d,%d,%d\n" * len(time_ms)  # one formatting call per drone, not one per row
+    for k in range(positions.shape[1]):
+        table = np.column_stack([time_ms, positions[:, k], colors[:, k]])
+        (directory / "drones" / f"drone_{first + k:04d}.csv").write_text("time_ms,x,y,z,r,g,b\n" + row_format % tuple(table.ravel().tolist()))
 
 
 def load_show(directory) -> ShowPlan:

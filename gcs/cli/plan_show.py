@@ -6,7 +6,7 @@ import argparse
 import contextlib
 import time
 from collections.abc import Iterator
-from concurrent.futures import Executor
+from concurrent.futures import Executor, ProcessPoolExecutor
 from urllib.parse import urlsplit
 
 from config import config_path
@@ -35,10 +35,11 @@ def run(args: argparse.Namespace) -> int:
 
     began = time.perf_counter()
     config = load_planner_config(args.config) if args.config else None
-    with open_executor(args.executor) as executor:
+    # one local pool plans (unless a cluster does) and then writes the drones' CSV files
+    with ProcessPoolExecutor() as local, open_executor(args.executor) as cluster:
         show = plan_show(args.show or config_path("shows", "demo.yaml"), n_drones=args.drones, config=config,
-                         executor=executor)
-    save_show(args.output, show)
+                         executor=cluster or local)
+        save_show(args.output, show, writers=local)
     print(
         f"show {show.name!r} id {show.show_id:#010x}: {show.positions.shape[1]} drones, {show.duration_s:.1f} s, "
         f"verified ({len(show.report.get('violations', []))} violations), planned in {time.perf_counter() - began:.1f} s"
