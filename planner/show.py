@@ -55,7 +55,8 @@ class ShowPlan:
     """A planned show. positions (steps, n, 3) float64 metres in the show frame; colors (steps, n, 3) uint8.
 
     takeoff (n, 3): drone k's spot on the ground; origin (lat_deg, lon_deg, alt_m); phases: (name,
-    t_start_s, t_end_s); time 0 is the GPS start time. report: the whole-show verification figures.
+    t_start_s, t_end_s); time 0 is the GPS start time. report: the whole-show verification (ok,
+    violations, figures) and each transition's own figures (transitions).
     """
 
     name: str
@@ -251,8 +252,10 @@ def _plan(name, n, config, origin, spacing, altitude, row_interval, ground_color
         segments = [_takeoff(ground, air, row_interval, ground_colors, dt, config)]  # (phase, positions, colors)
         slot = np.arange(n)  # drone k sits on row slot[k] of the current formation
         color = ground_colors.copy()
+        transition_figures = []
         for spec, future in zip(specs, transitions):
             plan = future.result()
+            transition_figures.append(_transition_figures(spec.name, plan.stats["verify_report"].figures))
             moves = plan.positions[:, slot]
             slot = plan.assignment[slot]
             target_color = spec.colors[slot]
@@ -279,7 +282,7 @@ def _plan(name, n, config, origin, spacing, altitude, row_interval, ground_color
         t += duration
     positions = np.concatenate(positions)
     colors = np.concatenate(colors)
-    report = _verify_show(positions, dt, ground, config)
+    report = {**_verify_show(positions, dt, ground, config), "transitions": transition_figures}
     return ShowPlan(
         name=name,
         show_id=show_id_of(positions, colors, ground),
@@ -335,12 +338,27 @@ def layered_return(home, slot: np.ndarray, air: np.ndarray, altitude_m: float, d
     return [("return", home.positions[:, slot]), ("reshuffle", shuffle[:, at_spot]), ("landing", descent[:, at_spot])]
 
 
+BOUND_FIGURES = ("bottleneck_leg_m", "lower_bound_s", "duration_over_bound", "min_sum_length_m", "path_over_min_sum")
+"""planner.verify's figures that compare a plan with the shortest legs between its start and end
+formations: they mean something per transition, not for a whole show, which ends where it starts."""
+TRANSITION_FIGURES = ("duration_s", "lower_bound_s", "duration_over_bound", "min_separation_m", "path_length_m")
+"""The figures report.json keeps per transition (from the transition's own verification)."""
+
+
 def _verify_show(positions: np.ndarray, dt: float, ground: np.ndarray, config) -> dict:
+    """{"ok", "violations", "figures"}: the whole show's verification, without the BOUND_FIGURES."""
     # every drone lands where it took off: the bottleneck leg is 0 m, no need to match ground to ground
     report = verify_plan(positions, dt, ground, ground, config.limits, path_ratio=False, bottleneck_m=0.0)
     if not report.ok:
         raise ShowError(f"show plan fails verification: {'; '.join(report.violations[:3])}")
-    return {"ok": bool(report.ok), "violations": list(report.violations), "figures": _plain(report.figures)}
+    figures = {k: v for k, v in report.figures.items() if k not in BOUND_FIGURES}
+    return {"ok": bool(report.ok), "violations": list(report.violations), "figures": _plain(figures)}
+
+
+def _transition_figures(name: str, figures: dict) -> dict:
+    """{"name", TRANSITION_FIGURES...} of one transition; no ratio to a bound of 0 s (a formation that does not move)."""
+    kept = {k: figures[k] for k in TRANSITION_FIGURES if not (k == "duration_over_bound" and figures["lower_bound_s"] <= 0)}
+    return {"name": name, **_plain(kept)}
 
 
 def _plain(value):

@@ -46,11 +46,16 @@ def run(args: argparse.Namespace) -> int:
     )
     for name, t0, t1 in show.phases:
         print(f"  {t0:7.2f} - {t1:7.2f} s  {name}")
-    figures = show.report.get("figures", {})
-    if figures:
-        print("  " + ", ".join(f"{k} {v:.3f}" if isinstance(v, float) else f"{k} {v}" for k, v in figures.items() if not isinstance(v, (dict, list))))
+    print("  whole show: " + _figures(show.report["figures"]))
+    for transition in show.report["transitions"]:
+        print(f"  transition {transition['name']}: " + _figures({k: v for k, v in transition.items() if k != "name"}))
     print(f"wrote {args.output}")
     return 0
+
+
+def _figures(figures: dict) -> str:
+    """``name value, ...`` of the scalar figures, floats to 3 decimals."""
+    return ", ".join(f"{k} {v:.3f}" if isinstance(v, float) else f"{k} {v}" for k, v in figures.items() if not isinstance(v, (dict, list)))
 
 
 @contextlib.contextmanager

@@ -165,3 +165,32 @@ def test_without_a_staged_return_the_layered_reshuffle_still_lands_each_drone_on
     np.testing.assert_allclose(layered.positions[-1], layered.takeoff, atol=1e-9)
     assert layered.report["ok"] and layered.report["violations"] == []
     assert small_show.duration_s < layered.duration_s  # the shorter ending is chosen
+
+
+def test_report_keeps_bound_figures_per_transition_and_only_whole_show_figures_for_the_show(small_show):
+    report = json.loads(json.dumps(small_show.report, allow_nan=False))  # strict JSON: no inf, no nan
+    assert not {"duration_over_bound", "lower_bound_s", "min_sum_length_m", "path_over_min_sum"} & set(report["figures"])
+    assert report["figures"]["duration_s"] == pytest.approx(small_show.duration_s)
+    demo = yaml.safe_load(DEMO.read_text())
+    assert [t["name"] for t in report["transitions"]] == [spec["name"] for spec in demo["formations"]]
+    for transition in report["transitions"]:
+        first, last = _phase_steps(small_show, f"transition:{transition['name']}")
+        assert transition["duration_s"] == pytest.approx((last - first) * small_show.dt)
+        assert 1.0 <= transition["duration_over_bound"] <= 1.15
+        assert transition["duration_s"] == pytest.approx(transition["duration_over_bound"] * transition["lower_bound_s"])
+
+
+def test_cli_prints_no_meaningless_figures_and_a_line_per_transition(tmp_path):
+    demo = yaml.safe_load(DEMO.read_text())
+    path = write_show(tmp_path, formations__1=demo["formations"][0] | {"name": "sphere again"})  # a transition that does not move
+    result = subprocess.run(
+        [sys.executable, "-m", "gcs.cli", "plan-show", str(path), "-o", str(tmp_path / "out"), "--drones", "12"],
+        capture_output=True, text=True, timeout=120,
+    )
+    assert result.returncode == 0, result.stderr
+    assert "inf" not in result.stdout.replace("info", "") and "nan" not in result.stdout
+    (show_line,) = [line for line in result.stdout.splitlines() if line.strip().startswith("whole show:")]
+    assert "duration_over_bound" not in show_line and "min_sum_length_m" not in show_line and "max_jerk_mps3" in show_line
+    transitions = [line.strip() for line in result.stdout.splitlines() if line.strip().startswith("transition ")]
+    assert [line.split(":")[0] for line in transitions] == ["transition sphere", "transition sphere again", "transition cube"]
+    assert "duration_over_bound" in transitions[0] and "duration_over_bound" not in transitions[1]

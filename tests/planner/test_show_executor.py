@@ -5,15 +5,16 @@ import socket
 import subprocess
 import sys
 import time
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from config import config_path
 from gcs.cli import main
 from gcs.cli.plan_show import CONNECT_TIMEOUT_S
-from planner.show import plan_show
+from planner.show import CSV_CHUNK_DRONES, ShowPlan, plan_show, save_show
 
 distributed = pytest.importorskip("distributed")
 
@@ -68,6 +69,23 @@ def test_any_executor_plans_the_same_show():
         threaded = plan_show(DEMO, n_drones=12, executor=threads)
     assert threaded.positions.tobytes() == default.positions.tobytes()
     assert threaded.colors.tobytes() == default.colors.tobytes() and threaded.show_id == default.show_id
+
+
+def test_csv_writer_processes_write_the_same_files_as_one_process(tmp_path):
+    rng = np.random.default_rng(7)
+    steps, n = 30, 2 * CSV_CHUNK_DRONES + 3
+    show = ShowPlan(name="random", show_id=0, dt=0.04, positions=rng.normal(scale=30.0, size=(steps, n, 3)),
+                    colors=rng.integers(0, 256, size=(steps, n, 3), dtype=np.uint8), takeoff=np.zeros((n, 3)),
+                    origin=(47.0, 8.0, 400.0), heading_deg=0.0, phases=[("hold", 0.0, 1.16)], policy={})
+    save_show(tmp_path / "one", show)
+    with ProcessPoolExecutor(max_workers=2) as writers:
+        save_show(tmp_path / "pool", show, writers=writers)
+    files = digests(tmp_path / "one")
+    assert len(files) == n + 3 and digests(tmp_path / "pool") == files
+    last_row = (tmp_path / "pool" / "drones" / f"drone_{n - 1:04d}.csv").read_text().splitlines()[-1]
+    x, y, z = show.positions[-1, n - 1]
+    r, g, b = show.colors[-1, n - 1]
+    assert last_row == f"{round((steps - 1) * 40)},{x:.3f},{y:.3f},{z:.3f},{r},{g},{b}"
 
 
 @pytest.mark.timeout(120)

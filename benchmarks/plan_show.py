@@ -1,0 +1,117 @@
+"""Where `droneshow plan-show` spends its time on the embedded demo show, and the whole command's wall time.
+
+    python benchmarks/plan_show.py [--sizes 100,500,1000] [--skip-parts]
+
+For each size, two measurements in the same run:
+- parts (the baseline: everything in one process, one after another): the CPU seconds of each
+  independent plan that plan-show hands to its executor (the free return to the takeoff grid,
+  each transition, the staged return), of the rest of planning in the calling process (takeoff
+  climb, reshuffle, whole-show verification) and of writing the SHOWDIR;
+- the whole command `droneshow plan-show -o DIR --drones N` in its own process, as a user runs
+  it (one local process per core): wall time, user CPU of it and its pool, peak memory.
+The target is 1,000 drones <= 15 s. The figures are wall-clock and CPU time: say how loaded the machine was.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from concurrent.futures import Executor, Future
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from config import config_path  # noqa: E402
+from planner.show import plan_show, save_show  # noqa: E402
+
+TIMEOUT_S = 1800.0
+TARGET_S = {1000: 15.0}
+
+
+class TimingExecutor(Executor):
+    """Runs each submitted call at once in this process and records (function name, CPU seconds)."""
+
+    def __init__(self):
+        self.calls: list[tuple[str, float]] = []
+
+    def submit(self, fn, /, *args, **kwargs) -> Future:
+        future: Future = Future()
+        began = time.process_time()
+        try:
+            future.set_result(fn(*args, **kwargs))
+        except Exception as exc:  # the caller sees it from result(), as from any executor
+            future.set_exception(exc)
+        self.calls.append((fn.__name__, time.process_time() - began))
+        return future
+
+
+def parts(drones: int) -> dict[str, float]:
+    """CPU seconds of each part of planning and writing the demo at ``drones``, in one process."""
+    timing = TimingExecutor()
+    began = time.process_time()
+    show = plan_show(config_path("shows", "demo.yaml"), n_drones=drones, executor=timing)
+    total = time.process_time() - began
+    plans = [seconds for name, seconds in timing.calls if name == "plan_scheduled"]
+    staged = sum(seconds for name, seconds in timing.calls if name == "staged_return")
+    result = {"free return": plans[0], "transitions": sum(plans[1:]), "longest transition": max(plans[1:]),
+              "staged return": staged, "in process": total - sum(plans) - staged}
+    with tempfile.TemporaryDirectory() as tmp:
+        began = time.process_time()
+        save_show(tmp, show)
+        result["writing"] = time.process_time() - began
+    return result
+
+
+def whole_command(drones: int) -> dict:
+    """Run `droneshow plan-show` once: wall time, user CPU (with its pool), peak RSS of its largest process, exit code."""
+    with tempfile.TemporaryDirectory() as tmp:
+        began = time.perf_counter()
+        process = subprocess.Popen([sys.executable, "-m", "gcs.cli", "plan-show", "-o", str(Path(tmp) / "show"),
+                                    "--drones", str(drones)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        watchdog = threading.Timer(TIMEOUT_S, process.kill)  # a bounded wait: a hung run is killed
+        watchdog.start()
+        _, status, usage = os.wait4(process.pid, 0)
+        watchdog.cancel()
+        wall_s = time.perf_counter() - began
+        process.stderr.close()
+    # wait4's usage covers the command and the pool processes it waited for
+    return {"wall_s": wall_s, "user_s": usage.ru_utime, "peak_gb": usage.ru_maxrss / 1e6,  # ru_maxrss: kB on Linux
+            "exit": os.waitstatus_to_exitcode(status)}
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sizes", default="100,500,1000")
+    parser.add_argument("--skip-parts", action="store_true", help="time only the whole command")
+    args = parser.parse_args(argv)
+    print(f"load average at start: {os.getloadavg()[0]:.1f} ({os.cpu_count()} cores)")
+    header = ["drones", "free return", "transitions (longest)", "staged return", "in process", "writing",
+              "one process, sum", "plan-show wall", "user CPU", "peak memory", "target"]
+    print("| " + " | ".join(header) + " |")
+    print("|" + "---|" * len(header))
+    for drones in (int(s) for s in args.sizes.split(",")):
+        cpu = None if args.skip_parts else parts(drones)
+        run = whole_command(drones)
+        cells = [str(drones)]
+        if cpu:
+            cells += [f"{cpu['free return']:.1f} s", f"{cpu['transitions']:.1f} s ({cpu['longest transition']:.1f} s)",
+                      f"{cpu['staged return']:.1f} s", f"{cpu['in process']:.1f} s", f"{cpu['writing']:.1f} s",
+                      f"{sum(v for k, v in cpu.items() if k != 'longest transition'):.1f} s"]
+        else:
+            cells += ["-"] * 6
+        status = "" if run["exit"] == 0 else f" (exit {run['exit']})"
+        target = TARGET_S.get(drones)
+        cells += [f"{run['wall_s']:.1f} s{status}", f"{run['user_s']:.1f} s", f"{run['peak_gb']:.2f} GB",
+                  f"<= {target:g} s" if target else "-"]
+        print("| " + " | ".join(cells) + " |", flush=True)
+    print(f"load average at end: {os.getloadavg()[0]:.1f}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
