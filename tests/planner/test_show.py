@@ -13,6 +13,7 @@ import yaml
 from config import config_path
 from planner.errors import InputError
 from planner.show import load_show, plan_show, save_show
+from testkit import run_droneshow
 
 DEMO = config_path("shows", "demo.yaml")
 
@@ -183,10 +184,7 @@ def test_report_keeps_bound_figures_per_transition_and_only_whole_show_figures_f
 def test_cli_prints_no_meaningless_figures_and_a_line_per_transition(tmp_path):
     demo = yaml.safe_load(DEMO.read_text())
     path = write_show(tmp_path, formations__1=demo["formations"][0] | {"name": "sphere again"})  # a transition that does not move
-    result = subprocess.run(
-        [sys.executable, "-m", "gcs.cli", "plan-show", str(path), "-o", str(tmp_path / "out"), "--drones", "12"],
-        capture_output=True, text=True, timeout=120,
-    )
+    result = run_droneshow("plan-show", str(path), "-o", str(tmp_path / "out"), "--drones", "12", timeout_s=120)
     assert result.returncode == 0, result.stderr
     assert "inf" not in result.stdout.replace("info", "") and "nan" not in result.stdout
     (show_line,) = [line for line in result.stdout.splitlines() if line.strip().startswith("whole show:")]

@@ -3,11 +3,11 @@
 import hashlib
 import socket
 import subprocess
-import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 from pathlib import Path
 
+import distributed
 import numpy as np
 import pytest
 
@@ -15,18 +15,14 @@ from config import config_path
 from gcs.cli import main
 from gcs.cli.plan_show import CONNECT_TIMEOUT_S
 from planner.show import CSV_CHUNK_DRONES, ShowPlan, plan_show, save_show
-
-distributed = pytest.importorskip("distributed")
+from testkit import run_droneshow
 
 DEMO = config_path("shows", "demo.yaml")
 DRONES = "16"
 
 
-def plan_show_cli(output: Path, *extra: str, timeout: float = 120) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "gcs.cli", "plan-show", "-o", str(output), "--drones", DRONES, *extra],
-        capture_output=True, text=True, timeout=timeout,
-    )
+def plan_show_cli(output: Path, *extra: str, timeout_s: float = 120) -> subprocess.CompletedProcess:
+    return run_droneshow("plan-show", "-o", str(output), "--drones", DRONES, *extra, timeout_s=timeout_s)
 
 
 def digests(showdir: Path) -> dict[str, str]:
@@ -91,7 +87,7 @@ def test_csv_writer_processes_write_the_same_files_as_one_process(tmp_path):
 @pytest.mark.timeout(120)
 def test_unreachable_scheduler_is_one_line_and_exit_2_within_the_connect_timeout(tmp_path):
     began = time.monotonic()
-    result = plan_show_cli(tmp_path / "out", "--executor", f"dask://127.0.0.1:{closed_tcp_port()}", timeout=90)
+    result = plan_show_cli(tmp_path / "out", "--executor", f"dask://127.0.0.1:{closed_tcp_port()}", timeout_s=90)
     elapsed = time.monotonic() - began
     assert result.returncode == 2
     assert result.stderr.count("\n") == 1 and "no Dask scheduler reachable" in result.stderr, result.stderr
