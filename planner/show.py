@@ -241,6 +241,28 @@ def _takeoff(ground: np.ndarray, air: np.ndarray, row_interval_s: float, ground_
 def _plan(name, n, config, origin, spacing, altitude, row_interval, ground_color, specs, policy, executor) -> ShowPlan:
     dt = float(config.dt_s)
     ground = formations.takeoff_grid(n, spacing)
+    segments, transition_figures = _segments(ground, altitude, row_interval, ground_color, specs, dt, config, executor)
+    positions, colors, phases = _timeline(segments, dt)
+    report = {**_verify_show(positions, dt, ground, config), "transitions": transition_figures}
+    return ShowPlan(
+        name=name,
+        show_id=show_id_of(positions, colors, ground),
+        dt=dt,
+        positions=positions,
+        colors=colors,
+        takeoff=ground,
+        origin=(origin["lat"], origin["lon"], origin["alt"]),
+        heading_deg=origin["heading_deg"],
+        phases=phases,
+        policy=policy,
+        report=report,
+    )
+
+
+def _segments(ground, altitude, row_interval, ground_color, specs, dt, config, executor):
+    """[(phase, positions (steps, n, 3), colors (steps, n, 3) uint8)] from takeoff to landed, drone-ordered,
+    and each transition's figures (_transition_figures)."""
+    n = len(ground)
     air = ground + np.array([0.0, 0.0, altitude])
     ground_colors = np.broadcast_to(ground_color, (n, 3))
     with contextlib.nullcontext(executor) if executor is not None else _local_pool() as pool:
@@ -249,7 +271,7 @@ def _plan(name, n, config, origin, spacing, altitude, row_interval, ground_color
         free_home = pool.submit(plan_scheduled, specs[-1].points, air, config)
         starts = [air] + [spec.points for spec in specs[:-1]]
         transitions = [pool.submit(plan_scheduled, s, spec.points, config) for s, spec in zip(starts, specs)]
-        segments = [_takeoff(ground, air, row_interval, ground_colors, dt, config)]  # (phase, positions, colors)
+        segments = [_takeoff(ground, air, row_interval, ground_colors, dt, config)]
         slot = np.arange(n)  # drone k sits on row slot[k] of the current formation
         color = ground_colors.copy()
         transition_figures = []
@@ -271,31 +293,26 @@ def _plan(name, n, config, origin, spacing, altitude, row_interval, ground_color
     for phase, pos in ending:
         fade = _fade(color, ground_colors, len(pos)) if phase == "return" else np.broadcast_to(ground_colors, pos.shape).copy()
         segments.append((phase, pos, fade))
+    return segments, transition_figures
 
-    positions, colors, phases, t = [], [], [], 0.0
-    for k, (phase, pos, col) in enumerate(segments):
-        skip = 0 if k == 0 else 1  # each segment starts where the previous one ended
-        positions.append(pos[skip:])
-        colors.append(col[skip:])
+
+def _timeline(segments: list[tuple[str, np.ndarray, np.ndarray]], dt: float):
+    """(positions, colors, phases) of consecutive (phase, positions, colors) segments, each starting
+    where the previous one ended; each segment is released once copied, so the show is held about once."""
+    steps = 1 + sum(len(pos) - 1 for _, pos, _ in segments)
+    n = segments[0][1].shape[1]
+    positions, colors = np.empty((steps, n, 3)), np.empty((steps, n, 3), dtype=np.uint8)
+    phases, k, t = [], 0, 0.0
+    segments.reverse()
+    while segments:
+        phase, pos, col = segments.pop()
+        skip = 0 if k == 0 else 1  # the first sample repeats the previous segment's last
+        positions[k : k + len(pos) - skip], colors[k : k + len(pos) - skip] = pos[skip:], col[skip:]
+        k += len(pos) - skip
         duration = (len(pos) - 1) * dt
         phases.append((phase, round(t, 6), round(t + duration, 6)))
         t += duration
-    positions = np.concatenate(positions)
-    colors = np.concatenate(colors)
-    report = {**_verify_show(positions, dt, ground, config), "transitions": transition_figures}
-    return ShowPlan(
-        name=name,
-        show_id=show_id_of(positions, colors, ground),
-        dt=dt,
-        positions=positions,
-        colors=colors,
-        takeoff=ground,
-        origin=(origin["lat"], origin["lon"], origin["alt"]),
-        heading_deg=origin["heading_deg"],
-        phases=phases,
-        policy=policy,
-        report=report,
-    )
+    return positions, colors, phases
 
 
 def show_id_of(positions: np.ndarray, colors: np.ndarray, takeoff: np.ndarray) -> int:
