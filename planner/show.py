@@ -5,9 +5,9 @@ Drone k takes off from ``takeoff[k]`` and lands there again. Transitions between
 planned in parallel with scheduled-lines, by a ``concurrent.futures`` executor (a local process
 pool, one process per core, unless the caller passes another, e.g. a Dask cluster's). Each drone
 lands on its own spot: either it flies straight to above it (staged at its formation height less
-one drop) and descends, or, where scheduled-lines finds no such plan, the drones return to the takeoff grid
-with a free assignment and the layered reshuffle (planner.reshuffle) brings them to their spots;
-the shorter of the two is kept. Each drone shows its target's colour, fading linearly during a
+one drop) and descends, or, where scheduled-lines finds no such plan, the drones return to the
+takeoff grid with a free assignment and the layered reshuffle (planner.reshuffle) brings them to
+their spots; the shorter of the two is kept. Each drone shows its target's colour, fading linearly during a
 transition. The whole trajectory is verified against the limits before it is returned.
 """
 
