@@ -1,7 +1,7 @@
 """The operator's live dashboard: a rich ``Live`` view of the fleet, the countdown, alerts and operator keys.
 
-It shows a ``gcs.station_view.StationView`` and acts through its ``OperatorActions``. A drone silent for
-``fleet.state.LINK_LOST_S`` is shown as LOST (glyph ``L``, counted as LOST, not in its last stage).
+It shows a ``gcs.station_view.StationView`` and acts through its ``OperatorActions``. A drone that
+``fleet.state.DroneState.lost`` judges silent is shown as LOST (glyph ``L``, counted as LOST, not in its last stage).
 
 Keys: ``a`` abort, ``l`` land all, ``r`` return all, ``h`` hold all, ``c`` continue all, ``s`` land one drone (type its
 show slot, then Enter); each is confirmed with ``y`` (any other key, or 5 s without one, cancels).
@@ -27,7 +27,7 @@ from rich.text import Text
 
 from fleet.mavlink.codec import mavlink2
 from fleet.stage import ShowStage
-from fleet.state import LINK_LOST_S, DroneState, stage_name
+from fleet.state import DroneState, stage_name
 from gcs.station_view import OperatorActions, StationView
 
 RTK_FIXED = mavlink2.GPS_FIX_TYPE_RTK_FIXED
@@ -40,8 +40,8 @@ RTK_FIXED = mavlink2.GPS_FIX_TYPE_RTK_FIXED
 class DashboardLimits:
     """When a cell turns from its stage colour to a warning (SI units)."""
 
-    link_timeout_s: float = LINK_LOST_S
-    """A drone silent this long is shown as LOST, not in its last stage."""
+    link_timeout_s: float | None = None
+    """A drone silent this long is shown as LOST, not in its last stage; None: as ``DroneState.lost`` judges it."""
     battery_low_pct: float = 20.0
     bubble_m: float = 2.0
 

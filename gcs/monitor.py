@@ -2,7 +2,7 @@
 
 :class:`ShowMonitor` turns the fleet record into one :class:`MonitorSample` per tick, vectorised
 over drones, and raises an alert when a drone's condition changes (logged once, not every tick).
-A drone silent for ``link_timeout_s`` is LOST: its last position and stage are not taken for
+A drone that ``fleet.state.DroneState.lost`` judges silent is LOST: its last position and stage are not taken for
 current (no deviation, no separation, no RTK hold from it), and the monitor keeps the first fault
 of every drone (LOST, or ERROR as it reported) in :attr:`ShowMonitor.faults`.
 """
@@ -19,7 +19,7 @@ from scipy.spatial import cKDTree
 from fleet.mavlink.codec import mavlink2
 from fleet.show_clock import ShowClock
 from fleet.stage import ShowStage
-from fleet.state import LINK_LOST_S, DroneId, FleetState, stage_name
+from fleet.state import DroneId, FleetState, stage_name
 from gcs.flown import plan_at
 
 log = logging.getLogger("droneshow.monitor")
@@ -38,8 +38,9 @@ class MonitorLimits:
     bubble_m: float = 2.0
     """Allowed distance from the planned position at the same show time."""
     separation_alert_m: float = 2.0
-    link_timeout_s: float = LINK_LOST_S
-    """A drone silent this long is LOST."""
+    link_timeout_s: float | None = None
+    """A drone silent this long is LOST; None: as ``fleet.state.DroneState.lost`` judges it (sooner than
+    ``LINK_LOST_S`` for a drone that falls silent while the others are heard)."""
     battery_alert_pct: float = 20.0
     max_position_age_s: float = 1.0
     """Positions older than this are aligned with the plan as if this old (a silent drone is a link alert)."""
@@ -140,7 +141,7 @@ class ShowMonitor:
         following = np.isin(stage, (ShowStage.SHOW, ShowStage.HOLD))[:, None]
         estimated_now = actual + np.where(following, planned_now - planned_then, 0.0)
         link_age_s = np.fromiter((now_s - s.last_seen_s for s in states), float, len(states))
-        lost = link_age_s > self.limits.link_timeout_s
+        lost = np.fromiter((s.lost(now_s, self.limits.link_timeout_s) for s in states), bool, len(states))
         estimated_now[lost] = np.nan  # where a silent drone is now is not known
         sample = MonitorSample(
             t_s=t_s,
@@ -181,7 +182,7 @@ class ShowMonitor:
     def _raise_alerts(self, sample: MonitorSample, flying: bool) -> None:
         conditions = {
             "outside its bubble": flying & (sample.deviation_m > self.limits.bubble_m),
-            f"LOST (silent for {self.limits.link_timeout_s:.0f} s)": sample.lost,
+            "LOST (silent)": sample.lost,
             "battery low": sample.battery_pct < self.limits.battery_alert_pct,
             "RTK not fixed": ~sample.rtk_fixed,
             "in ERROR": sample.stage == ShowStage.ERROR,

@@ -87,7 +87,7 @@ class TelemetryDecoder:
     def update(self, drone_id: DroneId, mtype: str, message: MAVLinkMessage, now_s: float) -> None:
         """Record that ``drone_id`` was heard at ``now_s`` (monotonic) and apply ``message`` of type ``mtype``."""
         state = self.fleet[drone_id]
-        state.last_seen_s = now_s
+        state.heard(now_s)
         if mtype == "SYSTEM_TIME":
             state.boot_ms = message.time_boot_ms
             state.time_unix_us = message.time_unix_usec

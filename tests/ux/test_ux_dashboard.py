@@ -9,7 +9,7 @@ import time
 
 from fleet.mavlink.link import MavlinkLink
 from fleet.stage import ShowStage
-from fleet.state import DroneId, FleetState
+from fleet.state import LINK_LOST_S, DroneId, FleetState
 from gcs.dashboard import Dashboard, DashboardLimits, countdown_text, drone_condition
 from gcs.station_view import EventTap, OperatorActions, StationView
 from gcs.rtk import RtkForwarder, file_source
@@ -174,7 +174,7 @@ def test_conditions_take_the_worst_first():
     assert drone_condition(state, now, limits.bubble_m + 0.5, limits) == "deviation"
     state.stage = ShowStage.ERROR
     assert drone_condition(state, now, limits.bubble_m + 0.5, limits) == "error"
-    assert drone_condition(state, now + limits.link_timeout_s + 0.1, None, limits) == "link"
+    assert drone_condition(state, now + LINK_LOST_S + 0.1, None, limits) == "link"
 
 
 def test_countdown_and_alerts_from_the_monitor_log():
