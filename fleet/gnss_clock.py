@@ -64,6 +64,13 @@ class GnssClockEstimate:
         return min(s.received_s - s.boot_s for s in self.samples) if self.samples else None
 
     @property
+    def gnss_minus_boot_s(self) -> float | None:
+        """The drone's GNSS UNIX time minus its time since boot (s), as its SYSTEM_TIMEs state them (no
+        delay involved; the smallest, as a time since boot in whole ms falls short by under 1 ms), or None
+        while none carried GNSS time."""
+        return min((s.unix_s - s.boot_s for s in self.samples if s.unix_s), default=None)
+
+    @property
     def offset_s(self) -> float | None:
         """The drone's GNSS UNIX time minus station monotonic time (s), or None while it has no GNSS time."""
         if self.newest is None or not self.newest.unix_s:

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import asyncio
 import base64
+import json
 import logging
 import math
 import threading
@@ -42,6 +43,7 @@ from mavsdk.connection_result import ConnectionResult
 from mavsdk.logging import LogLevel, log_subscribe
 from mavsdk.mavsdk import Configuration, Mavsdk
 from mavsdk.plugins.action import Action
+from mavsdk.plugins.mavlink_direct import MavlinkDirect
 from mavsdk.plugins.offboard import AccelerationNed, Offboard, PositionNedYaw, VelocityNedYaw
 from mavsdk.plugins.param import Param
 from mavsdk.plugins.rtk import RtcmData, Rtk
@@ -50,6 +52,7 @@ from mavsdk.plugins.telemetry import FlightMode, LandedState, Telemetry
 from fleet import geo, gpstime
 from fleet.drone.autopilot import Activity, FixType
 from fleet.drone.show_program import FrameTransform, show_to_local
+from fleet.gnss_clock import GnssClockEstimate
 
 log = logging.getLogger(__name__)
 mavsdk_log = logging.getLogger("mavsdk")
@@ -66,9 +69,9 @@ SPACING_SAMPLES = 100_000
 LINK_TIMEOUT_S = 1.0
 """No LOCAL_POSITION_NED for this long: the link to the autopilot counts as lost (it streams at ``POSITION_RATE_HZ``)."""
 POSITION_RATE_HZ = 10.0
-TIME_SAMPLES = 16
-"""GNSS time is the latest SYSTEM_TIME carried forward on the monotonic clock, with the least delayed
-of the last this many (arrival jitter only ever makes a sample late)."""
+CLOCK_MESSAGES = ("SYSTEM_TIME", "ATTITUDE")
+"""The autopilot's messages whose time_boot_ms places its boot clock on the companion's monotonic clock
+(SYSTEM_TIME also carries its GNSS time against that boot clock, with no delay in between)."""
 MAX_ORIGIN_DISTANCE_M = 5000.0
 """The show origin must be this close to the EKF origin: the rigid map between them is flat-earth."""
 ORIGIN_REFRESH_S = 5.0
@@ -118,7 +121,8 @@ class MavsdkAutopilot:
         self._landed = LandedState.UNKNOWN
         self._mode = FlightMode.UNKNOWN
         self._setpoint_yaw_deg = 0.0  # heading held through a flight: the one at its launch
-        self._time_offsets: deque[float] = deque(maxlen=TIME_SAMPLES)  # GNSS time - monotonic (s)
+        self._clock = GnssClockEstimate()  # the autopilot's boot and GNSS clocks on the monotonic clock (MAVSDK's thread)
+        self._gps_minus_monotonic_s: float | None = None  # GPS time - monotonic (s), from _clock
         self._ground_z = 0.0
         self.origin: tuple[float, float, float] | None = None
         """The EKF origin (lat deg, lon deg, alt m): where the local frame is anchored."""
@@ -158,10 +162,11 @@ class MavsdkAutopilot:
         self.system_id = system.get_system_id()
         self._telemetry, self._action = Telemetry(system), Action(system)
         self._offboard, self._rtk, self._param = Offboard(system), Rtk(system), Param(system)
+        self._direct = MavlinkDirect(system)
         self._subscribe()
         await self._ask_rates()
         async with asyncio.timeout(timeout_s):
-            while not self._time_offsets or not math.isfinite(self._position_heard_s):
+            while self._gps_minus_monotonic_s is None or not math.isfinite(self._position_heard_s):
                 await asyncio.sleep(0.05)
             self.origin = await self.read_origin()
         self._ground_z = float(self._local[2])
@@ -237,7 +242,8 @@ class MavsdkAutopilot:
         t.subscribe_armed(self._on_armed)
         t.subscribe_landed_state(lambda state, _: setattr(self, "_landed", state))
         t.subscribe_flight_mode(lambda mode, _: setattr(self, "_mode", mode))
-        t.subscribe_unix_epoch_time(self._on_unix_time)
+        for name in CLOCK_MESSAGES:
+            self._direct.subscribe_message(name, self._on_clock_message)
 
     # ---- telemetry callbacks (MAVSDK's thread) -----------------------------------------------------
     def _on_local(self, pv, _user) -> None:
@@ -274,9 +280,25 @@ class MavsdkAutopilot:
             1000.0 * consumed_ah if math.isfinite(consumed_ah) else 0.0,
         )  # fmt: skip
 
-    def _on_unix_time(self, unix_us, _user) -> None:
-        if unix_us > 0:
-            self._time_offsets.append(float(gpstime.unix_to_gps(unix_us * 1e-6)) - time.monotonic())
+    def _on_clock_message(self, message, _user) -> None:
+        """A SYSTEM_TIME or ATTITUDE, as MAVSDK hands it over (late by its delivery delay, never early)."""
+        self._add_clock_sample(message, time.monotonic())
+
+    def _add_clock_sample(self, message, received_s: float) -> None:
+        """Into the minimum-delay estimate (``fleet.gnss_clock``): the least delayed of the last messages places
+        the boot clock; SYSTEM_TIME's GNSS time against the boot clock does not depend on delivery at all."""
+        try:
+            fields = json.loads(message.fields_json)
+            boot_s = float(fields["time_boot_ms"]) * 1e-3
+            unix_s = float(fields.get("time_unix_usec", 0)) * 1e-6
+        except (ValueError, KeyError, TypeError):
+            return
+        clock = self._clock
+        clock.add(unix_s, boot_s, received_s)
+        gnss_minus_boot_s = clock.gnss_minus_boot_s
+        if gnss_minus_boot_s is not None:
+            unix_now_s = received_s - clock.boot_instant_s + gnss_minus_boot_s
+            self._gps_minus_monotonic_s = float(gpstime.unix_to_gps(unix_now_s)) - received_s
 
     # ---- state ---------------------------------------------------------------------------------
     @property
@@ -343,7 +365,7 @@ class MavsdkAutopilot:
         return self._battery[2]
 
     def gps_time_s(self) -> float:
-        return time.monotonic() + max(self._time_offsets)
+        return time.monotonic() + self._gps_minus_monotonic_s
 
     def arming_refusal(self) -> str | None:
         if self.link_lost:

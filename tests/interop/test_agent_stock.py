@@ -102,6 +102,27 @@ async def test_gnss_time_is_the_autopilots_within_5_ms_and_a_far_show_origin_ref
     assert "km from EKF origin" in autopilot.arming_refusal()
 
 
+async def test_gnss_time_stays_within_5_ms_of_the_autopilots_when_mavsdk_hands_over_its_messages_late():
+    rng = np.random.default_rng(7)
+    with FleetThread("px4") as sim:
+        autopilot = MavsdkAutopilot(sim.url)
+        deliver = autopilot._on_clock_message
+
+        def late(message, user) -> None:  # MAVSDK's callback thread behind by 0-0.5 s, 100 ms on average
+            threading.Timer(min(0.5, rng.exponential(0.1)), deliver, (message, user)).start()
+
+        autopilot._on_clock_message = late
+        try:
+            await autopilot.start(timeout_s=20.0)
+            await wait_for(lambda: len(autopilot._clock.samples) >= 100, 30.0)  # SYSTEM_TIME 1 Hz, ATTITUDE 10 Hz
+            for _ in range(5):
+                truth = sim.vehicle.gnss.gps_time(sim.fleet.world.clock.true_gps_s())
+                assert abs(autopilot.gps_time_s() - truth) < 0.005
+                await asyncio.sleep(0.3)
+        finally:
+            await autopilot.close()
+
+
 async def test_a_stalled_setpoint_loop_stops_offboard_so_the_px4_holds_instead_of_flying_a_stale_setpoint(px4_agent):
     sim, autopilot = px4_agent
     vehicle = sim.vehicle
