@@ -20,7 +20,7 @@ from sitl.faults import FaultPlan
 from sitl.gnss import GnssConfig
 from sitl.physics import Airframe, FleetPhysics
 from sitl.recorder import TruthRecorder
-from sitl.stock import AUTOPILOTS, stream_scheduler
+from sitl.stock import AUTOPILOTS, setpoint_arrivals, stream_scheduler
 from sitl.vehicle import SimVehicle
 from sitl.world import World, show_to_world
 
@@ -159,6 +159,8 @@ class SimFleet:
         for transport in self._transports:
             transport.close()
         self._transports.clear()
+        if self.recorder is not None and self.autopilot is not None:
+            self.recorder.extra.update(setpoint_arrivals(self.vehicles))
 
     async def _every(self, period_s: float, work, record_lag: bool = False) -> None:
         """Run ``work()`` every ``period_s`` on an absolute schedule; the physics task records loop lag.

@@ -23,6 +23,8 @@ class TruthRecorder:
         self._positions: list[np.ndarray] = []
         self._times: list[float] = []
         self._stages: list[np.ndarray] = []
+        self.extra: dict[str, np.ndarray] = {}
+        """More arrays for the record, by name (e.g. ``sitl.stock.setpoint_arrivals``)."""
 
     def __len__(self) -> int:
         return len(self._times)
@@ -41,7 +43,7 @@ class TruthRecorder:
             "stages": np.stack(self._stages),
             "origin": self.origin,
             "dt_s": np.float64(self.dt_s),
-        }
+        } | self.extra
 
     def save(self, path: str | Path) -> None:
         np.savez(path, **self.arrays())

@@ -1,10 +1,13 @@
 """Simulated drones that behave on MAVLink as stock PX4 or ArduPilot Copter do (``droneshow sitl --autopilot``).
 
 ``AUTOPILOTS`` maps the ``--autopilot`` choice to the vehicle class; ``stream_scheduler`` is the
-telemetry schedule of a fleet of them, at the autopilot's default rates.
+telemetry schedule of a fleet of them, at the autopilot's default rates; ``setpoint_arrivals`` what
+their truth record adds.
 """
 
 from __future__ import annotations
+
+import numpy as np
 
 from fleet.drone.streams import StreamScheduler
 from fleet.mavlink.codec import mavlink2
@@ -31,6 +34,16 @@ DEFAULT_RATES_HZ: dict[int, float] = {
 }
 """Default stream rates, near both autopilots' defaults on a ground-station link (PX4's "normal"
 MAVLink mode, ArduPilot's SRx_ defaults); a peer changes them with SET_MESSAGE_INTERVAL."""
+
+
+def setpoint_arrivals(vehicles: list[StockVehicle]) -> dict[str, np.ndarray]:
+    """``setpoint_arrivals_gps_s``: (n, k) float64, each drone's SET_POSITION_TARGET_LOCAL_NED arrivals (true GPS s),
+    NaN after its last; the part of the truth record that measures setpoint spacing on the wire."""
+    k = max((len(v.setpoint_arrivals_gps_s) for v in vehicles), default=0)
+    arrivals = np.full((len(vehicles), k), np.nan)
+    for row, vehicle in zip(arrivals, vehicles):
+        row[: len(vehicle.setpoint_arrivals_gps_s)] = vehicle.setpoint_arrivals_gps_s
+    return {"setpoint_arrivals_gps_s": arrivals}
 
 
 def stream_scheduler(n: int, now_s: float, rates_hz: dict[int, float] | None = None, seed: int = 0) -> StreamScheduler:

@@ -117,6 +117,8 @@ class StockVehicle(asyncio.DatagramProtocol):
         """The latest SET_POSITION_TARGET_LOCAL_NED the model took (PX4: any; ArduPilot: in GUIDED)."""
         self.yaw_rad = 0.0
         self.unusable = 0
+        self.setpoint_arrivals_gps_s: list[float] = []
+        """The true GPS time (s) at which each SET_POSITION_TARGET_LOCAL_NED for this drone was read off its socket."""
         self._grounded_since_s: float | None = None
         """Loop time it armed (or the model restarted the count after a landing): PREFLIGHT_DISARM_PARAM
         counts from it; None once it has flown."""
@@ -479,6 +481,7 @@ class StockVehicle(asyncio.DatagramProtocol):
     def _on_position_target(self, m, addr: Address) -> None:
         if not self._for_me(m):
             return
+        self.setpoint_arrivals_gps_s.append(self.world.clock.true_gps_s())
         setpoint = read_setpoint(m, self.world.loop_time())
         if setpoint is None:
             self.unusable += 1

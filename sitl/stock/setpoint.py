@@ -20,6 +20,8 @@ ACCELERATION_IGNORE = 0b111_000_000
 YAW_IGNORE = mavlink2.POSITION_TARGET_TYPEMASK_YAW_IGNORE
 FORCE_SET = mavlink2.POSITION_TARGET_TYPEMASK_FORCE_SET
 LOCAL_NED = mavlink2.MAV_FRAME_LOCAL_NED
+_FIELD_BITS = np.arange(9).reshape(3, 3)
+_NED_TO_ENU_SIGN = np.array([1.0, 1.0, -1.0])
 
 
 def ned_to_enu(ned: np.ndarray) -> np.ndarray:
@@ -78,12 +80,11 @@ def read_setpoint(message: MAVLinkMessage, received_s: float) -> Setpoint | None
     if message.coordinate_frame != LOCAL_NED or mask & FORCE_SET:
         return None
 
-    def group(values: tuple[float, float, float], first_bit: int) -> np.ndarray:
-        ned = np.array([v if not mask & (1 << (first_bit + axis)) else np.nan for axis, v in enumerate(values)], dtype=np.float64)
-        return ned_to_enu(np.where(np.isfinite(ned), ned, np.nan))
-
-    position = group((message.x, message.y, message.z), 0)
-    velocity = group((message.vx, message.vy, message.vz), 3)
-    acceleration = group((message.afx, message.afy, message.afz), 6)
+    m = message
+    ned = np.array(((m.x, m.y, m.z), (m.vx, m.vy, m.vz), (m.afx, m.afy, m.afz)), dtype=np.float64)
+    ned[(mask >> _FIELD_BITS) & 1 == 1] = np.nan  # one ignore bit per field, in this order
+    enu = ned[:, (1, 0, 2)] * _NED_TO_ENU_SIGN  # a non-finite value (inf) is ignored too
+    enu[~np.isfinite(enu)] = np.nan
+    position, velocity, acceleration = enu
     yaw = float(message.yaw) if not mask & YAW_IGNORE else float("nan")
     return Setpoint(position, velocity, acceleration, yaw, received_s)
