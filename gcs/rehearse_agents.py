@@ -10,6 +10,8 @@ that link, through an ``AutopilotRelay`` in this process. On exit each agent pri
 the setpoints it sent, which ``figures`` gathers.
 ``AgentFaults`` are the rehearsal's faults of the agents themselves: a process killed, or its
 autopilot link cut, a given time after that drone's stage became SHOW (each agent logs its stage changes).
+``wire_spacing_ms`` and ``setpoint_delay_s`` read the setpoints' arrivals at the simulated autopilots
+(the truth record's ``setpoint_arrivals_gps_s``, ``sitl.stock.setpoint_arrivals``).
 """
 
 from __future__ import annotations
@@ -34,6 +36,8 @@ HOST = "127.0.0.1"
 AGENT_READY_TIMEOUT_S = 60.0
 AGENT_STOP_TIMEOUT_S = 10.0
 PORT_BLOCK_ATTEMPTS = 20
+STREAM_GAP_S = 1.0
+"""Setpoints further apart than this belong to different streams (e.g. before and after a landing)."""
 _READY = re.compile(r"agent: drone (\d+) \((\w+)\) ready on ([\d.]+):(\d+)")
 _STAGE = re.compile(r"drone (\d+): stage (\w+)")
 _SPACING = re.compile(r"agent: (\d+) setpoints, spacing ms p1 ([\d.]+) p50 ([\d.]+) p99 ([\d.]+) max ([\d.]+)")
@@ -48,13 +52,15 @@ class AgentFaults:
     cut_link: dict[int, tuple[float, float]] = field(default_factory=dict)
 
 
+AGENT_SYSTEM_ID = 1
+"""The MAVLink system id of MAVSDK's heartbeats as a companion computer (component 195), the agent's towards its autopilot."""
 FAILSAFE_PARAMS: dict[str, dict[str, int | float]] = {
     "px4": {"COM_OF_LOSS_T": 1.0, "COM_OBL_RC_ACT": 4},
-    "ardupilot": {"GUID_TIMEOUT": 3.0},
+    "ardupilot": {"GUID_TIMEOUT": 3.0, "FS_GCS_ENABLE": 5, "FS_GCS_TIMEOUT": 5.0, "SYSID_MYGCS": AGENT_SYSTEM_ID},
 }
 """What each agent writes to its simulated autopilot (``droneshow agent --param``), as docs/agent.md tells a
 crew: PX4 lands 1 s + COM_FAIL_ACT_T after its setpoints stop; ArduPilot drops the feed-forward after
-GUID_TIMEOUT and holds its last target (its GCS failsafe, FS_GCS_ENABLE, is not simulated)."""
+GUID_TIMEOUT and holds its last target, and lands 5 s after its agent's heartbeats stop (GCS failsafe)."""
 
 
 @dataclass(frozen=True)
@@ -236,6 +242,29 @@ class AgentProcesses:
                                     "p99": float(spacing[:, 2].max()), "max": float(spacing[:, 3].max())},  # fmt: skip
             "agent_events": [{"t_unix": t, "drone": k, "what": what} for t, k, what in self.events],
         }
+
+
+def wire_spacing_ms(arrivals_gps_s: np.ndarray) -> np.ndarray:
+    """(n, 4) per drone: p50, p99 and max of the spacing (ms) of its setpoints' arrivals within a stream, and the
+    p99 of their distance from ``1000 / SETPOINT_RATE_HZ`` ms (NaN for a drone without two); ``arrivals_gps_s`` (n, k), NaN-padded."""
+    from fleet.drone.agent import SETPOINT_RATE_HZ
+
+    period_ms = 1000.0 / SETPOINT_RATE_HZ
+    out = np.full((arrivals_gps_s.shape[0], 4), np.nan)
+    for row, arrivals in zip(out, arrivals_gps_s):
+        spacing_ms = 1000.0 * np.diff(arrivals[np.isfinite(arrivals)])
+        spacing_ms = spacing_ms[spacing_ms < 1000.0 * STREAM_GAP_S]
+        if spacing_ms.size:
+            row[:3] = np.percentile(spacing_ms, (50, 99, 100))
+            row[3] = np.percentile(np.abs(spacing_ms - period_ms), 99)
+    return out
+
+
+def setpoint_delay_s(arrivals_gps_s: np.ndarray, instant_gps_s: float) -> np.ndarray:
+    """(n,) seconds from ``instant_gps_s`` to each drone's first setpoint arriving at or after it (the first one
+    its agent computed on the show clock as changed at that instant); NaN for a drone with none within STREAM_GAP_S."""
+    later = np.where(arrivals_gps_s >= instant_gps_s, arrivals_gps_s, np.inf).min(axis=1, initial=np.inf) - instant_gps_s
+    return np.where(later <= STREAM_GAP_S, later, np.nan)
 
 
 def _cpu_s(pid: int) -> float:

@@ -6,7 +6,9 @@ number (ACCEPTED, or FAILED when the mode cannot be entered), arming refused wit
 WPNAV_SPEED_UP to param7 m above home), SET_POSITION_TARGET_LOCAL_NED taken in GUIDED only and
 flown once airborne (velocity and acceleration zeroed after GUID_TIMEOUT without an update, the
 position kept), LOITER/BRAKE hold, LAND, RTL (up to RTL_ALT, over home at WPNAV_SPEED, loiter
-RTL_LOIT_TIME, land), auto-disarm (DISARM_DELAY) and the circular/altitude fence (FENCE_*).
+RTL_LOIT_TIME, land), auto-disarm (DISARM_DELAY), the circular/altitude fence (FENCE_*) and the GCS
+failsafe (FS_GCS_ENABLE: no HEARTBEAT from SYSID_MYGCS for FS_GCS_TIMEOUT, which is how a companion
+computer's death is caught: a GUIDED position target is otherwise held for ever).
 See docs/autopilots.md for what is and is not modelled.
 """
 
@@ -61,6 +63,12 @@ NOT_ARMABLE = (CopterMode.RTL, CopterMode.LAND, CopterMode.BRAKE)
 FENCE_MODES = {1: CopterMode.RTL, 2: CopterMode.LAND, 3: CopterMode.RTL, 4: CopterMode.BRAKE, 5: CopterMode.RTL}
 """FENCE_ACTION: 0 report only, 1 RTL or Land, 2 Land, 3 SmartRTL or RTL, 4 Brake or Land, 5 SmartRTL or Land."""
 FENCE_ALT_MAX_BIT, FENCE_CIRCLE_BIT = 1, 2
+FS_GCS_MODES = {1: CopterMode.RTL, 2: CopterMode.RTL, 3: CopterMode.RTL, 4: CopterMode.LAND, 5: CopterMode.LAND,
+                6: CopterMode.RTL, 7: CopterMode.LAND}  # fmt: skip
+"""FS_GCS_ENABLE: 1 RTL, 2 RTL (the old "continue mission in AUTO"), 3 SmartRTL or RTL, 4 SmartRTL or Land,
+5 Land, 6 AUTO's DO_LAND_START or RTL, 7 Brake or Land (no SmartRTL, missions or Brake-then-Land modelled)."""
+FS_OPTION_CONTINUE_IF_LANDING = 8
+"""FS_OPTIONS bit 3: a landing goes on whatever the failsafe's action (the only bit that applies to GUIDED's GCS failsafe)."""
 
 PARAMS = (
     StockParam("GUID_TIMEOUT", P.REAL32, 3.0, 0.1, 5.0),
@@ -75,6 +83,10 @@ PARAMS = (
     StockParam("FENCE_ACTION", P.INT8, 1, 0, 5),
     StockParam("FENCE_ALT_MAX", P.REAL32, 100.0, 10.0, 1000.0),
     StockParam("FENCE_RADIUS", P.REAL32, 300.0, 30.0, 10000.0),
+    StockParam("FS_GCS_ENABLE", P.INT8, 0, 0, 7),
+    StockParam("FS_GCS_TIMEOUT", P.REAL32, 5.0, 2.0, 120.0),
+    StockParam("FS_OPTIONS", P.INT32, 0, 0, 63),
+    StockParam("SYSID_MYGCS", P.INT16, 255, 1, 255),
 )
 
 
@@ -103,6 +115,14 @@ class ArduCopterVehicle(StockVehicle):
         self._takeoff_z: float | None = None
         self._rtl_phase = "climb"
         self._loiter_since_s: float | None = None
+        self.gcs_seen_s: float | None = None
+        """Loop time of the last HEARTBEAT from SYSID_MYGCS (None: never, and then no GCS failsafe)."""
+        self.gcs_failsafe = False
+        self._handlers["HEARTBEAT"] = self._on_heartbeat
+
+    def _on_heartbeat(self, m: MAVLinkMessage, addr) -> None:
+        if m.get_srcSystem() == self.params["SYSID_MYGCS"]:
+            self.gcs_seen_s = self.world.loop_time()
 
     # ---- what it reports ------------------------------------------------------------------------
     def heartbeat(self) -> MAVLinkMessage:
@@ -226,6 +246,8 @@ class ArduCopterVehicle(StockVehicle):
 
     # ---- flying -------------------------------------------------------------------------------
     def fly(self, dt_s: float, now_s: float) -> None:
+        if self.armed:
+            self._check_gcs_failsafe(now_s)
         if not self.armed or (not self.airborne and self._takeoff_z is None):
             return
         self._check_fence()
@@ -298,6 +320,30 @@ class ArduCopterVehicle(StockVehicle):
             if now_s - self._loiter_since_s >= p["RTL_LOIT_TIME"] / 1000:
                 self._rtl_phase = "land"
                 self.flight.land()
+
+    def _check_gcs_failsafe(self, now_s: float) -> None:
+        """Copter's failsafe_gcs_check: once SYSID_MYGCS was heard, FS_GCS_TIMEOUT without its HEARTBEAT starts the
+        failsafe once (FS_GCS_ENABLE's action; on the ground a disarm); heard again, it ends (the mode stays)."""
+        p = self.params
+        if p["FS_GCS_ENABLE"] == 0 or self.gcs_seen_s is None:
+            return
+        silent = now_s - self.gcs_seen_s > p["FS_GCS_TIMEOUT"]
+        if silent == self.gcs_failsafe:
+            return
+        self.gcs_failsafe = silent
+        if not silent:
+            self.say("GCS Failsafe Cleared", mavlink2.MAV_SEVERITY_INFO)
+            return
+        if not self.airborne:
+            self.say("GCS Failsafe - Disarming", mavlink2.MAV_SEVERITY_WARNING)
+            self.disarm()
+            return
+        self.say("GCS Failsafe", mavlink2.MAV_SEVERITY_WARNING)
+        if self.mode == CopterMode.LAND and int(p["FS_OPTIONS"]) & FS_OPTION_CONTINUE_IF_LANDING:
+            return
+        action = FS_GCS_MODES[int(p["FS_GCS_ENABLE"])]
+        if action != self.mode:
+            self._enter(action)
 
     def _outside_fence(self, point: np.ndarray) -> bool:
         """``point`` (3,) is beyond the enabled fence: FENCE_TYPE's altitude ceiling or circle around home."""

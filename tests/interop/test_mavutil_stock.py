@@ -271,3 +271,39 @@ async def test_arducopter_brought_down_by_guided_targets_disarms_disarm_delay_af
             assert asyncio.get_running_loop().time() - landed_s > 1.8  # DISARM_DELAY, not at once
         finally:
             streamer.cancel()
+
+
+async def test_arducopter_gcs_failsafe_lands_a_guided_drone_fs_gcs_timeout_after_sysid_mygcs_falls_silent():
+    async with SimFleet(1, gcs=("127.0.0.1", 9), autopilot="ardupilot") as fleet:
+        peer = Peer(fleet.endpoints[0][1])  # a GCS heartbeat from system 255 (Copter's default SYSID_MYGCS)
+        await run(peer.heartbeat)
+        beating = asyncio.create_task(beat(peer))
+        for name, value, kind in ((b"FS_GCS_ENABLE", 5.0, M.MAV_PARAM_TYPE_INT8), (b"FS_GCS_TIMEOUT", 2.0, M.MAV_PARAM_TYPE_REAL32)):
+            peer.master.mav.param_set_send(1, 1, name, value, kind)
+            assert (await run(peer.receive, "PARAM_VALUE", lambda p, n=name.decode(): p.param_id == n)).param_value == value
+        await run(peer.master.set_mode_apm, "GUIDED")
+        await run(peer.heartbeat, lambda h: mavutil.mode_string_v10(h) == "GUIDED")
+        await run(peer.command, M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        await run(peer.command, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 2.0)
+        physics = fleet.world.physics
+        await fleet.wait_until(lambda f: physics.position[0, 2] > 1.9, 8.0)
+        hover = [physics.position[0, 1], physics.position[0, 0], -physics.position[0, 2]]
+        streamer = asyncio.create_task(stream_targets(peer, IGNORE_VELOCITY | IGNORE_ACCELERATION | IGNORE_YAW, hover))
+        try:
+            await asyncio.sleep(3.0)  # heartbeats keep coming: longer than FS_GCS_TIMEOUT, and no failsafe
+            assert fleet.vehicles[0].mode.name == "GUIDED" and not fleet.vehicles[0].gcs_failsafe
+            beating.cancel()
+            silent_s = asyncio.get_running_loop().time()
+            await run(peer.heartbeat, lambda h: mavutil.mode_string_v10(h) == "LAND")  # the position targets go on
+            assert 2.0 <= asyncio.get_running_loop().time() - silent_s < 3.5
+            await fleet.wait_until(lambda f: not f.vehicles[0].armed, 10.0)
+            assert physics.position[0, 2] < 0.1 and "GCS Failsafe" in peer.texts
+        finally:
+            beating.cancel()
+            streamer.cancel()
+
+
+async def beat(peer: Peer, period_s: float = 0.5) -> None:
+    while True:
+        peer.master.mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+        await asyncio.sleep(period_s)
