@@ -1,20 +1,22 @@
 """Onboard agents on simulated stock PX4 and ArduPilot against the plain simulated fleet, and the agents' faults, in one run.
 
-    nice -n 10 python benchmarks/agents.py [--drones 20] [--fault-drones 10] [--no-faults] [--fault-autopilots px4,ardupilot] [--json out.json]
+    nice -n 19 python benchmarks/agents.py [--drones 20] [--fault-drones 10] [--no-faults] [--fault-autopilots px4,ardupilot] [--json out.json]
 
 Flights (the demo show, ``--drones`` each, truth-measured by ``droneshow rehearse``'s report): the plain simulated
-fleet (droneshow's own firmware, the baseline), then PX4 and ArduPilot with one ``droneshow agent`` process per
-drone (``gcs.rehearse_agents``). Printed: drones landed, start spread, max deviation from the plan, smallest
-flown separation, the spacing of the setpoints as each agent handed them to MAVSDK (which posts each to its I/O thread to send)
-(every 40 ms planned; the lowest p1, median p50, highest p99 and max among the agents) and the agents' CPU
-(share of one core per agent from ready to stop, mean and max).
+fleet (droneshow's own firmware, the baseline), the same on ``config/faults/lossy-wifi.yaml`` (20 % loss each way,
+20-80 ms latency: the station's LOST alerts counted, all false), then PX4 and ArduPilot with one ``droneshow agent``
+process per drone (``gcs.rehearse_agents``). Printed: drones landed, start spread, max deviation from the plan,
+smallest flown separation, the spacing of the setpoints as the simulated autopilots read them off their sockets
+(every 40 ms planned; the median of the drones' p50, the highest p99 and max, and the highest p99 of the distance
+from 40 ms) and the agents' CPU (share of one core per agent from ready to stop, mean and max).
 
 Faults (``--fault-drones`` each): an agent killed 8 s into its SHOW stage (the autopilot's own loss action must
-take over: PX4 lands after COM_OF_LOSS_T + COM_FAIL_ACT_T, ArduPilot holds its last target; the station's
-LOST alert latency, after its 3 s of silence, is measured from the kill); an autopilot link cut for 3 s, 8 s into SHOW (the agent
-reports stage HOLD and no fix, the station pauses the show under the demo's rtk_loss: hold and continues);
-one drone's RTK corrections lost for 8 s mid-show (a station pause and continue: the flown paths are compared
-with the plan under the station's paused clock, and the drones report how late they applied each).
+take over: PX4 lands after COM_OF_LOSS_T + COM_FAIL_ACT_T, ArduPilot after FS_GCS_TIMEOUT; the station's LOST
+alert latency is measured from the kill); an autopilot link cut for 3 s, 8 s into SHOW (the agent reports stage
+HOLD and no fix, the station pauses the show under the demo's rtk_loss: hold and continues); one drone's RTK
+corrections lost for 8 s mid-show (a station pause and continue: the flown paths are compared with the plan under
+the station's paused clock, the drones report how late they applied each, and the delay from each instant to
+each drone's first setpoint on the wire is measured).
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ import argparse
 import asyncio
 import json
 import logging
+import re
 import sys
 import tempfile
 import time
@@ -36,9 +39,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from config import config_path  # noqa: E402
 from gcs.assets import assets_from_plan, show_plan_from  # noqa: E402
 from gcs.cli.rehearse import BUNDLED_CAPTURE, rehearse  # noqa: E402
-from gcs.rehearse_agents import AgentFaults, AgentOptions  # noqa: E402
+from gcs.rehearse_agents import AgentFaults, AgentOptions, setpoint_delay_s, wire_spacing_ms  # noqa: E402
 
 DEMO = config_path("shows", "demo.yaml")
+LOSSY_WIFI = config_path("faults", "lossy-wifi.yaml")
 FAULT_DRONE = 3
 GROUND_M = 0.3
 
@@ -60,14 +64,36 @@ async def fly(n: int, agents: AgentOptions | None, workdir: Path, name: str, fau
             "truth": dict(np.load(truth_path)), "takeoff": assets.takeoff}  # fmt: skip
 
 
+def wire_figures(run: dict) -> dict | None:
+    """The setpoint spacing on the wire (ms) over the drones: median p50, highest p99 and max, highest p99 of |spacing - 40|."""
+    arrivals = run["truth"].get("setpoint_arrivals_gps_s")
+    if arrivals is None:
+        return None
+    per_drone = wire_spacing_ms(arrivals)
+    return {"p50": float(np.nanmedian(per_drone[:, 0])), "p99": float(np.nanmax(per_drone[:, 1])),
+            "max": float(np.nanmax(per_drone[:, 2])), "jitter_p99": float(np.nanmax(per_drone[:, 3]))}  # fmt: skip
+
+
+def lost_alerts(run: dict) -> int:
+    return sum(1 for r in run["records"] if r["kind"] == "alert" and "LOST" in r["text"])
+
+
 def flight_row(label: str, run: dict) -> str:
     r = run["report"]
     extra = r.get("extra", {})
-    spacing = extra.get("setpoint_spacing_ms")
-    spacing_text = " / ".join(f"{spacing[q]:5.1f}" for q in ("p1", "p50", "p99", "max")) if spacing else "-"
+    wire = wire_figures(run)
+    wire_text = " / ".join(f"{wire[q]:5.1f}" for q in ("p50", "p99", "max", "jitter_p99")) if wire else "-"
     cpu = f"{100 * extra['agent_cpu_fraction_mean']:4.1f} / {100 * extra['agent_cpu_fraction_max']:4.1f} %" if "agent_cpu_fraction_max" in extra else "-"
-    return (f"{label:<26} {r['landed']:>3}/{r['drones']:<3} {r['start_spread_ms']:>8.1f} {r['max_deviation_m']:>8.2f} "
-            f"{r['min_separation_m']:>8.2f}   {spacing_text:<29} {cpu}")  # fmt: skip
+    return (f"{label:<30} {r['landed']:>3}/{r['drones']:<3} {r['start_spread_ms']:>8.1f} {r['max_deviation_m']:>8.2f} "
+            f"{r['min_separation_m']:>8.2f} {lost_alerts(run):>5}   {wire_text:<31} {cpu}")  # fmt: skip
+
+
+def clock_changes(run: dict) -> list[tuple[str, float]]:
+    """("pause" or "continue", GPS s) of each show clock change the station commanded, from its flight log."""
+    records = run["records"]
+    start_gps_s = next(r["t_gps"] - r["t_show"] for r in records if r.get("t_show") is not None)
+    changes = (re.search(r"show (pause|continue) at ([-\d.]+) s after the start", r.get("text", "")) for r in records if r["kind"] == "event")
+    return [(m.group(1), start_gps_s + float(m.group(2))) for m in changes if m]
 
 
 def first_after(records: list[dict], t_unix: float, predicate) -> float | None:
@@ -116,15 +142,18 @@ async def main() -> None:
         workdir = Path(tmp)
         flights = {
             "plain simulated fleet": await fly(args.drones, None, workdir, "plain"),
+            "plain fleet, lossy-wifi": await fly(args.drones, None, workdir, "lossy", LOSSY_WIFI.read_text()),
             "PX4 + agents": await fly(args.drones, AgentOptions("px4"), workdir, "px4"),
             "ArduPilot + agents": await fly(args.drones, AgentOptions("ardupilot"), workdir, "ardupilot"),
         }
-        print(f"\nDemo show, {args.drones} drones each (truth-measured; setpoint spacing as sent, ms; agent CPU mean / max of one core)")
-        print(f"{'fleet':<26} {'landed':>7} {'spread ms':>9} {'max dev m':>9} {'min sep m':>9}   {'spacing p1 / p50 / p99 / max':<29} agent CPU")
+        print(f"\nDemo show, {args.drones} drones each (truth-measured; LOST alerts; setpoint spacing on the wire, ms; agent CPU mean / max of one core)")
+        print(f"{'fleet':<30} {'landed':>7} {'spread ms':>9} {'max dev m':>9} {'min sep m':>9} {'LOST':>5}   "
+              f"{'wire p50 / p99 / max / |-40| p99':<31} agent CPU")  # fmt: skip
         for label, run in flights.items():
             print(flight_row(label, run))
             out[label] = {k: v for k, v in run["report"].items() if k != "extra"} | {
-                k: v for k, v in run["report"].get("extra", {}).items() if k != "agent_events"}
+                k: v for k, v in run["report"].get("extra", {}).items() if k != "agent_events"} | {
+                "lost_alerts": lost_alerts(run), "wire_spacing_ms": wire_figures(run)}
         if args.no_faults:
             return _write(args.json, out)
         print(f"\nFaults ({args.fault_drones} drones, drone {FAULT_DRONE} faulted)")
@@ -134,7 +163,7 @@ async def main() -> None:
             alert_s = first_after(kill["records"], killed_at, alert_about(FAULT_DRONE, "LOST"))
             height = final_height_m(kill, FAULT_DRONE)
             r = kill["report"]
-            print(f"{autopilot:<10} agent killed: station's LOST alert {fmt(alert_s)} after the kill; the drone ends "
+            print(f"{autopilot:<10} agent killed: station's LOST alert {fmt(alert_s)} after the kill (target <= 2 s); the drone ends "
                   f"{height:.2f} m above its start ({'landed by its own loss action' if height < GROUND_M else 'holding in the air'}); "
                   f"others {r['landed']}/{r['drones'] - 1} landed, min sep {r['min_separation_m']:.2f} m")  # fmt: skip
             out[f"{autopilot} agent killed"] = {"alert_s": alert_s, "final_height_m": height, "landed": r["landed"],
@@ -156,13 +185,16 @@ async def main() -> None:
             outage = f"drones:\n  {FAULT_DRONE}:\n    rtk_outages:\n      - {{start_s: 45.0, duration_s: 8.0}}\n"
             pause = await fly(args.fault_drones, AgentOptions(autopilot), workdir, f"{autopilot}-pause", outage)
             r = pause["report"]
-            paused = sum(1 for rec in pause["records"] if rec["kind"] == "event" and "show pause at" in rec.get("text", ""))
-            resumed = sum(1 for rec in pause["records"] if rec["kind"] == "event" and "show continue at" in rec.get("text", ""))
-            print(f"{autopilot:<10} pause and continue (RTK outage, rtk_loss: hold): {paused} pause, {resumed} continue, "
-                  f"{len(late_pauses(pause))} applied late; flown vs the paused plan: max dev {r['max_deviation_m']:.2f} m, "
+            changes = clock_changes(pause)
+            followed_ms = [1000 * float(np.nanmax(setpoint_delay_s(pause["truth"]["setpoint_arrivals_gps_s"], at))) for _, at in changes]
+            followed = ", ".join(f"{verb} {ms:.1f} ms" for (verb, _), ms in zip(changes, followed_ms)) or "none"
+            print(f"{autopilot:<10} pause and continue (RTK outage, rtk_loss: hold): {len(changes)} clock changes, "
+                  f"{len(late_pauses(pause))} applied late; first setpoint on the wire after the instant, slowest drone: {followed} "
+                  f"(target <= 40 ms); flown vs the paused plan: max dev {r['max_deviation_m']:.2f} m, "
                   f"start spread {r['start_spread_ms']:.1f} ms, {r['landed']}/{r['drones']} landed")  # fmt: skip
-            out[f"{autopilot} pause"] = {"pauses": paused, "continues": resumed, "late": len(late_pauses(pause)),
-                                         "max_deviation_m": r["max_deviation_m"], "landed": r["landed"]}  # fmt: skip
+            out[f"{autopilot} pause"] = {"changes": [verb for verb, _ in changes], "followed_ms": followed_ms,
+                                         "late": len(late_pauses(pause)), "max_deviation_m": r["max_deviation_m"],
+                                         "landed": r["landed"]}  # fmt: skip
     _write(args.json, out)
 
 

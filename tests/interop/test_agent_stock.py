@@ -10,6 +10,7 @@ from __future__ import annotations
 import asyncio
 import json
 import logging
+import re
 import subprocess
 import sys
 import threading
@@ -22,11 +23,12 @@ import pytest
 pytest.importorskip("mavsdk")
 stock = pytest.importorskip("sitl.stock")
 
+from fleet.drone.agent import SETPOINT_RATE_HZ
 from fleet.drone.autopilot import Activity
 from fleet.drone.mavsdk_autopilot import SETPOINT_STALL_S, MavsdkAutopilot
 from gcs.assets import assets_from_plan, show_plan_from
 from gcs.cli.rehearse import BUNDLED_CAPTURE, rehearse
-from gcs.rehearse_agents import AgentFaults, AgentOptions
+from gcs.rehearse_agents import AgentFaults, AgentOptions, setpoint_delay_s
 from sitl.fleet import SimFleet
 
 from showkit import ring_show_yaml
@@ -190,14 +192,23 @@ def seconds_after(records: list[dict], t_unix: float, predicate) -> float | None
 
 
 @pytest.mark.slow
-async def test_an_agent_killed_mid_show_leaves_its_px4_to_land_by_its_loss_action_and_the_station_alerts(tmp_path):
-    report, records, truth = await rehearse_ring(tmp_path, AgentOptions("px4", AgentFaults(kill_after_s={2: 2.0})))
+@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+async def test_an_agent_killed_mid_show_leaves_its_autopilot_to_land_by_its_loss_action_and_the_station_alerts_within_2_s(autopilot, tmp_path):
+    report, records, truth = await rehearse_ring(tmp_path, AgentOptions(autopilot, AgentFaults(kill_after_s={2: 2.0})))
     killed_at = next(e["t_unix"] for e in report["extra"]["agent_events"] if e["what"] == "agent killed")
     alert_s = seconds_after(records, killed_at, lambda r: r["kind"] == "alert" and "/3 slot" in r["text"] and "LOST" in r["text"])
-    assert alert_s is not None and alert_s < 4.0  # the station calls a drone LOST after 3 s of silence (fleet.state.LINK_LOST_S)
+    assert alert_s is not None and alert_s < 2.0
     heights = truth["positions"][:, 2, 2] - truth["positions"][0, 2, 2]
-    assert heights.max() > 3.0 and heights[-1] < 0.3  # it was flying the show, and landed on its own (COM_OBL_RC_ACT = 4)
+    # it was flying the show, and landed on its own: PX4 by COM_OBL_RC_ACT = 4, ArduPilot by FS_GCS_ENABLE = 5
+    assert heights.max() > 3.0 and heights[-1] < 0.3
     assert report["landed"] == 4
+
+
+def clock_changes(records: list[dict]) -> list[tuple[str, float]]:
+    """("pause" or "continue", GPS s) of each show clock change the station commanded, from its flight log."""
+    start_gps_s = next(r["t_gps"] - r["t_show"] for r in records if r.get("t_show") is not None)
+    changes = (re.search(r"show (pause|continue) at ([-\d.]+) s after the start", r.get("text", "")) for r in records if r["kind"] == "event")
+    return [(m.group(1), start_gps_s + float(m.group(2))) for m in changes if m]
 
 
 @pytest.mark.slow
@@ -210,3 +221,9 @@ async def test_a_cut_autopilot_link_is_reported_and_the_station_pauses_the_show_
     assert seconds_after(records, cut_at, lambda r: r["kind"] == "event" and "show pause at" in r.get("text", "")) is not None
     assert report["landed"] == 5
     assert report["min_separation_m"] >= 2.3
+    changes = clock_changes(records)
+    assert [verb for verb, _ in changes] == ["pause", "continue"]
+    others = np.delete(truth["setpoint_arrivals_gps_s"], 2, axis=0)  # drone 2's setpoints do not reach its autopilot
+    for verb, instant_gps_s in changes:  # on every other drone, the first setpoint on the changed clock within one period
+        delays_s = setpoint_delay_s(others, instant_gps_s)
+        assert np.all(delays_s <= 1.0 / SETPOINT_RATE_HZ + 0.002), (verb, delays_s)  # + the flight log's ms rounding
