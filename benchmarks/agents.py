@@ -25,7 +25,6 @@ import argparse
 import asyncio
 import json
 import logging
-import re
 import sys
 import tempfile
 import time
@@ -39,7 +38,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from config import config_path  # noqa: E402
 from gcs.assets import assets_from_plan, show_plan_from  # noqa: E402
 from gcs.cli.rehearse import BUNDLED_CAPTURE, rehearse  # noqa: E402
-from gcs.rehearse_agents import AgentFaults, AgentOptions, setpoint_delay_s, wire_spacing_ms  # noqa: E402
+from gcs.rehearse_agents import AgentFaults, AgentOptions, clock_changes, setpoint_delay_s, wire_spacing_ms  # noqa: E402
 
 DEMO = config_path("shows", "demo.yaml")
 LOSSY_WIFI = config_path("faults", "lossy-wifi.yaml")
@@ -87,13 +86,6 @@ def flight_row(label: str, run: dict) -> str:
     return (f"{label:<30} {r['landed']:>3}/{r['drones']:<3} {r['start_spread_ms']:>8.1f} {r['max_deviation_m']:>8.2f} "
             f"{r['min_separation_m']:>8.2f} {lost_alerts(run):>5}   {wire_text:<31} {cpu}")  # fmt: skip
 
-
-def clock_changes(run: dict) -> list[tuple[str, float]]:
-    """("pause" or "continue", GPS s) of each show clock change the station commanded, from its flight log."""
-    records = run["records"]
-    start_gps_s = next(r["t_gps"] - r["t_show"] for r in records if r.get("t_show") is not None)
-    changes = (re.search(r"show (pause|continue) at ([-\d.]+) s after the start", r.get("text", "")) for r in records if r["kind"] == "event")
-    return [(m.group(1), start_gps_s + float(m.group(2))) for m in changes if m]
 
 
 def first_after(records: list[dict], t_unix: float, predicate) -> float | None:
@@ -185,7 +177,7 @@ async def main() -> None:
             outage = f"drones:\n  {FAULT_DRONE}:\n    rtk_outages:\n      - {{start_s: 45.0, duration_s: 8.0}}\n"
             pause = await fly(args.fault_drones, AgentOptions(autopilot), workdir, f"{autopilot}-pause", outage)
             r = pause["report"]
-            changes = clock_changes(pause)
+            changes = clock_changes(pause["records"])
             followed_ms = [1000 * float(np.nanmax(setpoint_delay_s(pause["truth"]["setpoint_arrivals_gps_s"], at))) for _, at in changes]
             followed = ", ".join(f"{verb} {ms:.1f} ms" for (verb, _), ms in zip(changes, followed_ms)) or "none"
             print(f"{autopilot:<10} pause and continue (RTK outage, rtk_loss: hold): {len(changes)} clock changes, "

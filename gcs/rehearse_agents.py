@@ -40,6 +40,7 @@ STREAM_GAP_S = 1.0
 """Setpoints further apart than this belong to different streams (e.g. before and after a landing)."""
 _READY = re.compile(r"agent: drone (\d+) \((\w+)\) ready on ([\d.]+):(\d+)")
 _STAGE = re.compile(r"drone (\d+): stage (\w+)")
+_CLOCK_CHANGE = re.compile(r"show (pause|continue) at ([-\d.]+) s after the start")
 _SPACING = re.compile(r"agent: (\d+) setpoints, spacing ms p1 ([\d.]+) p50 ([\d.]+) p99 ([\d.]+) max ([\d.]+)")
 
 
@@ -258,6 +259,13 @@ def wire_spacing_ms(arrivals_gps_s: np.ndarray) -> np.ndarray:
             row[:3] = np.percentile(spacing_ms, (50, 99, 100))
             row[3] = np.percentile(np.abs(spacing_ms - period_ms), 99)
     return out
+
+
+def clock_changes(records: list[dict]) -> list[tuple[str, float]]:
+    """("pause" or "continue", GPS s) of each show clock change the station commanded, from its flight-log records."""
+    start_gps_s = next(r["t_gps"] - r["t_show"] for r in records if r.get("t_show") is not None)
+    changes = (_CLOCK_CHANGE.search(r.get("text", "")) for r in records if r["kind"] == "event")
+    return [(m.group(1), start_gps_s + float(m.group(2))) for m in changes if m]
 
 
 def setpoint_delay_s(arrivals_gps_s: np.ndarray, instant_gps_s: float) -> np.ndarray:

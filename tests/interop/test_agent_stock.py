@@ -10,7 +10,6 @@ from __future__ import annotations
 import asyncio
 import json
 import logging
-import re
 import subprocess
 import sys
 import threading
@@ -28,7 +27,7 @@ from fleet.drone.autopilot import Activity
 from fleet.drone.mavsdk_autopilot import SETPOINT_STALL_S, MavsdkAutopilot
 from gcs.assets import assets_from_plan, show_plan_from
 from gcs.cli.rehearse import BUNDLED_CAPTURE, rehearse
-from gcs.rehearse_agents import AgentFaults, AgentOptions, setpoint_delay_s
+from gcs.rehearse_agents import AgentFaults, AgentOptions, clock_changes, setpoint_delay_s
 from sitl.fleet import SimFleet
 
 from showkit import ring_show_yaml
@@ -202,13 +201,6 @@ async def test_an_agent_killed_mid_show_leaves_its_autopilot_to_land_by_its_loss
     # it was flying the show, and landed on its own: PX4 by COM_OBL_RC_ACT = 4, ArduPilot by FS_GCS_ENABLE = 5
     assert heights.max() > 3.0 and heights[-1] < 0.3
     assert report["landed"] == 4
-
-
-def clock_changes(records: list[dict]) -> list[tuple[str, float]]:
-    """("pause" or "continue", GPS s) of each show clock change the station commanded, from its flight log."""
-    start_gps_s = next(r["t_gps"] - r["t_show"] for r in records if r.get("t_show") is not None)
-    changes = (re.search(r"show (pause|continue) at ([-\d.]+) s after the start", r.get("text", "")) for r in records if r["kind"] == "event")
-    return [(m.group(1), start_gps_s + float(m.group(2))) for m in changes if m]
 
 
 @pytest.mark.slow

@@ -249,18 +249,23 @@ async def test_arducopter_fence_ceiling_brakes_a_guided_climb():
         assert "Fence breached" in peer.texts
 
 
+async def guided_takeoff(peer: Peer, fleet: SimFleet):
+    """GUIDED (mavutil's ArduCopter mode table), arm, NAV_TAKEOFF to 2 m; the fleet's physics once it is there."""
+    await run(peer.master.set_mode_apm, "GUIDED")
+    await run(peer.heartbeat, lambda h: mavutil.mode_string_v10(h) == "GUIDED")
+    await run(peer.command, M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    await run(peer.command, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 2.0)
+    await fleet.wait_until(lambda f: f.world.physics.position[0, 2] > 1.9, 8.0)
+    return fleet.world.physics
+
+
 async def test_arducopter_brought_down_by_guided_targets_disarms_disarm_delay_after_landing():
     async with SimFleet(1, gcs=("127.0.0.1", 9), autopilot="ardupilot") as fleet:
         peer = Peer(fleet.endpoints[0][1])
         await run(peer.heartbeat)
         peer.master.mav.param_set_send(1, 1, b"DISARM_DELAY", 2.0, M.MAV_PARAM_TYPE_INT8)
         assert (await run(peer.receive, "PARAM_VALUE", lambda p: p.param_id == "DISARM_DELAY")).param_value == 2.0
-        await run(peer.master.set_mode_apm, "GUIDED")
-        await run(peer.heartbeat, lambda h: mavutil.mode_string_v10(h) == "GUIDED")
-        await run(peer.command, M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
-        await run(peer.command, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 2.0)
-        physics = fleet.world.physics
-        await fleet.wait_until(lambda f: physics.position[0, 2] > 1.9, 8.0)
+        physics = await guided_takeoff(peer, fleet)
         down = [physics.position[0, 1], physics.position[0, 0], 0.0]  # NED, onto the ground where it is
         streamer = asyncio.create_task(stream_targets(peer, IGNORE_YAW, down))  # position + zero velocity and acceleration
         try:
@@ -281,12 +286,7 @@ async def test_arducopter_gcs_failsafe_lands_a_guided_drone_fs_gcs_timeout_after
         for name, value, kind in ((b"FS_GCS_ENABLE", 5.0, M.MAV_PARAM_TYPE_INT8), (b"FS_GCS_TIMEOUT", 2.0, M.MAV_PARAM_TYPE_REAL32)):
             peer.master.mav.param_set_send(1, 1, name, value, kind)
             assert (await run(peer.receive, "PARAM_VALUE", lambda p, n=name.decode(): p.param_id == n)).param_value == value
-        await run(peer.master.set_mode_apm, "GUIDED")
-        await run(peer.heartbeat, lambda h: mavutil.mode_string_v10(h) == "GUIDED")
-        await run(peer.command, M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
-        await run(peer.command, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 2.0)
-        physics = fleet.world.physics
-        await fleet.wait_until(lambda f: physics.position[0, 2] > 1.9, 8.0)
+        physics = await guided_takeoff(peer, fleet)
         hover = [physics.position[0, 1], physics.position[0, 0], -physics.position[0, 2]]
         streamer = asyncio.create_task(stream_targets(peer, IGNORE_VELOCITY | IGNORE_ACCELERATION | IGNORE_YAW, hover))
         try:
