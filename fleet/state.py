@@ -52,6 +52,23 @@ class DroneId(NamedTuple):
 
 
 @dataclass(slots=True)
+class StationHearing:
+    """When the station last heard any drone, and since when without a gap of ``DEAF_GAP_S``."""
+
+    last_s: float = -float("inf")
+    steady_since_s: float = float("inf")
+
+    def heard(self, now_s: float) -> None:
+        if now_s - self.last_s > DEAF_GAP_S:
+            self.steady_since_s = now_s
+        self.last_s = max(self.last_s, now_s)
+
+    def steady(self, since_s: float, now_s: float) -> bool:
+        """Whether the station has heard the fleet without a deaf gap from ``since_s`` up to ``now_s``."""
+        return self.steady_since_s <= since_s and now_s - self.last_s <= DEAF_GAP_S
+
+
+@dataclass(slots=True)
 class DroneState:
     """The latest telemetry of one drone. Times are station monotonic seconds unless named otherwise."""
 
@@ -85,7 +102,7 @@ class DroneState:
     """The last show status of a Skybrush-firmware drone (``fleet.skybrush.status``), None for others."""
     gap_s: float = float("inf")
     """The running mean (s) of the gaps between the datagrams heard from the drone (inf before two)."""
-    hearing: StationHearing = field(default_factory=lambda: StationHearing())
+    hearing: StationHearing = field(default_factory=StationHearing)
     """How steadily the station hears its fleet (shared by every record of a ``FleetState``)."""
 
     def heard(self, now_s: float) -> None:
@@ -137,23 +154,6 @@ class DroneState:
     def status(self, now_s: float, lost_after_s: float | None = None) -> str:
         """What to show for the drone: ``LOST`` once it is lost, else its last reported stage's name."""
         return "LOST" if self.lost(now_s, lost_after_s) else stage_name(self.stage)
-
-
-@dataclass(slots=True)
-class StationHearing:
-    """When the station last heard any drone, and since when without a gap of ``DEAF_GAP_S``."""
-
-    last_s: float = -float("inf")
-    steady_since_s: float = float("inf")
-
-    def heard(self, now_s: float) -> None:
-        if now_s - self.last_s > DEAF_GAP_S:
-            self.steady_since_s = now_s
-        self.last_s = max(self.last_s, now_s)
-
-    def steady(self, since_s: float, now_s: float) -> bool:
-        """Whether the station has heard the fleet without a deaf gap from ``since_s`` up to ``now_s``."""
-        return self.steady_since_s <= since_s and now_s - self.last_s <= DEAF_GAP_S
 
 
 class FleetState(dict[DroneId, DroneState]):
