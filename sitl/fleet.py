@@ -53,13 +53,14 @@ class SimFleet:
     their ports, system ids and fault entries follow the show-wide drone number.
     ``autopilot`` ("px4" or "ardupilot", ``sitl.stock``) makes every drone behave on MAVLink as that
     stock autopilot instead of running droneshow's firmware; ``firmware="skybrush"`` (``sitl.skybrush``)
-    makes every drone an ArduPilot Copter running Skybrush's show firmware.
+    makes every drone an ArduPilot Copter running Skybrush's show firmware. Stock autopilots take
+    ``gcs=None``: no ground station, they stream to the peers that talk to them.
     """
 
     def __init__(
         self,
         n: int,
-        gcs: tuple[str, int] = (HOST, 14550),
+        gcs: tuple[str, int] | None = (HOST, 14550),
         base_port: int = 0,
         takeoff: np.ndarray | float = DEFAULT_GRID_SPACING_M,
         origin: tuple[float, float, float] = DEFAULT_ORIGIN,

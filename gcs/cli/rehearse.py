@@ -149,9 +149,9 @@ async def rehearse(
             agent_processes = None
             if agents is None:
                 command += ["--gcs", f"{host}:{port}", "--base-port", "0", "--firmware", firmware]
-            else:  # the stock autopilots talk to their agents only (port 9: discard)
+            else:  # the stock autopilots talk to their agents only
                 base_port = free_port_block(len(assets.files))
-                command += ["--gcs", "127.0.0.1:9", "--base-port", str(base_port), "--autopilot", agents.autopilot]
+                command += ["--gcs", "none", "--base-port", str(base_port), "--autopilot", agents.autopilot]
                 ports = list(range(base_port, base_port + len(assets.files)))
                 agent_processes = AgentProcesses(ports, (host, port), agents.faults, agents.params)
             if faults is not None:

@@ -24,7 +24,9 @@ DEFAULT_BASE_PORT = 14600
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--drones", type=int, help="number of drones (default: the show's, else 10)")
-    parser.add_argument("--gcs", default=f"{HOST}:14550", help="ground station address HOST:PORT (default %(default)s)")
+    parser.add_argument("--gcs", default=f"{HOST}:14550",
+                        help="ground station address HOST:PORT (default %(default)s); with --autopilot also 'none': "
+                             "the drones stream only to the peers that talk to them (e.g. onboard agents)")
     parser.add_argument("--base-port", type=int, default=DEFAULT_BASE_PORT, help="drone k listens on BASE+k; 0 = ephemeral")
     parser.add_argument("--faults", type=Path, help="fault plan YAML (see config/faults.example.yaml)")
     parser.add_argument("--record", type=Path, help="write the ground truth (npz) here on exit")
@@ -51,7 +53,9 @@ def fleet_from_args(args: argparse.Namespace) -> SimFleet:
     """A SimFleet configured from the command line; InputError naming the option on bad input."""
     from sitl.faults import load_faults
 
-    gcs = parse_address(args.gcs)
+    if args.gcs == "none" and args.autopilot is None:
+        raise InputError("--gcs none: only with --autopilot (droneshow's firmware streams to its ground station)")
+    gcs = None if args.gcs == "none" else parse_address(args.gcs)
     faults = load_faults(args.faults) if args.faults else None
     key = None
     if args.signing_key:

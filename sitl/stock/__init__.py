@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from fleet import gpstime
 from fleet.drone.streams import StreamScheduler
 from fleet.mavlink.codec import mavlink2
 from sitl.stock.ardupilot import ArduCopterVehicle
@@ -39,11 +40,11 @@ MAVLink mode, ArduPilot's SRx_ defaults); a peer changes them with SET_MESSAGE_I
 def setpoint_arrivals(vehicles: list[StockVehicle]) -> dict[str, np.ndarray]:
     """``setpoint_arrivals_gps_s``: (n, k) float64, each drone's SET_POSITION_TARGET_LOCAL_NED arrivals (true GPS s),
     NaN after its last; the part of the truth record that measures setpoint spacing on the wire."""
-    k = max((len(v.setpoint_arrivals_gps_s) for v in vehicles), default=0)
+    k = max((len(v.setpoint_arrivals_unix_s) for v in vehicles), default=0)
     arrivals = np.full((len(vehicles), k), np.nan)
     for row, vehicle in zip(arrivals, vehicles):
-        row[: len(vehicle.setpoint_arrivals_gps_s)] = vehicle.setpoint_arrivals_gps_s
-    return {"setpoint_arrivals_gps_s": arrivals}
+        row[: len(vehicle.setpoint_arrivals_unix_s)] = vehicle.setpoint_arrivals_unix_s
+    return {"setpoint_arrivals_gps_s": gpstime.unix_to_gps(arrivals)}
 
 
 def stream_scheduler(n: int, now_s: float, rates_hz: dict[int, float] | None = None, seed: int = 0) -> StreamScheduler:

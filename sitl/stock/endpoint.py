@@ -70,7 +70,8 @@ class Fence:
 
 
 class StockVehicle(asyncio.DatagramProtocol):
-    """Row ``index`` of a simulated fleet (``world``), drone ``number`` of the show, system id ``number % 250 + 1``.
+    """Row ``index`` of a simulated fleet (``world``), drone ``number`` of the show, system id ``number % 250 + 1``;
+    ``gcs`` None: no ground station on this link, the streams go to the peers that talk to it (e.g. an onboard agent).
 
     Subclasses set the class constants and implement the hooks marked "autopilot model".
     """
@@ -86,7 +87,7 @@ class StockVehicle(asyncio.DatagramProtocol):
     """Seconds armed on the ground without taking off (``_grounded_since_s``) before the autopilot disarms by itself."""
 
     def __init__(
-        self, index: int, world, gcs: Address, faults: DroneFaults = DroneFaults(), signing_key: bytes | None = None,
+        self, index: int, world, gcs: Address | None, faults: DroneFaults = DroneFaults(), signing_key: bytes | None = None,
         number: int | None = None,
     ) -> None:  # fmt: skip
         self.index = index
@@ -117,8 +118,8 @@ class StockVehicle(asyncio.DatagramProtocol):
         """The latest SET_POSITION_TARGET_LOCAL_NED the model took (PX4: any; ArduPilot: in GUIDED)."""
         self.yaw_rad = 0.0
         self.unusable = 0
-        self.setpoint_arrivals_gps_s: list[float] = []
-        """The true GPS time (s) at which each SET_POSITION_TARGET_LOCAL_NED for this drone was read off its socket."""
+        self.setpoint_arrivals_unix_s: list[float] = []
+        """The UNIX time (s, the fleet's true clock) at which each SET_POSITION_TARGET_LOCAL_NED for this drone was read off its socket."""
         self._grounded_since_s: float | None = None
         """Loop time it armed (or the model restarted the count after a landing): PREFLIGHT_DISARM_PARAM
         counts from it; None once it has flown."""
@@ -346,14 +347,16 @@ class StockVehicle(asyncio.DatagramProtocol):
         self.send_frame(self.codec.encode(message), to)
 
     def send_frame(self, frame: bytes, to: Address | None = None) -> None:
-        """Send to ``to``, or to the ground station and every peer heard in the last PEER_MEMORY_S."""
+        """Send to ``to``, or to the ground station (if any) and every peer heard in the last PEER_MEMORY_S."""
         if self.transport is None or not self.alive or self.transport.is_closing():
             return
         if to is not None:
             targets = [to]
         else:
             now = time.monotonic()
-            targets = [self.gcs] + [a for a, seen in self._peers.items() if a != self.gcs and now - seen <= PEER_MEMORY_S]
+            targets = [a for a, seen in self._peers.items() if a != self.gcs and now - seen <= PEER_MEMORY_S]
+            if self.gcs is not None:
+                targets.append(self.gcs)
         for address in targets:
             self.shaper.outgoing(frame, lambda d, a=address: self._sendto(d, a))
 
@@ -481,7 +484,7 @@ class StockVehicle(asyncio.DatagramProtocol):
     def _on_position_target(self, m, addr: Address) -> None:
         if not self._for_me(m):
             return
-        self.setpoint_arrivals_gps_s.append(self.world.clock.true_gps_s())
+        self.setpoint_arrivals_unix_s.append(time.time())  # as the fleet's true clock (sitl.world) reads it; GPS time on saving
         setpoint = read_setpoint(m, self.world.loop_time())
         if setpoint is None:
             self.unusable += 1

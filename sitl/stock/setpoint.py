@@ -8,6 +8,7 @@ into the world frame's ENU here, so that nothing downstream handles NED.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -20,8 +21,6 @@ ACCELERATION_IGNORE = 0b111_000_000
 YAW_IGNORE = mavlink2.POSITION_TARGET_TYPEMASK_YAW_IGNORE
 FORCE_SET = mavlink2.POSITION_TARGET_TYPEMASK_FORCE_SET
 LOCAL_NED = mavlink2.MAV_FRAME_LOCAL_NED
-_FIELD_BITS = np.arange(9).reshape(3, 3)
-_NED_TO_ENU_SIGN = np.array([1.0, 1.0, -1.0])
 
 
 def ned_to_enu(ned: np.ndarray) -> np.ndarray:
@@ -80,11 +79,9 @@ def read_setpoint(message: MAVLinkMessage, received_s: float) -> Setpoint | None
     if message.coordinate_frame != LOCAL_NED or mask & FORCE_SET:
         return None
 
-    m = message
-    ned = np.array(((m.x, m.y, m.z), (m.vx, m.vy, m.vz), (m.afx, m.afy, m.afz)), dtype=np.float64)
-    ned[(mask >> _FIELD_BITS) & 1 == 1] = np.nan  # one ignore bit per field, in this order
-    enu = ned[:, (1, 0, 2)] * _NED_TO_ENU_SIGN  # a non-finite value (inf) is ignored too
-    enu[~np.isfinite(enu)] = np.nan
-    position, velocity, acceleration = enu
+    m = message  # plain floats: this runs for every setpoint of every drone
+    fields = (m.x, m.y, m.z, m.vx, m.vy, m.vz, m.afx, m.afy, m.afz)  # one ignore bit each, in this order
+    ned = [math.nan if mask >> bit & 1 or not math.isfinite(value) else value for bit, value in enumerate(fields)]
+    position, velocity, acceleration = (np.array((ned[i + 1], ned[i], -ned[i + 2])) for i in (0, 3, 6))
     yaw = float(message.yaw) if not mask & YAW_IGNORE else float("nan")
     return Setpoint(position, velocity, acceleration, yaw, received_s)
