@@ -48,5 +48,11 @@ def setpoint_arrivals(vehicles: list[StockVehicle]) -> dict[str, np.ndarray]:
 
 
 def stream_scheduler(n: int, now_s: float, rates_hz: dict[int, float] | None = None, seed: int = 0) -> StreamScheduler:
-    """The telemetry schedule of n stock-autopilot drones; ``rates_hz`` overrides defaults by message id."""
-    return StreamScheduler(n, now_s, {**DEFAULT_RATES_HZ, **(rates_hz or {})}, seed=seed, stream_ids=STREAM_IDS)
+    """The telemetry schedule of n stock-autopilot drones; ``rates_hz`` overrides defaults by message id.
+    A drone's streams fall due together (its slower streams with some of its faster ones), each drone at its own
+    phase: what is due in one tick leaves in one datagram (``StockVehicle.send_stream``)."""
+    scheduler = StreamScheduler(n, now_s, {**DEFAULT_RATES_HZ, **(rates_hz or {})}, seed=seed, stream_ids=STREAM_IDS)
+    fastest_s = np.min(np.where(np.isfinite(scheduler.interval_s), scheduler.interval_s, np.inf), axis=1, keepdims=True)
+    phase = np.random.default_rng(seed).random((n, 1))
+    scheduler.next_due_s[:] = now_s + phase * np.where(np.isfinite(fastest_s), fastest_s, 1.0)
+    return scheduler

@@ -125,6 +125,7 @@ class StockVehicle(asyncio.DatagramProtocol):
         counts from it; None once it has flown."""
         self._boot_s = world.loop_time()
         self._peers: dict[Address, float] = {}
+        self._stream_frames: list[bytes] = []
         self._handlers: dict[str, Callable[[MAVLinkMessage, Address], None]] = {
             "COMMAND_LONG": self._on_command,
             "COMMAND_INT": self._on_command,
@@ -365,7 +366,15 @@ class StockVehicle(asyncio.DatagramProtocol):
             self.transport.sendto(data, address)
 
     def send_stream(self, msg_id: int) -> None:
-        self.send(telemetry.BUILDERS[msg_id](self))
+        """The streams due in one telemetry tick leave in one datagram, as PX4's and ArduPilot's UDP links send
+        what one loop iteration wrote (a datagram lost by a link fault loses them all)."""
+        self._stream_frames.append(self.codec.encode(telemetry.BUILDERS[msg_id](self)))
+        if len(self._stream_frames) == 1:
+            asyncio.get_running_loop().call_soon(self._send_stream_frames)
+
+    def _send_stream_frames(self) -> None:
+        frames, self._stream_frames = self._stream_frames, []
+        self.send_frame(b"".join(frames))
 
     def _for_me(self, message: MAVLinkMessage) -> bool:
         return getattr(message, "target_system", 0) in (0, self.system_id) and getattr(
