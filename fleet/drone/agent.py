@@ -32,7 +32,10 @@ SETPOINT_RATE_HZ = 25.0
 ARM_LEAD_S = 2.0
 """The autopilot is armed this long before the GPS start time (``MavsdkAutopilot.arm_for_start``): enough for
 its arming and mode commands to be acknowledged, well inside PX4's COM_DISARM_PRFLT and ArduPilot's DISARM_DELAY."""
-TELEMETRY_TICK_S = 0.01
+TELEMETRY_TICK_S = 0.02
+"""How often the telemetry to the station is polled: its streams run at 4 Hz or less, and each message is built
+(its time stamps read) when it leaves, so 20 ms costs no accuracy; half the wake-ups of 10 ms (the loop's largest
+share of an agent's CPU in a 5-drone profile)."""
 _ALIVE = np.ones(1, dtype=bool)
 _FLYING_STAGES = (ShowStage.TAKEOFF, ShowStage.SHOW, ShowStage.LANDING, ShowStage.HOLD)
 _COMING_DOWN = (Activity.LANDING, Activity.RETURNING, Activity.FALLING)
