@@ -15,12 +15,6 @@ from scipy.spatial.distance import cdist
 
 from planner.errors import InputError
 
-# Growth factor of the threshold while looking for a feasible bottleneck from below.
-_THRESHOLD_GROWTH = 1.25
-# Once the bracket holds at most this many distances, bisect over them exactly.
-_EXACT_WINDOW = 4096
-
-
 def _legs(start: np.ndarray, end: np.ndarray, assignment: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return assignment, np.linalg.norm(end[assignment] - start, axis=1)
 
@@ -49,9 +43,14 @@ def min_sum_assignment(start: np.ndarray, end: np.ndarray):
     return _legs(start, end, columns)
 
 
+def _maximum_matching_under(distances: np.ndarray, threshold_m: float) -> np.ndarray:
+    """A maximum matching (Hopcroft-Karp) that uses only legs <= threshold_m: (n,) target per drone, -1 where unmatched."""
+    return maximum_bipartite_matching(csr_matrix(distances <= threshold_m), perm_type="column")
+
+
 def _matching_under(distances: np.ndarray, threshold_m: float) -> np.ndarray | None:
-    """A perfect matching (Hopcroft-Karp) that uses only legs <= threshold_m: (n,) target per drone, or None."""
-    match = maximum_bipartite_matching(csr_matrix(distances <= threshold_m), perm_type="column")
+    """A perfect matching that uses only legs <= threshold_m: (n,) target per drone, or None."""
+    match = _maximum_matching_under(distances, threshold_m)
     return None if np.any(match < 0) else match
 
 
@@ -60,35 +59,57 @@ def bottleneck_lower_bound(distances: np.ndarray) -> float:
     return float(max(distances.min(axis=1).max(), distances.min(axis=0).max()))
 
 
+def _augment_minimax(distances: np.ndarray, match: np.ndarray, owner: np.ndarray, free_row: int) -> float:
+    """Augment ``match`` (row -> column) and ``owner`` (column -> row) in place along the alternating path from
+    free_row to a free column whose longest new leg is shortest; returns that leg (m).
+
+    A Dijkstra over columns with the label "longest leg on the way" (matched legs cost nothing to
+    walk back along): each step settles the unsettled column with the smallest label, one
+    vectorised row of ``distances`` at a time.
+    """
+    n = distances.shape[1]
+    label = distances[free_row].copy()
+    parent = np.full(n, free_row, dtype=np.int64)  # the row from which each column is reached
+    settled = np.zeros(n, dtype=bool)
+    while True:
+        column = int(np.argmin(np.where(settled, np.inf, label)))
+        if owner[column] < 0:
+            break
+        settled[column] = True
+        row = owner[column]
+        through = np.maximum(distances[row], label[column])
+        better = (through < label) & ~settled
+        label[better] = through[better]
+        parent[better] = row
+    longest = float(label[column])
+    while column >= 0:  # flip the path: each row on it takes the column it was reached by
+        row = int(parent[column])
+        previous = int(match[row])
+        match[row], owner[column] = column, row
+        column = previous
+    return longest
+
+
 def bottleneck_matching(distances: np.ndarray) -> tuple[np.ndarray, float]:
     """The assignment whose longest leg is shortest, for an (n, n) distance matrix (metres).
 
     Returns ((n,) target per drone, that longest leg in metres). Exact: the answer is one of the
-    entries. From bottleneck_lower_bound, the threshold grows until a perfect matching exists,
-    the bracket is bisected by value until few entries are left in it, and then over those entries.
+    entries. A maximum matching within bottleneck_lower_bound (Hopcroft-Karp) usually leaves a few
+    drones unmatched; each is then matched along the alternating path whose longest new leg is
+    shortest (``_augment_minimax``). The answer is the longest of those legs: a matching that
+    admits no augmenting path within a threshold is maximum there (Berge), so no perfect matching
+    exists below it. On a long move (most legs alike) this is one Hopcroft-Karp run instead of the
+    twenty of a bisection over thresholds.
     """
     lower = bottleneck_lower_bound(distances)
-    match = _matching_under(distances, lower)
-    if match is not None:
-        return match, lower
-    upper = lower * _THRESHOLD_GROWTH
-    while (match := _matching_under(distances, upper)) is None:
-        lower, upper = upper, upper * _THRESHOLD_GROWTH
-    while np.count_nonzero((distances > lower) & (distances <= upper)) > _EXACT_WINDOW:
-        middle = 0.5 * (lower + upper)
-        if (found := _matching_under(distances, middle)) is None:
-            lower = middle
-        else:
-            upper, match = middle, found
-    values = np.unique(distances[(distances > lower) & (distances <= upper)])
-    lo, hi = 0, len(values) - 1  # values[hi] is feasible
-    while lo < hi:
-        mid = (lo + hi) // 2
-        if (found := _matching_under(distances, values[mid])) is None:
-            lo = mid + 1
-        else:
-            hi, match = mid, found
-    return match, float(values[hi])
+    match = _maximum_matching_under(distances, lower).astype(np.int64)
+    owner = np.full(distances.shape[1], -1, dtype=np.int64)
+    matched = np.flatnonzero(match >= 0)
+    owner[match[matched]] = matched
+    bottleneck_m = lower
+    for row in np.flatnonzero(match < 0).tolist():
+        bottleneck_m = max(bottleneck_m, _augment_minimax(distances, match, owner, row))
+    return match.astype(np.intp), bottleneck_m
 
 
 def bottleneck_assignment(start: np.ndarray, end: np.ndarray):

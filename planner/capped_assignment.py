@@ -12,7 +12,7 @@ import numpy as np
 from ortools.graph.python.linear_sum_assignment import SimpleLinearSumAssignment
 from scipy.spatial.distance import cdist
 
-from planner.assignment import bottleneck_lower_bound, bottleneck_matching
+from planner.assignment import bottleneck_matching
 from planner.departure_schedule import near_leg_pairs
 
 DENSE_SOLVER_MAX_DRONES = 6000  # every allowed leg is an arc up to here (3 s at 5,000); above, the nearest targets only
@@ -65,12 +65,8 @@ def capped_assignment(start: np.ndarray, end: np.ndarray, exponent: float, cappe
     n = len(start)
     rows = np.arange(n)
     dense = exact and n <= DENSE_SOLVER_MAX_DRONES
-    if dense and capped:
-        # the lower bound of the bottleneck is usually its value: then an assignment within it
-        # proves it, and no separate bottleneck matching is needed
-        lower_m = bottleneck_lower_bound(distances)
-        if (assignment := _capped_optimum(distances, lower_m, exponent, capped)) is not None:
-            return assignment, lower_m
+    # exact, and quick: one Hopcroft-Karp run and a few augmenting paths (the cost-scaling solver,
+    # by contrast, takes seconds to find that a cap below the bottleneck admits no assignment)
     bottleneck, cap_m = bottleneck_matching(distances)
     if dense:
         return _capped_optimum(distances, cap_m, exponent, capped), cap_m

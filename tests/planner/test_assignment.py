@@ -5,7 +5,14 @@ import itertools
 import numpy as np
 import pytest
 
-from planner.assignment import assign, bottleneck_assignment, index_assignment, min_sum_assignment
+from planner.assignment import (
+    assign,
+    bottleneck_assignment,
+    bottleneck_lower_bound,
+    bottleneck_matching,
+    index_assignment,
+    min_sum_assignment,
+)
 from planner.errors import InputError
 
 
@@ -34,6 +41,27 @@ def test_min_sum_and_bottleneck_match_brute_force(seed):
     assert legs.max() == pytest.approx(best_max)
     assert legs.sum() == pytest.approx(best_sum_at_max)
     np.testing.assert_allclose(legs, np.linalg.norm(end[columns] - start, axis=1))
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_bottleneck_matching_is_the_brute_force_minimax(seed):
+    # integer distances: ties everywhere, and the lower bound is often not the answer
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(2, 8))
+    distances = rng.integers(0, 12, (n, n)).astype(np.float64)
+    best = min(distances[np.arange(n), list(perm)].max() for perm in itertools.permutations(range(n)))
+    match, bottleneck_m = bottleneck_matching(distances)
+    assert sorted(match) == list(range(n))
+    assert bottleneck_m == best
+    assert distances[np.arange(n), match].max() == best
+
+
+def test_bottleneck_matching_beyond_the_lower_bound():
+    # drones 0 and 1 both need target 0 within the lower bound (2): one of them must go 9 m
+    distances = np.array([[1.0, 9.0, 9.0], [1.0, 9.0, 9.0], [9.0, 1.0, 2.0]])
+    assert bottleneck_lower_bound(distances) == 2.0
+    match, bottleneck_m = bottleneck_matching(distances)
+    assert sorted(match) == [0, 1, 2] and bottleneck_m == 9.0
 
 
 def test_bottleneck_trades_total_for_the_longest_leg():
