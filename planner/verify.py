@@ -10,8 +10,9 @@ Separation is CONTINUOUS: between consecutive samples every drone flies a straig
 the closest approach of each pair is the minimum of |p + s q| over s in [0, 1] (p relative position,
 q relative displacement). Candidate pairs come from a cKDTree per time chunk; a chunk spans at
 most ``_CHUNK_TRAVEL_M`` of travel by the fastest drone, and a pair is a candidate when it starts
-the chunk within max(min_separation_m, closest sampled distance) + 2 x that travel, so the
-minimum found, and every pair under the separation, is exact.
+the chunk within max(min_separation_m, d) + 2 x that travel, d being the closest approach found
+so far (at first the closest pair of the first or the last sample, both part of the plan): the
+overall minimum is at most d, so the minimum found, and every pair under the separation, is exact.
 """
 
 from __future__ import annotations
@@ -118,18 +119,25 @@ def _segment_closest(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.linalg.norm(a + s[..., None] * q, axis=2), s
 
 
+def _nearest_neighbour_m(points: np.ndarray) -> float:
+    """The smallest distance between two of points (k, 3); inf for fewer than two."""
+    return float(cKDTree(points).query(points, k=2)[0][:, 1].min()) if len(points) > 1 else np.inf
+
+
 def _continuous_separation(positions: np.ndarray, min_separation_m: float):
     """Per-interval minimum distance (steps-1,), the overall closest approach, and how many pairs break the limit."""
     steps, n, _ = positions.shape
     per_interval = np.full(max(steps - 1, 0), np.inf)
     best = {"distance_m": np.inf, "pair": (0, 0), "time_index": 0.0}
     violating_codes = []  # pair (i, j) as i * n + j
+    # the closest approach so far bounds the overall one from above (first and last sample included),
+    # so pairs starting a chunk farther than it + 2 x travel cannot hold the minimum or a violation
+    closest_m = min(_nearest_neighbour_m(positions[0]), _nearest_neighbour_m(positions[-1]))
     for k0, k1 in _chunks_by_travel(positions):
         window = positions[k0 : k1 + 1]
         travel = np.linalg.norm(window - window[0], axis=2).max()
         tree = cKDTree(window[0])
-        sampled = tree.query(window[0], k=2)[0][:, 1].min()
-        radius = max(min_separation_m, sampled) + 2.0 * travel
+        radius = max(min_separation_m, min(closest_m, best["distance_m"])) + 2.0 * travel
         pairs = tree.query_pairs(radius, output_type="ndarray")
         if pairs.size == 0:
             continue
