@@ -55,6 +55,16 @@ class Legs:
         lim = self.limits
         self.fastest_s = np.atleast_1d(rest_to_rest_time(self.length_m, lim.vmax_mps, lim.amax_mps2, lim.jmax_mps3))
 
+    def to(self, end: np.ndarray) -> "Legs":
+        """Legs from the same starts to ``end`` (n, 3), sharing the sampled profiles already made.
+
+        A profile depends only on the leg's length and duration (same limits and dt), so a
+        reschedule after a target exchange samples only the legs it changed.
+        """
+        legs = Legs(self.start, end, self.limits, self.dt)
+        legs.__dict__["_rows_cache"] = self.__dict__.setdefault("_rows_cache", {})
+        return legs
+
     def profile(self, drones: np.ndarray, duration_s: np.ndarray, steps: int) -> np.ndarray:
         """(len(drones), steps) metres along each leg at steps 0.. after departure, stretched to duration_s."""
         lim = self.limits
@@ -320,14 +330,15 @@ def _duration_s(legs: Legs, drones, delay, target_s: float) -> np.ndarray:
     return np.maximum(target_s - np.asarray(delay) * legs.dt, legs.fastest_s[drones])
 
 
-def _row_key(legs: Legs, drone: int, duration_s: float) -> tuple[int, int]:
-    return drone, round(duration_s / legs.dt * 64)
+def _row_key(legs: Legs, drone: int, duration_s: float) -> tuple[float, int]:
+    return float(legs.length_m[drone]), round(duration_s / legs.dt * 64)
 
 
 def _row(legs: Legs, drone: int, delay: int, target_s: float, cache: dict) -> tuple[np.ndarray, np.ndarray]:
     """Drone's profile (metres along its leg per step after departure, ending on arrival) when it leaves ``delay`` late, and its ``_bend_intervals``.
 
-    Rows depend only on the stretched duration, so they are cached across delays and repair rounds.
+    Rows depend only on the leg's length and the stretched duration, so they are cached across
+    delays, repair rounds and target exchanges (``Legs.to``).
     """
     duration_s = float(_duration_s(legs, drone, delay, target_s))
     key = _row_key(legs, drone, duration_s)
@@ -346,8 +357,9 @@ def _fill_undelayed_rows(legs: Legs, target_s: float, cache: dict) -> None:
     """Sample every drone's undelayed row in a few vectorised batches (most drones never wait)."""
     n = len(legs.start)
     duration = _duration_s(legs, np.arange(n), 0, target_s)
-    for first in range(0, n, PROFILE_BATCH):
-        drones = np.arange(first, min(n, first + PROFILE_BATCH))
+    missing = np.array([d for d in range(n) if _row_key(legs, d, float(duration[d])) not in cache], dtype=np.int64)
+    for first in range(0, len(missing), PROFILE_BATCH):
+        drones = missing[first : first + PROFILE_BATCH]
         steps = int(np.ceil(duration[drones].max(initial=0.0) / legs.dt - 1e-9)) + 2
         rows = legs.profile(drones, duration[drones], steps)
         for d, row in zip(drones.tolist(), rows):

@@ -185,7 +185,7 @@ def chain_search(
             if key in tried or too_long:
                 continue
             tried.add(key)
-            legs = Legs(start, end[assignment], current.legs.limits, current.legs.dt)
+            legs = current.legs.to(end[assignment])
             pairs = pairs_after_exchange(current.pairs, legs, drones, clearance_m)
             order = precedence_order(legs, pairs, clearance_m, use_rules)
             kept = _kept_prefix(current, order, drones)

@@ -203,10 +203,10 @@ def _build(start, end, config, assignment, began: float, exact: bool = True) -> 
         return schedule_departures(legs, checked, order, clearance, target_s, delay_step, max_delay, earliest)
 
     goal_step = _latest_step_within(params.repair_above, bound_s, dt)
-    best = failure = order = None
+    best = failure = order = legs = None
     exchanges = 0
     for _ in range(params.repair_rounds + 1):
-        legs = Legs(start, end[assignment], planned, dt)
+        legs = Legs(start, end[assignment], planned, dt) if legs is None else legs.to(end[assignment])
         if order is None:  # new legs: find their conflicts and the scheduling order
             pairs = conflict_pairs(legs, clearance)
             order = precedence_order(legs, pairs, clearance, use_rules=params.ordering_rules)
