@@ -453,6 +453,31 @@ def _first_clear_departure(schedule: Schedule, legs: Legs, other: int, own_windo
     return int(clear[0]) if len(clear) else -1
 
 
+@dataclass
+class Reuse:
+    """A schedule made before (of the same drones and starts), for an exact incremental reschedule.
+
+    ``changed``: the drones whose legs differ from that schedule's (e.g. the two that exchanged
+    targets). A drone keeps its departure without a search when its leg and its conflict pairs are
+    unchanged, the same partners are scheduled before it, and each of those leaves as before:
+    the search would see the same tracks and find the same departure and blocker.
+    """
+
+    schedule: Schedule
+    order: np.ndarray
+    pairs: ConflictPairs
+    changed: np.ndarray
+
+    def untouched(self, pairs: ConflictPairs, n: int) -> np.ndarray:
+        """(n,) bool: drones not changed and in no conflict pair, old or new, with a changed drone."""
+        touched = np.zeros(n, dtype=bool)
+        touched[self.changed] = True
+        for i, j in ((self.pairs.i, self.pairs.j), (pairs.i, pairs.j)):
+            hit = touched[i] | touched[j]
+            touched[i[hit]] = touched[j[hit]] = True
+        return ~touched
+
+
 def schedule_departures(
     legs: Legs,
     pairs: ConflictPairs,
@@ -462,6 +487,7 @@ def schedule_departures(
     delay_step: int,
     max_delay: int,
     earliest: np.ndarray | None = None,
+    reuse: Reuse | None = None,
 ) -> Schedule:
     """Delays (steps) and stretched profiles so that every conflict pair keeps separation_m.
 
@@ -470,7 +496,9 @@ def schedule_departures(
     shared profile, rarely meet), else as fast as it can. It takes the first departure that keeps it
     clear of every drone scheduled before it, at the samples and between them.
     ``earliest`` (n,) steps, optional: no drone leaves before it (a search can push a drone later
-    to let another one pass first).
+    to let another one pass first). ``reuse``, optional: an earlier schedule whose departures are
+    kept where nothing a drone's search depends on has changed (``Reuse``); the result is the
+    same as without it, with fewer checks.
     Raises ScheduleError naming the first drone that finds none.
     """
     n = len(legs.start)
@@ -493,6 +521,12 @@ def schedule_departures(
     bend_steps = np.zeros((n, 2, 2), dtype=np.int64)  # absolute steps where each scheduled drone's motion bends
     by_drone = np.argsort(drone, kind="stable")
     bounds = np.searchsorted(drone[by_drone], np.arange(n + 1))
+    if reuse is not None:
+        untouched = reuse.untouched(pairs, n)
+        same_leg = ~np.isin(np.arange(n), reuse.changed)
+        old_position = np.empty(n, dtype=np.int64)
+        old_position[reuse.order] = np.arange(n)
+        as_before = np.zeros(n, dtype=bool)  # scheduled, on the same leg and leaving as in reuse.schedule
     for d in order:
         rows = by_drone[bounds[d] : bounds[d + 1]]
         done_rows = rows[scheduled[other[rows]]]
@@ -500,7 +534,18 @@ def schedule_departures(
         their = window[mirror[done_rows]]
         blocker = -1
         m = 0 if earliest is None else int(earliest[d])
-        while True:
+        kept = (reuse is not None and untouched[d] and m in (0, int(reuse.schedule.delay[d]))
+                and np.array_equal(old_position[other[rows]] < old_position[d], scheduled[other[rows]])
+                and bool(as_before[others].all()))
+        if kept:  # the search would find the same departure; a search from that departure on meets no blocker
+            blocker = int(reuse.schedule.blocker[d]) if m == 0 else -1
+            m = int(reuse.schedule.delay[d])
+            row, bends = _row(legs, d, m, target_s, rows_cache)
+            my_end = m + int(np.count_nonzero(row < row[-1]))
+            profile[d, m : m + len(row)] = row
+            profile[d, m + len(row) :] = row[-1]
+            delay[d] = m
+        while not kept:
             if m > max_delay:
                 raise ScheduleError(int(d), blocker, m * dt)
             row, bends = _row(legs, d, m, target_s, rows_cache)
@@ -542,4 +587,6 @@ def schedule_departures(
         schedule.blocker[d] = blocker
         window[rows] = _steps_window(row, own_interval[rows]) + m
         scheduled[d] = True
+        if reuse is not None:
+            as_before[d] = same_leg[d] and m == reuse.schedule.delay[d]
     return schedule

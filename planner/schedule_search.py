@@ -37,6 +37,7 @@ from planner.departure_schedule import (
     LEG_SAMPLE_SPACING_M,
     ConflictPairs,
     Legs,
+    Reuse,
     Schedule,
     ScheduleError,
     conflict_pairs,
@@ -48,8 +49,8 @@ from planner.profiles import rest_to_rest_time
 CHAIN_LENGTH = 12  # blockers followed from the latest drone
 LEG_PROBE_POINTS = 33  # points per exchanged leg that find the legs that may pass near it
 
-# (legs, pairs, order, earliest (n,) steps) -> Schedule; raises ScheduleError
-Scheduler = Callable[[Legs, ConflictPairs, np.ndarray, "np.ndarray | None"], Schedule]
+# (legs, pairs, order, earliest (n,) steps, reuse) -> Schedule; raises ScheduleError
+Scheduler = Callable[[Legs, ConflictPairs, np.ndarray, "np.ndarray | None", "Reuse | None"], Schedule]
 
 
 @dataclass
@@ -121,13 +122,17 @@ def _kept_prefix(current: Scheduled, order: np.ndarray, changed: np.ndarray) -> 
 
 
 def _reschedule(current: Scheduled, legs: Legs, pairs: ConflictPairs, order: np.ndarray, assignment: np.ndarray,
-                kept: int, scheduler: Scheduler) -> Scheduled | None:
-    """Schedule ``order``, the first ``kept`` drones at their current departures; None if it fails."""
+                kept: int, changed: np.ndarray, scheduler: Scheduler) -> Scheduled | None:
+    """Schedule ``order``, the first ``kept`` drones at their current departures; None if it fails.
+
+    Only the legs of ``changed`` differ from ``current``'s: the drones nothing changed for keep
+    their departures without a search (departure_schedule.Reuse; the same schedule, sooner).
+    """
     earliest = np.zeros(len(order), dtype=np.int64)
     prefix = order[:kept]
     earliest[prefix] = current.schedule.delay[prefix]
     try:
-        schedule = scheduler(legs, pairs, order, earliest)
+        schedule = scheduler(legs, pairs, order, earliest, Reuse(current.schedule, current.order, current.pairs, changed))
     except ScheduleError:
         return None
     schedule.blocker[prefix] = current.schedule.blocker[prefix]  # they waited for these before
@@ -192,7 +197,7 @@ def chain_search(
             if len(order) - kept > drone_budget:
                 continue
             drone_budget -= len(order) - kept
-            candidate = _reschedule(current, legs, pairs, order, assignment, kept, scheduler)
+            candidate = _reschedule(current, legs, pairs, order, assignment, kept, drones, scheduler)
             if candidate is not None and candidate.score(on_time) < best_score:
                 current, best_score, improved = candidate, candidate.score(on_time), True
                 made += 1

@@ -35,6 +35,7 @@ from planner.capped_assignment import capped_assignment, exchange_targets
 from planner.departure_schedule import (
     ConflictPairs,
     Legs,
+    Reuse,
     Schedule,
     ScheduleError,
     conflict_pairs,
@@ -197,13 +198,15 @@ def _build(start, end, config, assignment, began: float, exact: bool = True) -> 
     max_delay = int(params.max_delay_factor * bound_s / dt)
     planned = planning_limits(config)
 
-    def scheduler(legs: Legs, pairs: ConflictPairs, order: np.ndarray, earliest: np.ndarray | None = None) -> Schedule:
+    def scheduler(legs: Legs, pairs: ConflictPairs, order: np.ndarray, earliest: np.ndarray | None = None,
+                  reuse: Reuse | None = None) -> Schedule:
         checked = pairs if params.delays else pairs.subset(np.zeros(len(pairs.i), dtype=bool))
+        reuse = reuse if params.delays else None
         target_s = float(legs.fastest_s.max(initial=0.0)) if params.in_step else 0.0
-        return schedule_departures(legs, checked, order, clearance, target_s, delay_step, max_delay, earliest)
+        return schedule_departures(legs, checked, order, clearance, target_s, delay_step, max_delay, earliest, reuse)
 
     goal_step = _latest_step_within(params.repair_above, bound_s, dt)
-    best = failure = order = legs = None
+    best = failure = order = legs = reuse = None
     exchanges = 0
     for _ in range(params.repair_rounds + 1):
         legs = Legs(start, end[assignment], planned, dt) if legs is None else legs.to(end[assignment])
@@ -212,9 +215,9 @@ def _build(start, end, config, assignment, began: float, exact: bool = True) -> 
             order = precedence_order(legs, pairs, clearance, use_rules=params.ordering_rules)
         fastest_s = float(legs.fastest_s.max(initial=0.0))
         try:
-            schedule = scheduler(legs, pairs, order)
+            schedule = scheduler(legs, pairs, order, None, reuse)
         except ScheduleError as exc:
-            failure = failure or (exc, legs)
+            schedule, failure = None, failure or (exc, legs)
             late, blockers = np.array([exc.drone]), np.array([exc.other])
         else:
             if best is None or schedule.arrival.max() < best.schedule.arrival.max():
@@ -225,8 +228,11 @@ def _build(start, end, config, assignment, began: float, exact: bool = True) -> 
             blockers = schedule.blocker[late]
             if not len(late) or best.schedule.arrival.max() <= goal_step:
                 break
+        before = assignment.copy()
         swaps = 0 if fixed else exchange_targets(start, end, assignment, late, blockers, bottleneck_m * (1 + params.exchange_slack), clearance)
         exchanges += swaps
+        # the next round keeps the departures its changes cannot reach (the same schedule, sooner)
+        reuse = None if schedule is None else Reuse(schedule, order, pairs, np.flatnonzero(assignment != before))
         # late drones go first next time; after an exchange the legs change, so the order is rebuilt
         order = None if swaps else np.concatenate([late, order[~np.isin(order, late)]])
     if best is None:

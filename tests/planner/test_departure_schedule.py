@@ -1,10 +1,13 @@
 """The scheduler's shortcuts change no plan; the ordering rules hold wherever they can."""
 
 import numpy as np
+import pytest
 
 from planner.capped_assignment import capped_assignment
 from planner.departure_schedule import (
     Legs,
+    Reuse,
+    ScheduleError,
     _clashing_owners,
     _window_samples,
     conflict_pairs,
@@ -36,6 +39,44 @@ def test_skipping_blocked_departures_gives_the_same_schedule_as_trying_each():
     np.testing.assert_array_equal(skipping.delay, one_by_one.delay)
     np.testing.assert_array_equal(skipping.blocker, one_by_one.blocker)
     np.testing.assert_array_equal(skipping.profile, one_by_one.profile)
+
+
+def test_an_incremental_reschedule_is_the_same_as_a_full_one():
+    start, end = sphere(80, 3.0, center=(0, 0, 30)), cube_lattice(80, 2.75, center=(0, 0, 34))
+    assignment, _ = capped_assignment(start, end, 3.0)
+    legs = Legs(start, end[assignment], LIMITS, DT)
+    pairs = conflict_pairs(legs, 2.52)
+    order = precedence_order(legs, pairs, 2.52)
+    first = schedule_departures(legs, pairs, order, 2.52, 0.0, delay_step=2, max_delay=400)
+    waiting = np.flatnonzero(first.delay)
+    assert len(waiting) >= 5
+    rng = np.random.default_rng(3)
+    kept_somewhere = False
+    for _ in range(10):
+        # exchange the targets of a drone that waited and the one it waited for, or of two at random
+        a = int(rng.choice(waiting))
+        b = int(first.blocker[a]) if rng.random() < 0.5 and first.blocker[a] >= 0 else int(rng.integers(80))
+        if a == b:
+            continue
+        exchanged = assignment.copy()
+        exchanged[[a, b]] = exchanged[[b, a]]
+        new_legs = legs.to(end[exchanged])
+        new_pairs = conflict_pairs(new_legs, 2.52)
+        new_order = precedence_order(new_legs, new_pairs, 2.52)
+        reuse = Reuse(first, order, pairs, np.array([a, b]))
+        try:
+            full = schedule_departures(new_legs, new_pairs, new_order, 2.52, 0.0, 2, 400)
+        except ScheduleError as exc:  # the exchange leaves no plan: the incremental one finds none either
+            with pytest.raises(ScheduleError) as incremental_error:
+                schedule_departures(new_legs, new_pairs, new_order, 2.52, 0.0, 2, 400, reuse=reuse)
+            assert incremental_error.value.args == exc.args
+            continue
+        incremental = schedule_departures(new_legs, new_pairs, new_order, 2.52, 0.0, 2, 400, reuse=reuse)
+        np.testing.assert_array_equal(incremental.delay, full.delay)
+        np.testing.assert_array_equal(incremental.blocker, full.blocker)
+        np.testing.assert_array_equal(incremental.profile, full.profile)
+        kept_somewhere |= bool(reuse.untouched(new_pairs, 80).any())
+    assert kept_somewhere  # some drones were far from every exchange, so departures were kept
 
 
 def test_only_segments_too_far_to_clash_are_skipped():

@@ -175,7 +175,8 @@ def test_chain_search_shortens_the_queued_helix_and_the_plan_still_holds_every_l
 
 
 def test_chain_search_plan_is_what_the_scheduler_gives_from_scratch():
-    # the search reschedules only what an exchange changes; the result must be the full answer
+    # the search reschedules only what an exchange changes (pairs, order prefix, departures it cannot
+    # reach); the result must be the full answer
     from planner.capped_assignment import capped_assignment
     from planner.departure_schedule import Legs, conflict_pairs, precedence_order, schedule_departures
     from planner.scheduled import planning_limits
@@ -188,8 +189,8 @@ def test_chain_search_plan_is_what_the_scheduler_gives_from_scratch():
     pairs = conflict_pairs(legs, 2.52)
     order = precedence_order(legs, pairs, 2.52)
 
-    def scheduler(legs, pairs, order, earliest=None):
-        return schedule_departures(legs, pairs, order, 2.52, 0.0, 2, 200, earliest)
+    def scheduler(legs, pairs, order, earliest=None, reuse=None):
+        return schedule_departures(legs, pairs, order, 2.52, 0.0, 2, 200, earliest, reuse)
 
     first = Scheduled(assignment, legs, pairs, order, scheduler(legs, pairs, order))
     best, exchanges = chain_search(first, start, end, scheduler, 2.52, 10_000, goal_step=0)
