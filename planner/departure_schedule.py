@@ -217,11 +217,14 @@ def precedence_order(legs: Legs, pairs: ConflictPairs, radius_m: float, use_rule
 
 
 class ScheduleError(Exception):
-    """No departure delay within the allowed range keeps ``drone`` clear of ``other``."""
+    """No departure delay within the allowed range keeps ``drone`` clear of ``other``.
 
-    def __init__(self, drone: int, other: int, delay_s: float):
+    ``searched``: the drones whose departures were searched before it gave up (Schedule.searched).
+    """
+
+    def __init__(self, drone: int, other: int, delay_s: float, searched: int = 0):
         super().__init__(drone, other, delay_s)
-        self.drone, self.other, self.delay_s = drone, other, delay_s
+        self.drone, self.other, self.delay_s, self.searched = drone, other, delay_s, searched
 
 
 def _clashing_owners(rel: np.ndarray, owner: np.ndarray, steps: np.ndarray, separation_m: float, reach_m: float) -> np.ndarray:
@@ -387,6 +390,7 @@ class Schedule:
     delay: np.ndarray
     profile: np.ndarray
     blocker: np.ndarray  # the drone that made each one wait (-1: none)
+    searched: int = 0  # drones whose departure was searched (the others were kept from a Reuse)
 
     @property
     def arrival(self) -> np.ndarray:
@@ -545,9 +549,10 @@ def schedule_departures(
             profile[d, m : m + len(row)] = row
             profile[d, m + len(row) :] = row[-1]
             delay[d] = m
+        schedule.searched += not kept
         while not kept:
             if m > max_delay:
-                raise ScheduleError(int(d), blocker, m * dt)
+                raise ScheduleError(int(d), blocker, m * dt, schedule.searched + 1)
             row, bends = _row(legs, d, m, target_s, rows_cache)
             pair_bends = np.concatenate([np.broadcast_to(bends + m, (len(others), 2, 2)), bend_steps[others]], axis=1)
             mine = _steps_window(row, own_interval[done_rows]) + m

@@ -17,8 +17,9 @@ tried in a fixed order.
 
 Each reschedule repeats only what an exchange changes: the conflict pairs of the two drones are
 found again among the legs that can pass near them, and the drones before the first place where
-the new scheduling order differs keep their departures (via ``earliest``). Candidates that
-reschedule fewer drones are tried first.
+the new scheduling order differs keep their departures (via ``earliest``), and so does every
+later drone that nothing changed for (departure_schedule.Reuse). Candidates that reschedule fewer
+drones are tried first; the budget counts the departures actually searched.
 
 Measured (T / bound without -> with the search): benchmark cases at 100 drones helix
 1.216 -> 1.107, sphere 1.141 -> 1.063, lattice 1.073 -> 1.064, for 0.10-0.16 s of CPU; 20 random
@@ -122,8 +123,9 @@ def _kept_prefix(current: Scheduled, order: np.ndarray, changed: np.ndarray) -> 
 
 
 def _reschedule(current: Scheduled, legs: Legs, pairs: ConflictPairs, order: np.ndarray, assignment: np.ndarray,
-                kept: int, changed: np.ndarray, scheduler: Scheduler) -> Scheduled | None:
-    """Schedule ``order``, the first ``kept`` drones at their current departures; None if it fails.
+                kept: int, changed: np.ndarray, scheduler: Scheduler) -> tuple[Scheduled | None, int]:
+    """Schedule ``order``, the first ``kept`` drones at their current departures: (the plan or None if
+    it fails, how many departures were searched).
 
     Only the legs of ``changed`` differ from ``current``'s: the drones nothing changed for keep
     their departures without a search (departure_schedule.Reuse; the same schedule, sooner).
@@ -133,16 +135,16 @@ def _reschedule(current: Scheduled, legs: Legs, pairs: ConflictPairs, order: np.
     earliest[prefix] = current.schedule.delay[prefix]
     try:
         schedule = scheduler(legs, pairs, order, earliest, Reuse(current.schedule, current.order, current.pairs, changed))
-    except ScheduleError:
-        return None
+    except ScheduleError as exc:
+        return None, exc.searched
     schedule.blocker[prefix] = current.schedule.blocker[prefix]  # they waited for these before
-    return Scheduled(assignment, legs, pairs, order, schedule)
+    return Scheduled(assignment, legs, pairs, order, schedule), schedule.searched
 
 
-def _exchange_candidates(current: Scheduled) -> list[tuple[np.ndarray, int]]:
-    """Drone pairs (2,) whose targets to exchange, each with the earlier of their places in the
-    scheduling order: each latest drone with each drone on its chain, then each two neighbours on
-    the chain. Those that reschedule fewer drones (a later first place) come first."""
+def _exchange_candidates(current: Scheduled) -> list[np.ndarray]:
+    """Drone pairs (2,) whose targets to exchange: each latest drone with each drone on its chain,
+    then each two neighbours on the chain. Those that reschedule fewer drones (the later their
+    first place in the scheduling order) come first."""
     arrival = current.schedule.arrival
     position = np.empty(len(current.order), dtype=np.int64)
     position[current.order] = np.arange(len(current.order))
@@ -150,8 +152,7 @@ def _exchange_candidates(current: Scheduled) -> list[tuple[np.ndarray, int]]:
     for late in np.flatnonzero(arrival == arrival.max(initial=0)).tolist():
         chain = blocker_chain(current.schedule, late)
         candidates += [np.array([late, c]) for c in chain[1:]] + [np.array(p) for p in zip(chain[1:], chain[2:])]
-    placed = [(drones, int(position[drones].min())) for drones in candidates]
-    return sorted(placed, key=lambda candidate: -candidate[1])
+    return sorted(candidates, key=lambda drones: -int(position[drones].min()))
 
 
 def chain_search(
@@ -167,22 +168,21 @@ def chain_search(
     """Improve ``current`` by target exchanges along the latest drones' blocker chains.
 
     start, end: (n, 3) metres (current.assignment indexes the rows of end); clearance_m: the
-    scheduled separation; drone_budget: the most drone departures rescheduled in all (a
-    reschedule from order position k costs n - k; candidates that would cost more than what is
-    left are skipped); goal_step: the search stops once the latest arrival (steps) is at most
-    this; use_rules: the ordering rules of precedence_order. Returns the best plan found and the
-    number of exchanges it made.
+    scheduled separation; drone_budget: the most drone departures searched in all (a reschedule
+    costs the departures it searches: Schedule.searched, those an exchange can reach);
+    goal_step: the search stops once the latest arrival (steps) is at most this; use_rules: the
+    ordering rules of precedence_order. Returns the best plan found and the number of exchanges
+    it made.
     """
     on_time = int(np.ceil(current.legs.fastest_s.max(initial=0.0) / current.legs.dt - 1e-9))
     best_score = current.score(on_time)
     made = 0
     tried: set[bytes] = set()
-    n = len(current.order)
     while drone_budget > 0 and best_score[0] > goal_step:
         improved = False
-        for drones, first_position in _exchange_candidates(current):
-            if n - first_position > drone_budget:
-                break  # it would reschedule at least the drones from there on, and so would all after it
+        for drones in _exchange_candidates(current):
+            if drone_budget <= 0:
+                break
             assignment = current.assignment.copy()
             assignment[drones] = assignment[drones[::-1]]
             key = assignment.tobytes()
@@ -194,10 +194,8 @@ def chain_search(
             pairs = pairs_after_exchange(current.pairs, legs, drones, clearance_m)
             order = precedence_order(legs, pairs, clearance_m, use_rules)
             kept = _kept_prefix(current, order, drones)
-            if len(order) - kept > drone_budget:
-                continue
-            drone_budget -= len(order) - kept
-            candidate = _reschedule(current, legs, pairs, order, assignment, kept, drones, scheduler)
+            candidate, searched = _reschedule(current, legs, pairs, order, assignment, kept, drones, scheduler)
+            drone_budget -= searched
             if candidate is not None and candidate.score(on_time) < best_score:
                 current, best_score, improved = candidate, candidate.score(on_time), True
                 made += 1

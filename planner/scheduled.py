@@ -9,8 +9,9 @@
    separation (planner.departure_schedule), in an order set by the ordering rules.
 4. While the plan is more than ``repair_above`` over the bound: reschedule with the late drones
    first or after target exchanges (``repair_rounds``), then exchange targets along the latest
-   drones' wait chains (planner.schedule_search): at most ``search_drones_late`` drones
-   rescheduled while the plan is more than ``late_above`` over the bound, then ``search_drones``.
+   drones' wait chains (planner.schedule_search): at most ``search_drones_late`` departures
+   searched while the plan is more than ``late_above`` over the bound, then ``search_drones``
+   (a reschedule searches only the departures an exchange can reach: departure_schedule.Reuse).
 5. If no schedule is found (a turned dense lattice, a dense formation into another that blocks
    itself), move the start formation as one body first (planner.phased: turned onto the end,
    shifted onto its centroid, expanded; no two drones ever come closer) and schedule from there,
@@ -79,7 +80,7 @@ class ScheduledParams:
     repair_rounds: int = 2  # reschedules with the late drones first (0: none)
     repair_above: float = 0.05  # repair only while the duration exceeds the bound by more than this fraction
     in_step: bool = False  # stretch legs to arrive together (measured slower: off by default)
-    search_drones: int = 300  # drone departures the chain search may reschedule in all, after the repair rounds
+    search_drones: int = 300  # drone departures the chain search may search in all, after the repair rounds
     late_above: float = 0.15  # a plan longer than (1 + this) x the bound misses the target: it gets search_drones_late
     search_drones_late: int = 2000  # the chain search's budget while the plan is over late_above (both 0: no search)
 
