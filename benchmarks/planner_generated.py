@@ -2,7 +2,7 @@
 
     python benchmarks/planner_generated.py [--seeds B] [--sizes 500,2000,5000] [--pairs 30,10,3]
                                            [--baselines CAPT,paper] [--paper-pairs N] [--json benchmarks/results/planner_generated.json]
-    python benchmarks/planner_generated.py --summary RUN1.json [RUN2.json ...]   # the tables of earlier runs
+    python benchmarks/planner_generated.py --summary RUN1.json [RUN2.json ...] [--markdown]   # the tables of earlier runs
 
 Pairs come from benchmarks/formation_pairs.py (seed set A is for tuning, B for reporting; the
 defaults are B with 30 pairs at 500 drones, 10 at 2,000, 3 at 5,000, 2 at 10,000 and 1 at 16,000).
@@ -154,10 +154,30 @@ HEADER = ["n", "method", "limits held", "planned", "T/bound worst/med/p90", "pat
           "wall s worst/med/p90", "CPU s worst/med/p90", "peak GB worst/med/p90"]
 
 
-def print_table(rows: list[list[str]], header: list[str]) -> None:
+def print_table(rows: list[list[str]], header: list[str], markdown: bool = False) -> None:
+    """Aligned columns, or a Markdown table (``markdown``) to paste into docs/planner.md."""
+    if markdown:
+        for row in [header, ["---"] * len(header)] + rows:
+            print("| " + " | ".join(row) + " |", flush=True)
+        return
     widths = [max(len(r[k]) for r in rows + [header]) for k in range(len(header))]
     for row in [header] + rows:
         print(" | ".join(v.ljust(w) for v, w in zip(row, widths)), flush=True)
+
+
+PAIR_HEADER = ["n", "seed", "pair", "limits held", "T/bound", "path/min-sum", "wall s", "CPU s", "peak GB"]
+
+
+def pair_rows(results: list[dict], method: str = "scheduled-lines") -> list[list[str]]:
+    """One row per pair planned by ``method``: its verdict and figures."""
+    rows = []
+    for r in (r for r in results if r["method"] == method):
+        held = ("yes" if r["limits_held"] else "NO") if "limits_held" in r else "no plan"
+        ratio = f"{r['duration_over_bound']:.3f}" if "duration_over_bound" in r else "-"
+        path = f"{r['path_over_min_sum']:.3f}" if r.get("path_over_min_sum") else "-"
+        rows.append([str(r["n"]), str(r["seed"]), r["pair"], held, ratio, path, f"{r['wall_s']:.1f}", f"{r['user_s']:.1f}",
+                     f"{r['peak_gb']:.2f}"])
+    return rows
 
 
 def main(argv=None) -> int:
@@ -174,10 +194,11 @@ def main(argv=None) -> int:
     parser.add_argument("--keep", type=Path, help="write the CSVs and plans here (default: a temporary folder)")
     parser.add_argument("--baseline", nargs=4, metavar=("METHOD", "START", "END", "PLAN"), help=argparse.SUPPRESS)
     parser.add_argument("--summary", nargs="+", metavar="JSON", help="print the tables of earlier runs' JSON files and exit")
+    parser.add_argument("--markdown", action="store_true", help="with --summary: Markdown tables, with one row per pair")
     args = parser.parse_args(argv)
     if args.summary:
         loaded = [json.loads(Path(path).read_text()) for path in args.summary]
-        print_summary(",".join(sorted({d["seeds"] for d in loaded})), [r for d in loaded for r in d["results"]])
+        print_summary(",".join(sorted({d["seeds"] for d in loaded})), [r for d in loaded for r in d["results"]], args.markdown)
         return 0
     if args.baseline:
         return baseline_main(*args.baseline)
@@ -227,11 +248,15 @@ def write_json(path: str, seeds: str, results: list[dict]) -> None:
     Path(path).write_text(json.dumps({"seeds": seeds, "results": results}, indent=1, default=float) + "\n")
 
 
-def print_summary(seeds: str, results: list[dict]) -> None:
+def print_summary(seeds: str, results: list[dict], markdown: bool = False) -> None:
     print(f"\nseed set {seeds}; whole command per pair; worst / median / 90th percentile over the pairs")
-    print_table(summary_rows(results), HEADER)
+    print_table(summary_rows(results), HEADER, markdown)
     over = [r for r in results if r["method"] == "scheduled-lines" and r["wall_s"] > TARGET_WALL_S.get(r["n"], math.inf)]
-    print(f"scheduled-lines pairs over the wall-time target: {len(over)}")
+    ratio_over = [r for r in results if r["method"] == "scheduled-lines" and r.get("duration_over_bound", math.inf) > 1.15]
+    print(f"scheduled-lines pairs over the wall-time target: {len(over)}; over 1.15 x the bound (or no plan): {len(ratio_over)}")
+    if markdown:
+        print("\nscheduled-lines, pair by pair:\n")
+        print_table(pair_rows(results), PAIR_HEADER, markdown)
 
 
 if __name__ == "__main__":
