@@ -253,7 +253,8 @@ def print_summary(seeds: str, results: list[dict], markdown: bool = False) -> No
     print_table(summary_rows(results), HEADER, markdown)
     over = [r for r in results if r["method"] == "scheduled-lines" and r["wall_s"] > TARGET_WALL_S.get(r["n"], math.inf)]
     ratio_over = [r for r in results if r["method"] == "scheduled-lines" and r.get("duration_over_bound", math.inf) > 1.15]
-    print(f"scheduled-lines pairs over the wall-time target: {len(over)}; over 1.15 x the bound (or no plan): {len(ratio_over)}")
+    print(("\n" if markdown else "") + f"scheduled-lines pairs over the wall-time target: {len(over)}; "
+          f"over 1.15 x the bound (or no plan): {len(ratio_over)}")
     if markdown:
         print("\nscheduled-lines, pair by pair:\n")
         print_table(pair_rows(results), PAIR_HEADER, markdown)
