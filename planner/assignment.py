@@ -13,6 +13,7 @@ from scipy.spatial.distance import cdist
 
 from planner.errors import InputError
 
+
 def _legs(start: np.ndarray, end: np.ndarray, assignment: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return assignment, np.linalg.norm(end[assignment] - start, axis=1)
 

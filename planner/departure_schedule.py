@@ -55,7 +55,7 @@ class Legs:
         lim = self.limits
         self.fastest_s = np.atleast_1d(rest_to_rest_time(self.length_m, lim.vmax_mps, lim.amax_mps2, lim.jmax_mps3))
 
-    def to(self, end: np.ndarray) -> "Legs":
+    def to(self, end: np.ndarray) -> Legs:
         """Legs from the same starts to ``end`` (n, 3), sharing the sampled profiles already made.
 
         A profile depends only on the leg's length and duration (same limits and dt), so a
