@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 from ortools.graph.python.linear_sum_assignment import SimpleLinearSumAssignment
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import maximum_bipartite_matching
 from scipy.spatial.distance import cdist
 
 from planner.assignment import bottleneck_matching
@@ -67,9 +69,12 @@ def capped_assignment(start: np.ndarray, end: np.ndarray, exponent: float, cappe
     dense = exact and n <= DENSE_SOLVER_MAX_DRONES
     # exact, and quick: one Hopcroft-Karp run and a few augmenting paths (the cost-scaling solver,
     # by contrast, takes seconds to find that a cap below the bottleneck admits no assignment)
-    bottleneck, cap_m = bottleneck_matching(distances)
+    _, cap_m = bottleneck_matching(distances)
     if dense:
         return _capped_optimum(distances, cap_m, exponent, capped), cap_m
+    # the sparse graph keeps a perfect matching within the cap; Hopcroft-Karp's (rather than the
+    # bottleneck search's own) is the one the swap-stable fallback was measured with
+    bottleneck = maximum_bipartite_matching(csr_matrix(distances <= cap_m * (1 + 1e-12)), perm_type="column")
     k = min(NEAREST_TARGETS, n)
     nearest = _nearest_allowed(distances, cap_m, capped, k)
     rows = np.concatenate([np.repeat(rows, k), rows])

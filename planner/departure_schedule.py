@@ -473,7 +473,8 @@ class Reuse:
     changed: np.ndarray
 
     def untouched(self, pairs: ConflictPairs, n: int) -> np.ndarray:
-        """(n,) bool: drones not changed and in no conflict pair, old or new, with a changed drone."""
+        """(n,) bool: drones not changed, in no conflict pair (old or new) with a changed drone, and
+        in no new pair with an old partner of one (a wider margin than exactness needs)."""
         touched = np.zeros(n, dtype=bool)
         touched[self.changed] = True
         for i, j in ((self.pairs.i, self.pairs.j), (pairs.i, pairs.j)):
