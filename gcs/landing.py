@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import asyncio
 import time
-from collections.abc import Awaitable
+from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -81,82 +81,132 @@ class LandingOutcome:
     failed: str = ""
 
 
+@dataclass(frozen=True)
+class LandingShow:
+    """What a landing is planned over: the plan of every slot of the show (positions (steps, n, 3) show frame,
+    ``dt`` s apart; takeoff (n, 3)). With several stations it is the whole show, of which this station's
+    workflow slot k is show slot ``first_slot + k``: every station plans the same landing of every drone."""
+
+    positions: np.ndarray
+    dt: float
+    takeoff: np.ndarray
+    first_slot: int = 0
+
+    @classmethod
+    def of(cls, assets) -> LandingShow:
+        """The show of a station that flies all of it (``assets``: gcs.workflow.ShowAssets)."""
+        return cls(assets.positions, assets.dt, assets.takeoff)
+
+
+Agreement = Callable[[int, set[int]], Awaitable[tuple[set[int], float]]]
+"""The other stations' say in a landing round: takes the round (0-based) and this station's show slots whose
+landing file was not delivered, once its own files are delivered and the plan verified; returns those of
+every station and the elapsed time (s since the start) from which every station may activate the round."""
+
+
 async def land_show(workflow, drones: list[DroneId]) -> LandingOutcome:
-    """Land every flying drone of ``workflow`` (a gcs.workflow.ShowWorkflow) on a planned, verified path."""
+    """Land every flying drone of ``workflow`` (a gcs.workflow.ShowWorkflow) on a planned, verified path.
+    With several stations (``workflow.fleet_landing``, gcs.fleet_landing) the command goes to every station,
+    this one included, and each lands its share of one landing planned for the whole show."""
     commanded_s = time.monotonic()
     if workflow.landing is not None:
         workflow.say("land: a planned landing is already under way")
         return workflow.landing
     outcome = workflow.landing = LandingOutcome()
-    sample = workflow.last_sample
     if workflow.show_clock.target_rate != 0.0:
         # acknowledged before the planning thread competes with the link for the interpreter (0.1 s on a clean link)
-        await workflow.pause_show(drones, sample, resume=False, by_operator=True)
-    to_land = [d for d, armed, done, stage in zip(drones, sample.armed, sample.done, sample.stage)
-               if armed and not done and stage not in LANDING_ON_THEIR_OWN]
+        await workflow.pause_show(drones, workflow.last_sample, resume=False, by_operator=True)
+    fleet_landing = getattr(workflow, "fleet_landing", None)
+    if fleet_landing is not None:
+        fleet_landing.send()
+        return outcome
+    clock = workflow.show_clock
+    rest_elapsed_s = clock.ramps[-1].start_s + PAUSE_RAMP_S if clock.ramps else 0.0
+    assets, slots = workflow.assets, workflow.result.mapping.slots
+    formation = formation_at(assets.positions, assets.dt, float(clock.show_time(rest_elapsed_s)))
+    flying_slots = [slots[d] for d in landable(workflow, drones)]
+    down = np.setdiff1d(np.arange(len(formation)), flying_slots)
+    formation[down] = assets.takeoff[down]  # not flying the show: on the ground, where they stay
+
+    async def alone(_round: int, undelivered: set[int]) -> tuple[set[int], float]:
+        return undelivered, workflow.fleet_gps_now_s(drones) - workflow.result.start_gps_s + LANDING_LEAD_S
+
+    await land_share(workflow, drones, LandingShow.of(assets), formation, rest_elapsed_s, commanded_s, alone)
+    return outcome
+
+
+def landable(workflow, drones: list[DroneId]) -> list[DroneId]:
+    """Of ``drones`` (the monitor's), those a planned landing flies: armed, not down, not landing by a command of their own."""
+    sample = workflow.last_sample
+    return [d for d, armed, done, stage in zip(drones, sample.armed, sample.done, sample.stage)
+            if armed and not done and stage not in LANDING_ON_THEIR_OWN]
+
+
+async def land_share(
+    workflow, drones: list[DroneId], show: LandingShow, formation: np.ndarray, rest_elapsed_s: float, commanded_s: float,
+    agree: Agreement,
+) -> None:
+    """Land this station's flying ``drones`` in rounds (into ``workflow.landing``): the first from ``formation``
+    (n, 3), the show's slots at rest from elapsed ``rest_elapsed_s``; each later one lands those that stayed
+    paused from where they rest, everyone else on their spots. ``agree`` (:data:`Agreement`) settles with the
+    other stations who stays and when a round begins."""
+    outcome = workflow.landing
+    to_land = landable(workflow, drones)
     try:
-        for _ in range(ROUNDS):
-            if not to_land:
-                break
-            landing_round, to_land = await _land_round(workflow, to_land, commanded_s)
+        for round_no in range(ROUNDS):
+            landing_round, to_land, staying = await _land_round(workflow, to_land, show, formation, rest_elapsed_s,
+                                                                commanded_s, agree, round_no)
             outcome.rounds.append(landing_round)
             workflow.say(
                 f"planned landing ({landing_round.method}): {len(landing_round.flying)} drones fly it from "
                 f"{landing_round.activated_at_s:.1f} s after the command (planned in {landing_round.planned_s:.1f} s, "
                 f"delivered by {landing_round.delivered_s:.1f} s), {len(to_land)} stay paused"
             )
-            if to_land:
-                await _wait_down(workflow, landing_round.flying, DOWN_TIMEOUT_S + landing_round.duration_s)
+            if not staying:
+                break
+            await _wait_down(workflow, landing_round.flying, DOWN_TIMEOUT_S + landing_round.duration_s)
+            rested = formation
+            formation = show.takeoff.copy()  # the others are down on their spots now
+            formation[sorted(staying)] = rested[sorted(staying)]
     except InputError as exc:  # no verified landing: say so; the drones stay paused
         outcome.failed = f"{type(exc).__name__}: {exc}"
         workflow.say(f"planned landing failed ({outcome.failed}); the drones stay paused: 'land SLOT' lands one vertically")
-    return outcome
 
 
-async def _land_round(workflow, drones: list[DroneId], commanded_s: float) -> tuple[LandingRound, list[DroneId]]:
-    """Plan, deliver and activate the landing of ``drones``; returns the round and the drones that stay."""
-    assets, slots = workflow.assets, workflow.result.mapping.slots
-    clock = workflow.show_clock
-    rest_elapsed_s = clock.ramps[-1].start_s + PAUSE_RAMP_S if clock.ramps else 0.0
-    formation = formation_at(assets.positions, assets.dt, float(clock.show_time(rest_elapsed_s)))
-    flying_slots = np.array([slots[d] for d in drones])
-    down = np.setdiff1d(np.arange(len(formation)), flying_slots)
-    formation[down] = assets.takeoff[down]  # not flying the show: on the ground, where they stay
+async def _land_round(
+    workflow, drones: list[DroneId], show: LandingShow, formation: np.ndarray, rest_elapsed_s: float, commanded_s: float,
+    agree: Agreement, round_no: int,
+) -> tuple[LandingRound, list[DroneId], set[int]]:
+    """Plan the landing from ``formation`` (every show slot), deliver this station's part to ``drones``, settle
+    with ``agree`` and activate it at or after elapsed ``rest_elapsed_s``; returns the round, this station's
+    drones that stay paused, and the show slots that stay (every station's)."""
     config = load_planner_config(None)
-    landing = await asyncio.to_thread(draft_landing, formation, assets.takeoff, assets.dt, config)
-    verified = asyncio.create_task(asyncio.to_thread(verify_landing, landing, formation, assets.takeoff, config))
-    return await fly_landing(workflow, drones, landing, formation, rest_elapsed_s, commanded_s, verified)
-
-
-async def fly_landing(
-    workflow, drones: list[DroneId], landing: Landing, formation: np.ndarray, rest_elapsed_s: float, commanded_s: float,
-    verified: Awaitable[Landing],
-) -> tuple[LandingRound, list[DroneId]]:
-    """Deliver ``landing`` (planned from ``formation``, indexed by the workflow's slots) to ``drones`` while
-    ``verified`` (planner.landing.verify_landing of it) runs, and once it passed activate it at or after
-    elapsed ``rest_elapsed_s``; returns the round (times from ``commanded_s``, station monotonic) and the
-    drones that stay paused."""
+    landing = await asyncio.to_thread(draft_landing, formation, show.takeoff, show.dt, config)
+    verified = asyncio.create_task(asyncio.to_thread(verify_landing, landing, formation, show.takeoff, config))
     assets, slots = workflow.assets, workflow.result.mapping.slots
-    flying_slots = np.array([slots[d] for d in drones])
+    columns = np.array([show.first_slot + slots[d] for d in drones], dtype=np.int64)
     planned_s = time.monotonic() - commanded_s
-    show_id, files = await asyncio.to_thread(landing_files, landing, assets, flying_slots)
+    show_id, files = await asyncio.to_thread(landing_files, landing, assets, columns)
     upload = await upload_fleet(workflow.link, dict(zip(drones, files)), workflow.options.upload, path=LANDING_FILE_PATH)
     landing = await verified  # LandingError: nothing is activated, every drone stays paused
     delivered_s = time.monotonic() - commanded_s
     for drone, reason in upload.failures.items():
         workflow.say(f"drone {drone} slot {slots[drone]}: landing file not delivered ({reason}): it stays paused")
-    staying = staying_slots(landing.positions, flying_slots, np.array([slots[d] for d in upload.failures], dtype=np.int64),
-                            landing_separation_m())
-    flying = [d for d in drones if slots[d] not in staying]
+    undelivered, ready_s = await agree(round_no, {show.first_slot + slots[d] for d in upload.failures})
+    moving = np.flatnonzero(np.any(landing.positions[0] != landing.positions[-1], axis=1))
+    staying = staying_slots(landing.positions, moving, np.intersect1d(sorted(undelivered), moving), landing_separation_m())
+    flying = [d for d, column in zip(drones, columns) if column not in staying]
     now_elapsed_s = workflow.fleet_gps_now_s(drones) - workflow.result.start_gps_s
-    at_s = float32_not_before(max(rest_elapsed_s, now_elapsed_s + LANDING_LEAD_S))
+    at_s = float32_not_before(max(rest_elapsed_s, ready_s))
     refused = await _activate(workflow, flying, show_id, at_s)
-    stay = [d for d in drones if slots[d] in staying] + refused
-    _monitor_from(workflow, landing.positions, formation, [slots[d] for d in stay], at_s, at_s - now_elapsed_s)
+    stay = [d for d, column in zip(drones, columns) if column in staying] + refused
+    share = show.first_slot + np.arange(len(assets.files))
+    _monitor_from(workflow, landing.positions[:, share], formation[share], [slots[d] for d in stay], at_s, at_s - now_elapsed_s)
     workflow.landing_delay_s = max(workflow.landing_delay_s, at_s + landing.duration_s - assets.duration_s)
     activated_at_s = time.monotonic() - commanded_s + max(0.0, at_s - now_elapsed_s)
-    return LandingRound(landing.method, [d for d in flying if d not in refused], stay, planned_s, delivered_s,
-                        activated_at_s, landing.duration_s), stay
+    landing_round = LandingRound(landing.method, [d for d in flying if d not in refused], stay, planned_s, delivered_s,
+                                 activated_at_s, landing.duration_s)
+    return landing_round, stay, staying | {show.first_slot + slots[d] for d in refused}
 
 
 def float32_not_before(value: float) -> float:
@@ -171,7 +221,8 @@ def landing_separation_m() -> float:
 
 
 def landing_files(landing: Landing, assets, slots: np.ndarray) -> tuple[int, list[bytes]]:
-    """The landing's show id and the show file of each of ``slots`` (the trajectory from the formation at rest),
+    """The landing's show id and the show file of each of ``slots`` (columns of ``landing``: the trajectory
+    from the formation at rest), in ``assets``' show frame,
     fitted all at once (``fleet.showfile.fit_shows``: 500 drones in about a second)."""
     colors = np.broadcast_to(np.array(LANDING_LIGHT, dtype=np.uint8), landing.positions.shape).copy()
     show_id = show_id_of(landing.positions, colors, assets.takeoff)

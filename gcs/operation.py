@@ -25,7 +25,7 @@ from gcs.flightlog import FlightLog, FlightRecorder
 from gcs.mqtt import BrokerConfig, MqttBridge
 from gcs.reattach import reattach
 from gcs.rtk import RtkForwarder, open_source
-from gcs.stations import BrokerStartAgreement, SlotRange, StationAgreementError, relay_pauses
+from gcs.stations import BrokerStartAgreement, SlotRange, StationAgreementError, relay_landing, relay_pauses
 from gcs.workflow import ShowAssets, ShowWorkflow, WorkflowOptions, WorkflowResult
 
 log = logging.getLogger("droneshow.operation")
@@ -174,6 +174,7 @@ async def run_show(
                     tasks["mqtt"] = asyncio.create_task(bridge.run(stop))
                     if agreement is not None:
                         relay_pauses(workflow, bridge, agreement.station)
+                        relay_landing(workflow, bridge, agreement)
                 relays = _operator_relays(local_operator, remote_operator, workflow.operator, share, agreement, bridge)
                 try:
                     return await (reattach(workflow) if resume else workflow.run())

@@ -8,7 +8,8 @@ station the fleet file lists, refuses a show digest or slot share that does not 
 then all take the latest proposal. A new round begins when a preflight outlasts the countdown; every
 station must join it before the last agreed start (a station that does not is flying that one). Aborts
 travel on the show's signed command topic, pauses and continues as signed fleet commands for one
-instant on every station's drones (``gcs/mqtt.py``, :func:`relay_pauses`).
+instant on every station's drones (``gcs/mqtt.py``, :func:`relay_pauses`), and so does a planned landing
+of the whole show (``gcs/fleet_landing.py``).
 """
 
 from __future__ import annotations
@@ -28,6 +29,8 @@ import aiomqtt
 import numpy as np
 
 from fleet.state import DroneId
+from gcs.fleet_landing import FleetLanding
+from gcs.landing import LandingShow
 from gcs.mqtt import BrokerConfig, FleetCommand, MqttBridge, topic_root
 from gcs.retry import Backoff
 from planner.errors import InputError
@@ -228,8 +231,11 @@ class BrokerStartAgreement:
         digest: str,
         countdown_s: float,
         connect: Backoff = CONNECT,
+        landing_show: LandingShow | None = None,
     ) -> None:
         self.broker, self.key, self.show, self.n_slots = broker, key, show, n_slots
+        self.landing_show = landing_show
+        """The whole show, for the landing every station plans of it (gcs.fleet_landing); None: no planned landing."""
         self.station, self.stations, self.share, self.digest = station, stations, share, digest
         self.countdown_s = countdown_s
         self.connect = connect
@@ -366,3 +372,11 @@ def relay_pauses(workflow: ShowWorkflow, bridge: MqttBridge, station: str) -> No
     for name in PAUSE_COMMANDS.values():
         bridge.on_fleet_command(name, receive)
     workflow.share_pause = send
+
+
+def relay_landing(workflow: ShowWorkflow, bridge: MqttBridge, agreement: BrokerStartAgreement) -> None:
+    """Several stations, one landing: ``workflow``'s planned landing is one of the whole show that every station
+    plans alike and flies its share of (gcs.fleet_landing), when it plans landings and ``agreement`` knows the show."""
+    if workflow.plans_landing and agreement.landing_show is not None:
+        workflow.fleet_landing = FleetLanding(workflow, bridge, agreement.station, agreement.stations.names,
+                                              agreement.landing_show, str(agreement.share))

@@ -25,6 +25,7 @@ from fleet.mavlink.signing import load_key
 from gcs.assets import assets_from_plan, show_plan_from
 from gcs.console import setup_logging
 from gcs.fleet_config import load_fleet_config
+from gcs.landing import LandingShow
 from gcs.operation import default_log_path, run_show
 from gcs.skybrush import WORKFLOWS
 from gcs.stations import (
@@ -69,7 +70,8 @@ def run(args: argparse.Namespace) -> int:
     agreement = None
     if args.station is not None:
         agreement = BrokerStartAgreement(fleet.mqtt, fleet.signing_key, assets.name, n_slots, args.station,
-                                         fleet.stations, share, show_digest(plan), assets.policy.countdown_s)
+                                         fleet.stations, share, show_digest(plan), assets.policy.countdown_s,
+                                         landing_show=LandingShow(plan.positions, plan.dt, plan.takeoff, share.first))
     setup_logging(ui=not args.no_ui)
     options = WorkflowOptions(
         expected_drones=fleet.expected_drones or len(assets.files),

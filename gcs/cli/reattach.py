@@ -21,6 +21,7 @@ from fleet.mavlink.link import MavlinkLink
 from gcs.assets import assets_from_plan, show_plan_from
 from gcs.console import setup_logging
 from gcs.fleet_config import FleetConfigError, load_fleet_config
+from gcs.landing import LandingShow
 from gcs.operation import default_log_path, forwarding_rtk, run_show
 from gcs.policy import ShowPolicy
 from gcs.stations import BrokerStartAgreement, check_station, configured_in_share, share_for, share_of, show_digest
@@ -53,7 +54,8 @@ def run(args: argparse.Namespace) -> int:
     station = None
     if args.station is not None:  # this station of the show: its label, and the relay of aborts and pauses
         station = BrokerStartAgreement(fleet.mqtt, fleet.signing_key, plan.name, n_slots, args.station, fleet.stations,
-                                       share, show_digest(plan), policy.countdown_s)
+                                       share, show_digest(plan), policy.countdown_s,
+                                       landing_show=LandingShow(plan.positions, plan.dt, plan.takeoff, share.first))
     setup_logging(ui=not args.no_ui)
     rtk_source = args.rtk or fleet.rtk_source
     log_path = args.log if args.log is not None else default_log_path(plan.name)

@@ -148,3 +148,40 @@ def test_rehearse_stations_without_a_broker_or_with_options_it_cannot_take_is_on
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "mosquitto not found on PATH or in" in err and "apt-get install mosquitto" in err, err
     assert "pip install amqtt" in err, err
+
+
+LANDING = re.compile(r"^(?P<station>[AB]) \| .*planned landing \((?P<method>\w+)\): (?P<flying>\d+) drones fly it")
+
+
+@pytest.mark.xdist_group("processes")
+async def test_land_at_station_a_mid_transition_lands_both_shares_on_one_plan_keeping_the_separation(tmp_path):
+    from config import config_path
+    from gcs.flown import closest_pairs, truth_by_slot
+    from planner.show import plan_show
+
+    plan = plan_show(config_path("shows", "demo.yaml"), 20)
+    seen: list[str] = []
+    async with rehearsing(tmp_path, config_path("shows", "demo.yaml"), "--drones", "20",
+                          stdin=asyncio.subprocess.PIPE) as process:
+        async with asyncio.timeout(300):
+            # mid-way to the sphere, both shares climbing and crossing: station A's operator lands the show
+            await read_until(process, MONITOR, seen, where=lambda m: m["station"] == "A" and float(m["t"]) >= 8.0)
+            process.stdin.write(b"land\n")
+            await process.stdin.drain()
+            landings = await read_until(process, LANDING, seen, count=2)
+            seen.append((await process.communicate())[0].decode(errors="replace"))
+    text = "".join(seen)
+    assert process.returncode == 0, text[-4000:]
+    assert {m["station"] for m in landings} == {"A", "B"}  # each station flies its share of one landing
+    assert sum(int(m["flying"]) for m in landings) == 20 and len({m["method"] for m in landings}) == 1
+    assert "the whole show lands from show time" in text
+    report = json.loads((tmp_path / "r.json").read_text())
+    assert report["drones"] == report["landed"] == 20 and report["failures"] == [], report
+    truth = dict(np.load(tmp_path / "t.npz"))
+    held = (truth["stages"] == ShowStage.HOLD).any(axis=1)
+    since_pause = int(np.argmax(held))
+    distances, _ = closest_pairs(truth["positions"][since_pause:].astype(float))
+    assert distances.min() >= 2.3, distances.min()  # from the pause to the ground, both shares
+    landed = truth_by_slot(truth, plan.takeoff, plan.heading_deg)[-1]
+    assert np.linalg.norm(landed[:, :2] - plan.takeoff[:, :2], axis=1).max() < 0.3  # each on its own spot
+    assert truth["gps_time_s"][-1] - truth["gps_time_s"][since_pause] < plan.duration_s  # landed, not flown to the end

@@ -1,0 +1,144 @@
+"""One planned landing for every station of a show.
+
+Neighbours in the air belong to different stations' shares, so a landing planned for one share could
+cross another's paused drones. Instead every station plans the landing of the *whole* show from the same
+paused formation (planner.landing is deterministic: the same formation gives the same tracks and show
+id on every station), delivers and activates only its own share, and the stations agree, over signed
+fleet commands (gcs.mqtt), on when each round begins and who stays paused:
+
+- ``land``: sent by the station whose operator asked (``land``, or ``abort`` under ``abort: land``)
+  once its clock has the pause; ``at_gps_ms`` is the GPS instant the show rests, ``args["show_time_s"]``
+  the show time it rests at. Every station, the sender included, lands its share of the first one in the
+  broker's order; a later one changes nothing.
+- ``landing-ready``: each station's, per round, once its files are delivered and the plan verified:
+  ``at_gps_ms`` then, ``args`` the round, the station's share (``1-250``) and its show slots without a
+  landing file (``undelivered``, comma-separated). Every station activates the round at the latest
+  ready plus LANDING_LEAD_S; a station that is not ready READY_TIMEOUT_S after the round's first ready
+  counts as having delivered nothing (its drones get no activation), and the round begins then.
+
+Slots that no station flies (no drone, or excluded at preflight) are planned as the show has them: the
+landing keeps clear of where such a drone would be, and its track is flown by nobody.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import time
+
+import numpy as np
+
+from fleet.show_clock import PAUSE_RAMP_S
+from gcs.landing import LANDING_LEAD_S, LandingOutcome, LandingShow, land_share
+from gcs.mqtt import FleetCommand, MqttBridge
+from planner.landing import formation_at
+
+log = logging.getLogger("droneshow.landing")
+
+LAND = "land"
+READY = "landing-ready"
+READY_TIMEOUT_S = 30.0
+"""How long after a round's first ready the stations wait for the others' (planning and delivering a share
+of 250 files over a lossy link takes well under it; a station that is down never answers)."""
+
+
+class FleetLanding:
+    """The landing of ``workflow``'s share (a gcs.workflow.ShowWorkflow) as part of the landing of the whole
+    ``show``, agreed through ``bridge`` with the ``stations`` (every name, this ``station``'s included)."""
+
+    def __init__(self, workflow, bridge: MqttBridge, station: str, stations: tuple[str, ...], show: LandingShow,
+                 share: str) -> None:
+        self.workflow, self.bridge, self.station, self.stations, self.show = workflow, bridge, station, stations, show
+        self.share = share
+        self.order: FleetCommand | None = None
+        """The land command flown (the first one the broker delivered)."""
+        self.readies: dict[int, dict[str, FleetCommand]] = {}
+        self._ready_changed = asyncio.Event()
+        self._task: asyncio.Task | None = None
+        bridge.on_fleet_command(LAND, self._on_land)
+        bridge.on_fleet_command(READY, self._on_ready)
+
+    def send(self) -> None:
+        """Ask every station to land the show from the rest of this station's last pause (its clock has it)."""
+        workflow = self.workflow
+        clock = workflow.show_clock
+        rest_elapsed_s = clock.ramps[-1].start_s + PAUSE_RAMP_S if clock.ramps else 0.0
+        rest_gps_ms = round((workflow.result.start_gps_s + rest_elapsed_s) * 1000)
+        show_time_s = float(clock.show_time(rest_gps_ms / 1000 - workflow.result.start_gps_s))
+        self.bridge.send_fleet_command(FleetCommand(LAND, rest_gps_ms, self.station, {"show_time_s": show_time_s}))
+
+    def _on_land(self, command: FleetCommand) -> None:
+        workflow = self.workflow
+        if self.order is not None:
+            log.info("[show] landing: a land from station %s changes nothing: the show lands already", command.station)
+            return
+        if workflow.last_sample is None or workflow.result.start_gps_s is None:
+            log.warning("[%s] landing: a land from station %s before this station flies: ignored", workflow.phase,
+                        command.station)
+            return
+        show_time_s = command.args.get("show_time_s")
+        if not isinstance(show_time_s, (int, float)):
+            log.warning("[show] landing: a land from station %s without show_time_s: ignored", command.station)
+            return
+        self.order = command
+        if workflow.landing is None:
+            workflow.landing = LandingOutcome()
+        log.warning("[show] landing: the whole show lands from show time %.2f s (asked by station %s)", show_time_s,
+                    command.station)
+        self._task = asyncio.create_task(self._land(command, float(show_time_s)))
+
+    async def _land(self, command: FleetCommand, show_time_s: float) -> None:
+        workflow = self.workflow
+        formation = formation_at(self.show.positions, self.show.dt, show_time_s)  # every slot: the same on every station
+        rest_elapsed_s = command.at_gps_ms / 1000 - workflow.result.start_gps_s
+        await land_share(workflow, workflow.monitored, self.show, formation, rest_elapsed_s, time.monotonic(), self.agree)
+
+    def _on_ready(self, command: FleetCommand) -> None:
+        round_no = command.args.get("round")
+        if not isinstance(round_no, int) or command.station not in self.stations:
+            log.warning("[show] landing: a ready from station %s with round %r: ignored", command.station, round_no)
+            return
+        self.readies.setdefault(round_no, {}).setdefault(command.station, command)
+        self._ready_changed.set()
+
+    async def agree(self, round_no: int, undelivered: set[int]) -> tuple[set[int], float]:
+        """:data:`gcs.landing.Agreement` with the other stations: publish this station's ready for ``round_no``,
+        wait (bounded) for every station's, and return every station's undelivered slots and the instant."""
+        workflow = self.workflow
+        now_gps_ms = round(workflow.fleet_gps_now_s(workflow.monitored) * 1000)
+        args = {"round": round_no, "share": self.share, "undelivered": ",".join(map(str, sorted(undelivered)))}
+        self.bridge.send_fleet_command(FleetCommand(READY, now_gps_ms, self.station, args))
+        heard = self.readies.setdefault(round_no, {})
+        while set(heard) < set(self.stations):
+            first_gps_s = min(c.at_gps_ms for c in heard.values()) / 1000 if heard else now_gps_ms / 1000
+            left_s = first_gps_s + READY_TIMEOUT_S - workflow.fleet_gps_now_s(workflow.monitored)
+            if left_s <= 0:
+                break
+            self._ready_changed.clear()
+            try:
+                await asyncio.wait_for(self._ready_changed.wait(), left_s)
+            except TimeoutError:
+                break
+        return self._settle(round_no)
+
+    def _settle(self, round_no: int) -> tuple[set[int], float]:
+        """Every station's undelivered slots of round ``round_no`` (a silent station's whole share among them)
+        and the elapsed time from which the round may begin, from the readies heard in time."""
+        heard = self.readies.get(round_no, {})
+        first_gps_ms = min(c.at_gps_ms for c in heard.values())
+        timely = {s: c for s, c in heard.items() if c.at_gps_ms <= first_gps_ms + 1000 * READY_TIMEOUT_S}
+        undelivered = {int(v) for c in timely.values() for v in str(c.args.get("undelivered", "")).split(",") if v}
+        covered = np.zeros(self.show.positions.shape[1], dtype=bool)
+        for ready in timely.values():
+            first, _, last = str(ready.args.get("share", "")).partition("-")
+            if first.isdigit() and (last or first).isdigit():
+                covered[int(first) - 1:int(last or first)] = True
+        silent = sorted(set(self.stations) - set(timely))
+        if silent:
+            log.warning("[show] landing: round %d: no ready from station %s in time: its drones stay paused", round_no,
+                        ", ".join(silent))
+            ready_gps_ms = first_gps_ms + 1000 * READY_TIMEOUT_S
+        else:
+            ready_gps_ms = max(c.at_gps_ms for c in timely.values())
+        undelivered |= set(np.flatnonzero(~covered).tolist()) if silent else set()
+        return undelivered, ready_gps_ms / 1000 - self.workflow.result.start_gps_s + LANDING_LEAD_S
