@@ -70,3 +70,33 @@ def test_formation_at_interpolates_between_samples():
 def test_a_formation_that_does_not_match_the_ground_spots_is_refused():
     with pytest.raises(InputError, match="formation"):
         plan_landing(np.zeros((3, 3)), np.zeros((4, 3)), 0.04, CONFIG)
+
+
+LANDING_DIGEST = """
+import hashlib, sys
+from config import config_path
+from planner.config import load_planner_config
+from planner.landing import formation_at, plan_landing
+from planner.show import plan_show
+plan = plan_show(config_path("shows", "demo.yaml"), n_drones=20)
+tau = float(sys.argv[1])
+landing = plan_landing(formation_at(plan.positions, plan.dt, tau), plan.takeoff, plan.dt, load_planner_config(None))
+print(landing.method, hashlib.sha256(landing.positions.tobytes()).hexdigest())
+"""
+
+
+@pytest.mark.parametrize("show_time_s", [9.0, 21.5])  # mid-transition to the sphere, the helix hold
+def test_every_station_plans_the_same_landing_from_the_same_formation(show_time_s):
+    """Several stations each plan the whole show's landing and fly their share of it: the tracks must be the
+    same to the bit in every process (here with different hash seeds, as separate station processes have)."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    repo = Path(__file__).parents[2]
+    outputs = {subprocess.run([sys.executable, "-c", LANDING_DIGEST, str(show_time_s)], cwd=repo, check=True, text=True,
+                              capture_output=True, timeout=120,
+                              env={**os.environ, "PYTHONHASHSEED": seed, "PYTHONPATH": str(repo)}).stdout
+               for seed in ("1", "2")}
+    assert len(outputs) == 1, outputs
