@@ -79,6 +79,8 @@ class LandingOutcome:
 
     rounds: list[LandingRound] = field(default_factory=list)
     failed: str = ""
+    finished: bool = False
+    """Every round is flown (or the landing failed): drones still up are left to the landing timeout."""
 
 
 @dataclass(frozen=True)
@@ -116,9 +118,8 @@ async def land_show(workflow, drones: list[DroneId]) -> LandingOutcome:
     if workflow.show_clock.target_rate != 0.0:
         # acknowledged before the planning thread competes with the link for the interpreter (0.1 s on a clean link)
         await workflow.pause_show(drones, workflow.last_sample, resume=False, by_operator=True)
-    fleet_landing = getattr(workflow, "fleet_landing", None)
-    if fleet_landing is not None:
-        fleet_landing.send()
+    if workflow.fleet_landing is not None:
+        workflow.fleet_landing.send()
         return outcome
     clock = workflow.show_clock
     rest_elapsed_s = clock.ramps[-1].start_s + PAUSE_RAMP_S if clock.ramps else 0.0
@@ -171,6 +172,8 @@ async def land_share(
     except InputError as exc:  # no verified landing: say so; the drones stay paused
         outcome.failed = f"{type(exc).__name__}: {exc}"
         workflow.say(f"planned landing failed ({outcome.failed}); the drones stay paused: 'land SLOT' lands one vertically")
+    finally:
+        outcome.finished = True
 
 
 async def _land_round(

@@ -14,6 +14,7 @@ import logging
 import time
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -25,7 +26,7 @@ from fleet.mavlink.link import MavlinkLink
 from fleet.show_clock import ShowClock
 from fleet.state import DroneId
 from gcs.commands import CommandClient
-from gcs.landing import LandingOutcome
+from gcs.landing import LandingOutcome, land_show
 from gcs.mapping import SlotMapping, map_by_id, map_by_position
 from gcs.monitor import DroneFault, MonitorLimits, MonitorSample, ShowMonitor, ToShowFrame
 from gcs.params import ParamClient
@@ -43,6 +44,9 @@ from gcs.reboot_recovery import REARM_MARGIN_S, RebootRecovery
 from gcs.show_outcome import ShowOutcome
 from gcs.show_pause import RTK_RESUME_AFTER_S, ShowPause
 from gcs.upload import SHOW_FILE_PATH, UploadPolicy, UploadResult, upload_fleet
+
+if TYPE_CHECKING:
+    from gcs.fleet_landing import FleetLanding
 
 log = logging.getLogger("droneshow.workflow")
 
@@ -191,6 +195,9 @@ class ShowWorkflow(ShowPause, OperatorCommands, RebootRecovery, ShowOutcome):
         """The planned landing (gcs.landing), once commanded: the show does not continue after it."""
         self.landing_delay_s = 0.0
         """How much later than the planned end a planned landing (gcs.landing) ends: the landing timeout waits for it."""
+        self.fleet_landing: FleetLanding | None = None
+        """Several stations: the landing of the whole show that every station plans alike and flies its share of
+        (gcs.fleet_landing); None: this station's landing is its own."""
         self._init_pause()
         self._show_monitor: ShowMonitor | None = None
         self.monitored: list[DroneId] = []
@@ -412,13 +419,18 @@ class ShowWorkflow(ShowPause, OperatorCommands, RebootRecovery, ShowOutcome):
                 break
             if landing_sent and (settled.all() or now_gps_s > deadline_gps_s):
                 break
-            if now_gps_s > deadline_gps_s + self.show_clock.delay_s() + self.landing_delay_s and not landing_sent:  # pauses, landings delay the end
+            work = [self.operator_command(self.operator.get_nowait(), drones, mapping) for _ in range(self.operator.qsize())]
+            timed_out = now_gps_s > deadline_gps_s + self.show_clock.delay_s() + self.landing_delay_s  # pauses, landings delay the end
+            if timed_out and self.landing is None and self.plans_landing and self.show_clock.target_rate == 0.0:
+                # still paused (e.g. RTK never came back): down from the formation on a planned landing
+                self.say("landing timeout: the show is still paused: landing it on a planned landing")
+                work.append(land_show(self, drones))
+            elif timed_out and not landing_sent and (self.landing is None or self.landing.finished):
                 up = [d for d, done, lost in zip(drones, sample.done, sample.lost) if not done and not lost]
                 self.say(f"landing timeout: landing the {len(up)} drones still up and heard")
                 await self.commands.command_fleet(up, MavCmd.NAV_LAND)
                 landing_sent, deadline_gps_s = True, now_gps_s + self.options.down_timeout_s
                 continue
-            work = [self.operator_command(self.operator.get_nowait(), drones, mapping) for _ in range(self.operator.qsize())]
             work += [self.apply_pause(drones, sample, resume, at_gps_ms) for resume, at_gps_ms in self._fleet_pauses]
             self._fleet_pauses.clear()
             if self._show_hold_due(sample):
