@@ -73,6 +73,17 @@ class LandingRound:
     duration_s: float
 
 
+@dataclass(frozen=True)
+class FlownLanding:
+    """One landing round as the drones fly it: ``positions`` (steps, n, 3) show frame every ``dt`` s, of the
+    workflow's n slots, flown from elapsed ``at_s`` (s since the GPS start time) by ``slots``."""
+
+    positions: np.ndarray
+    dt: float
+    at_s: float
+    slots: list[int]
+
+
 @dataclass
 class LandingOutcome:
     """A planned landing's rounds so far, and why it stopped short if it did."""
@@ -207,6 +218,8 @@ async def _land_round(
     _monitor_from(workflow, landing.positions[:, share], formation[share], [slots[d] for d in stay], at_s, at_s - now_elapsed_s)
     workflow.landing_delay_s = max(workflow.landing_delay_s, at_s + landing.duration_s - assets.duration_s)
     activated_at_s = time.monotonic() - commanded_s + max(0.0, at_s - now_elapsed_s)
+    workflow.result.landings.append(FlownLanding(landing.positions[:, share], landing.dt, at_s,
+                                                 [slots[d] for d in flying if d not in refused]))
     landing_round = LandingRound(landing.method, [d for d in flying if d not in refused], stay, planned_s, delivered_s,
                                  activated_at_s, landing.duration_s)
     return landing_round, stay, staying | {show.first_slot + slots[d] for d in refused}

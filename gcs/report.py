@@ -18,12 +18,13 @@ import numpy as np
 from fleet.show_clock import ShowClock
 from gcs.flown import (
     closest_approach,
-    max_deviation_m,
     min_separation_m,
+    plan_at,
     simulator_timing,
     start_shifts_s,
     truth_by_slot,
 )
+from gcs.landing import FlownLanding
 from gcs.monitor import DroneFault
 from gcs.workflow import ShowAssets, WorkflowResult
 
@@ -119,6 +120,7 @@ def show_report(
     last_known_m: dict[str, list[float]] | None = None,
     show_clock: ShowClock | None = None,
     faults: dict[str, DroneFault] | None = None,
+    landings: list[FlownLanding] | None = None,
 ) -> ShowReport:
     """The report of a rehearsal, with figures measured from the simulator's ground-truth ``truth``
     (``sitl.recorder`` npz: positions (k, n, 3) world ENU around the show origin, gps_time_s (k,)).
@@ -127,7 +129,8 @@ def show_report(
     whose drones were armed. ``rtk_not_fixed_s`` and ``last_known_m`` come from the station's record
     (:class:`gcs.workflow.WorkflowResult`), as do ``show_clock`` (the flown positions are compared
     with the plan at the show time it gives, pauses included, not at the elapsed time) and ``faults``
-    (the drones that failed in the show, by drone).
+    (the drones that failed in the show, by drone). From a planned landing's instant on, the drones that flew
+    it (``landings``: its rounds) are compared with it, not with the show.
     """
     flown_by_slot = truth_by_slot(truth, takeoff, heading_deg)
     faults = faults or {}
@@ -142,14 +145,14 @@ def show_report(
         flown_healthy = np.isin(slots, healthy)
         if flown_healthy.any():
             figures["start_spread_ms"] = float(1000 * (shifts[flown_healthy].max() - shifts[flown_healthy].min()))
-        figures["max_deviation_m"] = max_deviation_m(planned[:, slots[flown_healthy]], dt, t_s,
-                                                     flown_by_slot[:, slots[flown_healthy]])
+        figures["max_deviation_m"] = flown_deviation_m(planned, dt, t_s, elapsed_s, flown_by_slot, slots[flown_healthy],
+                                                       landings or [])
         figures["start_shift_ms"] = {int(s): round(1000 * float(v), 2) for s, v in zip(slots, shifts)}
     failed = {}
     for who, fault in sorted(faults.items(), key=lambda item: item[1].slot):
         since = min(int(np.searchsorted(elapsed_s, fault.at_s)), len(elapsed_s) - 1)
         closest_m, at, other = closest_approach(flown_by_slot[since:], fault.slot)
-        deviation_m = max_deviation_m(planned[:, [fault.slot]], dt, t_s, flown_by_slot[:, [fault.slot]])
+        deviation_m = flown_deviation_m(planned, dt, t_s, elapsed_s, flown_by_slot, np.array([fault.slot]), landings or [])
         failed[who] = FailedDrone(fault.slot, fault.kind, fault.at_s, round(closest_m, 3),
                                   round(float(elapsed_s[since + at]), 2), other, round(deviation_m, 3))
     return ShowReport(
@@ -168,6 +171,28 @@ def show_report(
         failed=failed,
         extra={"start_shift_ms": figures.get("start_shift_ms", {}), **simulator_timing(truth)},
     )
+
+
+def flown_deviation_m(
+    planned: np.ndarray, dt: float, t_s: np.ndarray, elapsed_s: np.ndarray, flown: np.ndarray, slots: np.ndarray,
+    landings: list[FlownLanding],
+) -> float:
+    """The largest distance between a drone of ``slots`` and what it was to fly: ``planned`` (steps, n, 3) at show
+    times ``t_s`` (T,) within the show, and from each of ``landings``' instants (elapsed s, ``elapsed_s`` (T,))
+    its landing, until that ends. ``flown`` (T, n, 3), show frame, by slot."""
+    k = slots.size
+    target = plan_at(planned, dt, np.broadcast_to(t_s[:, None], (t_s.size, k)), slots[None, :])
+    compared = np.broadcast_to(((t_s >= 0) & (t_s <= (planned.shape[0] - 1) * dt))[:, None], (t_s.size, k)).copy()
+    for landing in landings:
+        columns = np.flatnonzero(np.isin(slots, landing.slots))
+        since = np.flatnonzero(elapsed_s >= landing.at_s)
+        if not columns.size or not since.size:
+            continue
+        landing_t = np.broadcast_to((elapsed_s[since] - landing.at_s)[:, None], (since.size, columns.size))
+        target[np.ix_(since, columns)] = plan_at(landing.positions, landing.dt, landing_t, slots[columns][None, :])
+        compared[np.ix_(since, columns)] = landing_t <= (landing.positions.shape[0] - 1) * landing.dt
+    distances = np.linalg.norm(flown[:, slots] - target, axis=2)
+    return float(np.max(distances[compared], initial=0.0))
 
 
 def rehearsal_report(assets: ShowAssets, result: WorkflowResult, truth: dict[str, np.ndarray]) -> ShowReport:
@@ -193,6 +218,7 @@ def rehearsal_report(assets: ShowAssets, result: WorkflowResult, truth: dict[str
         last_known_m=result.last_known_m,
         show_clock=result.show_clock,
         faults=result.faults,
+        landings=result.landings,
     )
     report.extra["monitor_cpu_fraction"] = round(result.monitor_cpu_fraction, 4)
     return report

@@ -26,7 +26,7 @@ from fleet.mavlink.link import MavlinkLink
 from fleet.show_clock import ShowClock
 from fleet.state import DroneId
 from gcs.commands import CommandClient
-from gcs.landing import LandingOutcome, land_show
+from gcs.landing import FlownLanding, LandingOutcome, land_show
 from gcs.mapping import SlotMapping, map_by_id, map_by_position
 from gcs.monitor import DroneFault, MonitorLimits, MonitorSample, ShowMonitor, ToShowFrame
 from gcs.params import ParamClient
@@ -143,6 +143,8 @@ class WorkflowResult:
     """Station process CPU seconds per wall second while monitoring (1.0 = one core)."""
     show_clock: ShowClock = field(default_factory=ShowClock)
     """Show time against elapsed time since the start, with the pauses and continues the station commanded."""
+    landings: list[FlownLanding] = field(default_factory=list)
+    """The planned landing's rounds as activated (gcs.landing): from its instant each flies its own plan."""
     aborted: bool = False
     go: bool = False
 

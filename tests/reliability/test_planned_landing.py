@@ -13,6 +13,7 @@ from fleet.mavlink.link import MavlinkLink
 from fleet.stage import ShowStage
 from gcs.assets import assets_from_plan
 from gcs.flown import closest_pairs
+from gcs.report import rehearsal_report
 from planner.show import plan_show
 from reliability_kit import RUN_TIMEOUT_S, forwarding_rtk, sim_columns, when_all_in_stage, workflow
 from showkit import ring_show_yaml
@@ -56,6 +57,9 @@ async def test_land_mid_transition_flies_every_drone_to_its_own_spot_keeping_the
     stages = truth["stages"][after]
     flying_landing = np.flatnonzero((stages == ShowStage.LANDING).any(axis=1))
     assert flying_landing.size and truth["gps_time_s"][after][flying_landing[0]] - commanded_gps_s < FIRST_MOTION_S
+    # the report compares each drone with what it flew: the show until the landing's instant, the landing after it
+    report = rehearsal_report(assets, result, truth)
+    assert report.max_deviation_m < 1.0, report.max_deviation_m
 
 
 async def test_the_landing_timeout_of_a_show_paused_for_good_on_rtk_loss_flies_the_planned_landing(tmp_path):
