@@ -97,6 +97,7 @@ class RebootRecovery:
             self.result.fail(drone, "rebooted during the countdown: no time left to arm it again")
             return
         outcome = await self.commands.command_fleet(ready, MavCmd.COMPONENT_ARM_DISARM, (1,))
+        self.note_armed(outcome.accepted)
         for failed, reason in outcome.failures().items():
             self.result.fail(failed, reason)
         self.say(f"drone {drone}: {'armed again' if outcome.accepted else 'not armed again'}")

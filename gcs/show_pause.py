@@ -51,6 +51,14 @@ class ShowPause:
         operator asked for it, to every station, this one included; each applies it by :meth:`fleet_pause`."""
         self._fleet_pauses: list[tuple[bool, int]] = []
         self._clock_changed = asyncio.Event()
+        self._pause_retries: asyncio.Task | None = None
+        """The acknowledged sending of the last pause or continue: a newer one stops it (its retries would be stale)."""
+
+    def note_armed(self, drones: list[DroneId]) -> None:
+        """``drones`` acknowledged arming: the fleet record says armed now, so that a pause in the next second
+        reaches them (their own HEARTBEAT, at 1 Hz, says so up to a second later)."""
+        for drone in drones:
+            self.link.fleet[drone].armed = True
 
     def _show_hold_due(self, sample: MonitorSample) -> bool:
         """Under ``rtk_loss: hold``, whether a drone flies the show without RTK fixed (or is in HOLD on its
@@ -123,7 +131,19 @@ class ShowPause:
         for _ in range(PAUSE_EXTRA_COPIES):
             for drone in flying:
                 self.link.send(drone, pause_continue(drone.sysid, AUTOPILOT_COMPONENT_ID, resume, at_s))
-        outcome = await CommandClient(self.link, PAUSE_BACKOFF).command_fleet(flying, MavCmd.DO_PAUSE_CONTINUE, (float(resume), at_s))
+        if self._pause_retries is not None:
+            self._pause_retries.cancel()  # its retries would name an older instant than this one
+        retries = self._pause_retries = asyncio.create_task(
+            CommandClient(self.link, PAUSE_BACKOFF).command_fleet(flying, MavCmd.DO_PAUSE_CONTINUE, (float(resume), at_s)))
+        try:
+            await asyncio.wait([retries])
+        except asyncio.CancelledError:
+            retries.cancel()
+            raise
+        if retries.cancelled():
+            self.say(f"show {verb} at {at_s:.3f} s: a newer pause or continue took over before every drone acknowledged it")
+            return
+        outcome = retries.result()
         late_ms = {d: ms for d, ms in outcome.ack_detail.items() if ms > 0}
         self.say(
             f"show {verb} at {at_s:.3f} s after the start: {len(outcome.accepted)}/{len(flying)} acknowledged, "

@@ -385,6 +385,7 @@ class ShowWorkflow(ShowPause, OperatorCommands, RebootRecovery, ShowOutcome):
         rank = {int(slot): k for k, slot in enumerate(self.assets.takeoff_order())}
         ordered = sorted(drones, key=lambda d: rank[mapping.slots[d]])
         outcome = await self.commands.command_fleet(ordered, MavCmd.COMPONENT_ARM_DISARM, (1,))
+        self.note_armed(outcome.accepted)
         for drone, reason in outcome.failures().items():
             self.result.fail(drone, reason)
         self.say(f"{len(outcome.accepted)}/{len(ordered)} armed in takeoff order")

@@ -61,6 +61,7 @@ class DroneCore:
         self.late_pauses = 0  # pause/continue commands applied after the elapsed time they named
         self.pause_lateness_s = 0.0  # the latest of them (s)
         self.fallback_pauses = 0  # pauses this drone began on its own (RTK loss, no pause from the station)
+        self._pause_named_s = -math.inf  # the latest instant a pause or continue named (elapsed s), applied or not
         self._rtk_lost_at_s: float | None = None  # GPS time it began flying the show without RTK fixed
         self.landing: tuple[ShowProgram, int] | None = None  # the landing file's program and show id
         self._landing_at_s: float | None = None  # elapsed show time at which the landing is flown
@@ -182,10 +183,16 @@ class DroneCore:
         since the start (NaN or past: at once). Returns the result and how late it was applied (ms).
 
         Only while flying the show's trajectory (not held in place, landing on command, RTL or on the
-        ground): DENIED otherwise. A repeated or stale copy changes nothing and is ACCEPTED.
+        ground): DENIED otherwise. A repeated or stale copy changes nothing and is ACCEPTED; so does one
+        naming an instant before that of a pause or continue heard already (e.g. a retry of a pause that
+        arrives after the continue that followed it).
         """
         if not self._flying_show():
             return MavResult.DENIED, 0
+        if math.isfinite(at_s) and at_s > 0:  # 0 or NaN: at once, as a standard peer sends it
+            if at_s < self._pause_named_s:  # a late copy or retry of a command older than one already heard
+                return MavResult.ACCEPTED, 0
+            self._pause_named_s = at_s
         now_s = self.autopilot.gps_time_s() - self._show_start_s
         start_s = max(at_s, now_s) if math.isfinite(at_s) else now_s
         if not self.show_clock.change_rate(start_s, 1.0 if resume else 0.0):
@@ -243,6 +250,7 @@ class DroneCore:
         self._show_program, self.program = self.program, self.landing[0]
         self._show_start_s += self._landing_at_s
         self.show_clock = ShowClock()
+        self._pause_named_s = -math.inf
         log.info("drone %d %s: flying the landing file", self.number, self.stage.name)
 
     def _flying_show(self) -> bool:
@@ -364,6 +372,7 @@ class DroneCore:
             self._hold_point = None
             self._show_start_s = start  # later writes of SHOW_START_* do not move a running show
             self.show_clock = ShowClock()
+            self._pause_named_s = -math.inf
             self._report_show_clock()
             self._rtk_lost_at_s = None
             self.stage = ShowStage.TAKEOFF
