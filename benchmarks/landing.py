@@ -1,6 +1,7 @@
 """`land` at random show instants: the planned landing against the vertical one, from the simulator's truth.
 
-    python -m benchmarks.landing [--drones 500] [--instants 10] [--links clean lossy-wifi] [--seed 1]
+    python -m benchmarks.landing [--drones 500] [--instants 10 | --show-times T ...] [--links clean lossy-wifi]
+                                 [--seed 1] [--no-vertical]
     python -m benchmarks.landing --plan-only [--drones 500] [--instants 10]
 
 The demo is planned and its files encoded once for ``--drones``. For each link (clean, or a
@@ -70,9 +71,11 @@ async def fly_and_land(plan, assets, land_at_s: float, planned: bool, faults: Pa
             await asyncio.sleep(0.05)
         seen_s, seen_at = tap.seen
         await asyncio.sleep(max(0.0, land_at_s - seen_s - (time.monotonic() - seen_at)))
-        lines = ["land"] if planned else [f"land {slot}" for slot in range(len(assets.files))]
-        os.write(stdin_w, "".join(f"{line}\n" for line in lines).encode())
-        return seen_s + time.monotonic() - seen_at
+        commanded_s = seen_s + time.monotonic() - seen_at
+        for line in ["land"] if planned else [f"land {slot}" for slot in range(len(assets.files))]:
+            os.write(stdin_w, f"{line}\n".encode())
+            await asyncio.sleep(0.002)  # the station reads one line per wakeup of its stdin reader
+        return commanded_s
 
     command = asyncio.create_task(operator())
     try:
@@ -112,10 +115,13 @@ def main() -> None:
     parser.add_argument("--instants", type=int, default=10)
     parser.add_argument("--links", nargs="+", default=["clean", "lossy-wifi"])
     parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--show-times", type=float, nargs="+", help="these show times instead of random ones")
+    parser.add_argument("--vertical", action=argparse.BooleanOptionalAction, default=True,
+                        help="fly the vertical landing too (default), or only the planned one")
     parser.add_argument("--plan-only", action="store_true")
     args = parser.parse_args()
     plan = plan_show(config_path("shows", "demo.yaml"), n_drones=args.drones)
-    instants = draw_instants(plan, args.instants, args.seed)
+    instants = args.show_times or draw_instants(plan, args.instants, args.seed)
     if args.plan_only:
         config = load_planner_config(None)
         print(f"| show time s | phase | method | planned in s | landing s | min separation m |\n|---|---|---|---|---|---|")
@@ -138,7 +144,7 @@ def main() -> None:
         for link in args.links:
             faults = None if link == "clean" else REPO / "config" / "faults" / f"{link}.yaml"
             for tau in instants:
-                for planned in (True, False):
+                for planned in (True, False) if args.vertical else (True,):
                     figures = asyncio.run(fly_and_land(plan, assets, tau, planned, faults, Path(tmp), stdin_w))
                     print(f"| {link} | {tau:.2f} | {'planned' if planned else 'vertical'} | {figures['min_sep_m']:.2f} | "
                           f"{figures['landed']}/{args.drones} | {figures['on_spot']} | {figures['first_descent_s']:.1f} |", flush=True)

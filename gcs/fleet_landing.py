@@ -62,7 +62,12 @@ class FleetLanding:
         """Ask every station to land the show from the rest of this station's last pause (its clock has it)."""
         workflow = self.workflow
         clock = workflow.show_clock
-        rest_elapsed_s = clock.ramps[-1].start_s + PAUSE_RAMP_S if clock.ramps else 0.0
+        if clock.target_rate != 0.0:
+            log.warning("[show] landing: the pause has not reached this station's clock: not landing the show; "
+                        "'land' again once it is paused")
+            workflow.landing = None
+            return
+        rest_elapsed_s = clock.ramps[-1].start_s + PAUSE_RAMP_S
         rest_gps_ms = round((workflow.result.start_gps_s + rest_elapsed_s) * 1000)
         show_time_s = float(clock.show_time(rest_gps_ms / 1000 - workflow.result.start_gps_s))
         self.bridge.send_fleet_command(FleetCommand(LAND, rest_gps_ms, self.station, {"show_time_s": show_time_s}))
@@ -89,6 +94,10 @@ class FleetLanding:
 
     async def _land(self, command: FleetCommand, show_time_s: float) -> None:
         workflow = self.workflow
+        if workflow.show_clock.target_rate != 0.0:  # the pause missed this station: its drones rest elsewhere
+            log.warning("[show] landing: this station's share is not paused: pausing it now; its drones will refuse "
+                        "a landing planned from show time %.2f s and stay paused", show_time_s)
+            await workflow.pause_show(workflow.monitored, workflow.last_sample, resume=False, by_operator=True)
         formation = formation_at(self.show.positions, self.show.dt, show_time_s)  # every slot: the same on every station
         rest_elapsed_s = command.at_gps_ms / 1000 - workflow.result.start_gps_s
         await land_share(workflow, workflow.monitored, self.show, formation, rest_elapsed_s, time.monotonic(), self.agree)
@@ -125,6 +134,8 @@ class FleetLanding:
         """Every station's undelivered slots of round ``round_no`` (a silent station's whole share among them)
         and the elapsed time from which the round may begin, from the readies heard in time."""
         heard = self.readies.get(round_no, {})
+        if not heard:  # not even this station's own ready came back: nobody is known to be ready
+            return set(range(self.show.positions.shape[1])), 0.0
         first_gps_ms = min(c.at_gps_ms for c in heard.values())
         timely = {s: c for s, c in heard.items() if c.at_gps_ms <= first_gps_ms + 1000 * READY_TIMEOUT_S}
         undelivered = {int(v) for c in timely.values() for v in str(c.args.get("undelivered", "")).split(",") if v}
