@@ -23,7 +23,7 @@ import numpy as np
 from planner.config import PlannerConfig
 from planner.errors import InputError
 from planner.reshuffle import land_when_clear
-from planner.scheduled import NoValidPlanError, plan_scheduled, planning_limits, verify_tracks
+from planner.scheduled import NoValidPlanError, build_scheduled_plan, plan_scheduled, planning_limits, verify_tracks
 from planner.show import layered_return, staged_return
 from planner.verify import ARRIVAL_TOLERANCE_M
 
@@ -115,9 +115,20 @@ def _land_airborne(formation: np.ndarray, ground: np.ndarray, dt: float, config:
     method = "staged"
     if ending is None:
         air = ground + np.array([0.0, 0.0, STAGING_ALTITUDE_M])
-        try:
-            home = plan_scheduled(formation, air, config, None)
-        except NoValidPlanError as exc:
-            raise LandingError(f"landing: no return to the takeoff grid: {exc}") from None
-        ending, method = layered_return(home, slot, air, STAGING_ALTITUDE_M, dt, config), "layered"
+        ending, method = layered_return(_return_home(formation, air, config), slot, air, STAGING_ALTITUDE_M, dt,
+                                        config), "layered"
     return np.concatenate([ending[0][1]] + [pos[1:] for _, pos in ending[1:]]), method
+
+
+def _return_home(formation: np.ndarray, air: np.ndarray, config: PlannerConfig):
+    """The free-assignment scheduled-lines return from ``formation`` to ``air`` (a planner.plan.Plan). Straight
+    legs are not verified on their own (verify_landing checks the whole landing, this leg included: 0.2-0.6 s
+    saved at 500 drones); where they find no schedule, plan_scheduled tries its body motions first."""
+    try:
+        return build_scheduled_plan(formation, air, config, None)
+    except NoValidPlanError:
+        pass
+    try:
+        return plan_scheduled(formation, air, config, None)
+    except NoValidPlanError as exc:
+        raise LandingError(f"landing: no return to the takeoff grid: {exc}") from None
