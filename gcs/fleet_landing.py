@@ -13,8 +13,10 @@ fleet commands (gcs.mqtt), on when each round begins and who stays paused:
 - ``landing-ready``: each station's, per round, once its files are delivered and the plan verified:
   ``at_gps_ms`` then, ``args`` the round, the station's share (``1-250``) and its show slots without a
   landing file (``undelivered``, comma-separated). Every station activates the round at the latest
-  ready plus LANDING_LEAD_S; a station that is not ready READY_TIMEOUT_S after the round's first ready
-  counts as having delivered nothing (its drones get no activation), and the round begins then.
+  ready plus LANDING_LEAD_S. The stations waited for are those still in the show when the landing begins
+  (their start proposal is on the broker: gcs.stations.BrokerStartAgreement.stations_in_show); one of them
+  that is not ready READY_TIMEOUT_S after the round's first ready counts as having delivered nothing (its
+  drones get no activation, and no track passes near them), and the round begins then.
 
 Slots that no station flies (no drone, or excluded at preflight) are planned as the show has them: the
 landing keeps clear of where such a drone would be, and its track is flown by nobody.
@@ -25,6 +27,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import time
+from collections.abc import Awaitable, Callable
 
 import numpy as np
 
@@ -44,12 +47,15 @@ of 250 files over a lossy link takes well under it; a station that is down never
 
 class FleetLanding:
     """The landing of ``workflow``'s share (a gcs.workflow.ShowWorkflow) as part of the landing of the whole
-    ``show``, agreed through ``bridge`` with the ``stations`` (every name, this ``station``'s included)."""
+    ``show``, agreed through ``bridge`` with the stations ``stations_in_show()`` names when it begins (this
+    ``station`` among them; a station whose show ended has none of its drones in the air)."""
 
-    def __init__(self, workflow, bridge: MqttBridge, station: str, stations: tuple[str, ...], show: LandingShow,
-                 share: str) -> None:
-        self.workflow, self.bridge, self.station, self.stations, self.show = workflow, bridge, station, stations, show
-        self.share = share
+    def __init__(self, workflow, bridge: MqttBridge, station: str, stations_in_show: Callable[[], Awaitable[set[str]]],
+                 show: LandingShow, share: str) -> None:
+        self.workflow, self.bridge, self.station, self.show = workflow, bridge, station, show
+        self.stations_in_show, self.share = stations_in_show, share
+        self.stations: set[str] = {station}
+        """The stations that take part in the landing: those still in the show when it was commanded."""
         self.order: FleetCommand | None = None
         """The land command flown (the first one the broker delivered)."""
         self.readies: dict[int, dict[str, FleetCommand]] = {}
@@ -100,11 +106,13 @@ class FleetLanding:
             await workflow.pause_show(workflow.monitored, workflow.last_sample, resume=False, by_operator=True)
         formation = formation_at(self.show.positions, self.show.dt, show_time_s)  # every slot: the same on every station
         rest_elapsed_s = command.at_gps_ms / 1000 - workflow.result.start_gps_s
+        self.stations = await self.stations_in_show()
+        log.info("[show] landing: stations in the show: %s", ", ".join(sorted(self.stations)))
         await land_share(workflow, workflow.monitored, self.show, formation, rest_elapsed_s, time.monotonic(), self.agree)
 
     def _on_ready(self, command: FleetCommand) -> None:
         round_no = command.args.get("round")
-        if not isinstance(round_no, int) or command.station not in self.stations:
+        if not isinstance(round_no, int):
             log.warning("[show] landing: a ready from station %s with round %r: ignored", command.station, round_no)
             return
         self.readies.setdefault(round_no, {}).setdefault(command.station, command)
@@ -118,7 +126,7 @@ class FleetLanding:
         args = {"round": round_no, "share": self.share, "undelivered": ",".join(map(str, sorted(undelivered)))}
         self.bridge.send_fleet_command(FleetCommand(READY, now_gps_ms, self.station, args))
         heard = self.readies.setdefault(round_no, {})
-        while set(heard) < set(self.stations):
+        while not self.stations <= set(heard):
             first_gps_s = min(c.at_gps_ms for c in heard.values()) / 1000 if heard else now_gps_ms / 1000
             left_s = first_gps_s + READY_TIMEOUT_S - workflow.fleet_gps_now_s(workflow.monitored)
             if left_s <= 0:
@@ -137,7 +145,8 @@ class FleetLanding:
         if not heard:  # not even this station's own ready came back: nobody is known to be ready
             return set(range(self.show.positions.shape[1])), 0.0
         first_gps_ms = min(c.at_gps_ms for c in heard.values())
-        timely = {s: c for s, c in heard.items() if c.at_gps_ms <= first_gps_ms + 1000 * READY_TIMEOUT_S}
+        timely = {s: c for s, c in heard.items()
+                  if s in self.stations and c.at_gps_ms <= first_gps_ms + 1000 * READY_TIMEOUT_S}
         undelivered = {int(v) for c in timely.values() for v in str(c.args.get("undelivered", "")).split(",") if v}
         covered = np.zeros(self.show.positions.shape[1], dtype=bool)
         for ready in timely.values():

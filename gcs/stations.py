@@ -15,6 +15,7 @@ of the whole show (``gcs/fleet_landing.py``).
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import dataclasses
 import hashlib
 import hmac
@@ -337,6 +338,34 @@ class BrokerStartAgreement:
                                         f"which overlap ours ({self.share}): refusing to start")
         return proposal
 
+    async def stations_in_show(self, wait_s: float = 1.0) -> set[str]:
+        """The stations still in the show: those whose start proposal of the agreed round is on the broker (a
+        station withdraws it when its show ends, :meth:`withdraw`; one that crashed leaves it). Every name when
+        the broker cannot say within ``wait_s`` plus its timeout: then none is left out."""
+        names = set(self.stations.names)
+        heard: dict[str, bool] = {}
+        try:
+            async with asyncio.timeout(wait_s + self.broker.timeout_s), self._client("landing") as client:
+                await client.subscribe(f"{self.root}/stations/+/start", qos=1)
+                with contextlib.suppress(TimeoutError):
+                    async with asyncio.timeout(wait_s):  # the retained proposals come at once; cleared ones never
+                        async for message in client.messages:
+                            station = str(message.topic).rsplit("/", 2)[-2]
+                            heard[station] = self._in_round(bytes(message.payload or b""))
+                            if set(heard) >= names:
+                                break
+        except (aiomqtt.MqttError, TimeoutError) as exc:
+            log.warning("[show] stations: could not read which stations are in the show (%s): counting all", exc)
+            return names
+        return {name for name in names if heard.get(name, False)} | {self.station}
+
+    def _in_round(self, payload: bytes) -> bool:
+        """Whether ``payload`` is a signed proposal of the round this station agreed on."""
+        try:
+            return Proposal.decode(payload, self.key, self.show, self.n_slots).round == self.round
+        except ValueError:
+            return False
+
     async def withdraw(self) -> None:
         """Clear this station's retained proposal (at the end of its show), so that a later run does not
         read it; bounded by the broker timeout, and a failure is only logged."""
@@ -378,5 +407,5 @@ def relay_landing(workflow: ShowWorkflow, bridge: MqttBridge, agreement: BrokerS
     """Several stations, one landing: ``workflow``'s planned landing is one of the whole show that every station
     plans alike and flies its share of (gcs.fleet_landing), when it plans landings and ``agreement`` knows the show."""
     if workflow.plans_landing and agreement.landing_show is not None:
-        workflow.fleet_landing = FleetLanding(workflow, bridge, agreement.station, agreement.stations.names,
+        workflow.fleet_landing = FleetLanding(workflow, bridge, agreement.station, agreement.stations_in_show,
                                               agreement.landing_show, str(agreement.share))
