@@ -66,6 +66,8 @@ class LandingRound:
     staying: list[DroneId]
     planned_s: float
     """From the command to the drafted plan (it is verified while the files are delivered)."""
+    fitted_s: float
+    """To the landing files fitted and encoded."""
     delivered_s: float
     """To every file delivered (or given up) and the plan verified."""
     activated_at_s: float
@@ -172,7 +174,8 @@ async def land_share(
             workflow.say(
                 f"planned landing ({landing_round.method}): {len(landing_round.flying)} drones fly it from "
                 f"{landing_round.activated_at_s:.1f} s after the command (planned in {landing_round.planned_s:.1f} s, "
-                f"delivered by {landing_round.delivered_s:.1f} s), {len(to_land)} stay paused"
+                f"files by {landing_round.fitted_s:.1f} s, delivered and verified by {landing_round.delivered_s:.1f} s), "
+                f"{len(to_land)} stay paused"
             )
             if not staying:
                 break
@@ -201,6 +204,7 @@ async def _land_round(
     columns = np.array([show.first_slot + slots[d] for d in drones], dtype=np.int64)
     planned_s = time.monotonic() - commanded_s
     show_id, files = await asyncio.to_thread(landing_files, landing, assets, columns)
+    fitted_s = time.monotonic() - commanded_s
     upload = await upload_fleet(workflow.link, dict(zip(drones, files)), workflow.options.upload, path=LANDING_FILE_PATH)
     landing = await verified  # LandingError: nothing is activated, every drone stays paused
     delivered_s = time.monotonic() - commanded_s
@@ -210,18 +214,18 @@ async def _land_round(
     moving = np.flatnonzero(np.any(landing.positions[0] != landing.positions[-1], axis=1))
     staying = staying_slots(landing.positions, moving, np.intersect1d(sorted(undelivered), moving), landing_separation_m())
     flying = [d for d, column in zip(drones, columns) if column not in staying]
-    now_elapsed_s = workflow.fleet_gps_now_s(drones) - workflow.result.start_gps_s
+    now_s, now_elapsed_s = time.monotonic(), workflow.fleet_gps_now_s(drones) - workflow.result.start_gps_s
     at_s = float32_not_before(max(rest_elapsed_s, ready_s))
     refused = await _activate(workflow, flying, show_id, at_s)
     stay = [d for d, column in zip(drones, columns) if column in staying] + refused
     share = show.first_slot + np.arange(len(assets.files))
     _monitor_from(workflow, landing.positions[:, share], formation[share], [slots[d] for d in stay], at_s, at_s - now_elapsed_s)
     workflow.landing_delay_s = max(workflow.landing_delay_s, at_s + landing.duration_s - assets.duration_s)
-    activated_at_s = time.monotonic() - commanded_s + max(0.0, at_s - now_elapsed_s)
+    activated_at_s = now_s - commanded_s + max(0.0, at_s - now_elapsed_s)
     workflow.result.landings.append(FlownLanding(landing.positions[:, share], landing.dt, at_s,
                                                  [slots[d] for d in flying if d not in refused]))
-    landing_round = LandingRound(landing.method, [d for d in flying if d not in refused], stay, planned_s, delivered_s,
-                                 activated_at_s, landing.duration_s)
+    landing_round = LandingRound(landing.method, [d for d in flying if d not in refused], stay, planned_s, fitted_s,
+                                 delivered_s, activated_at_s, landing.duration_s)
     return landing_round, stay, staying | {show.first_slot + slots[d] for d in refused}
 
 
