@@ -203,7 +203,7 @@ async def _land_round(
     assets, slots = workflow.assets, workflow.result.mapping.slots
     columns = np.array([show.first_slot + slots[d] for d in drones], dtype=np.int64)
     planned_s = time.monotonic() - commanded_s
-    show_id, files = await asyncio.to_thread(landing_files, landing, assets, columns)
+    show_id, files = await asyncio.to_thread(landing_files, landing, show, assets, columns) if drones else (0, [])
     fitted_s = time.monotonic() - commanded_s
     upload = await upload_fleet(workflow.link, dict(zip(drones, files)), workflow.options.upload, path=LANDING_FILE_PATH)
     landing = await verified  # LandingError: nothing is activated, every drone stays paused
@@ -240,12 +240,12 @@ def landing_separation_m() -> float:
     return load_planner_config(None).limits.min_separation_m + COLUMN_SAMPLE_MARGIN_M
 
 
-def landing_files(landing: Landing, assets, slots: np.ndarray) -> tuple[int, list[bytes]]:
-    """The landing's show id and the show file of each of ``slots`` (columns of ``landing``: the trajectory
-    from the formation at rest), in ``assets``' show frame,
+def landing_files(landing: Landing, show: LandingShow, assets, slots: np.ndarray) -> tuple[int, list[bytes]]:
+    """The landing's show id (the same for every station of ``show``) and the show file of each of ``slots``
+    (columns of ``landing``: the trajectory from the formation at rest), in ``assets``' show frame,
     fitted all at once (``fleet.showfile.fit_shows``: 500 drones in about a second)."""
     colors = np.broadcast_to(np.array(LANDING_LIGHT, dtype=np.uint8), landing.positions.shape).copy()
-    show_id = show_id_of(landing.positions, colors, assets.takeoff)
+    show_id = show_id_of(landing.positions, colors, show.takeoff)
     trajectories = showfile.fit_shows(landing.positions[:, slots], colors[:, slots], landing.dt, slots.tolist(), show_id,
                                       assets.origin, assets.heading_deg)
     return show_id, [showfile.encode(trajectory) for trajectory in trajectories]
