@@ -34,7 +34,7 @@ from fleet import gpstime  # noqa: E402
 from fleet.mavlink.link import MavlinkLink  # noqa: E402
 from fleet.state import DroneState  # noqa: E402
 from gcs.assets import assets_from_plan, show_plan_from  # noqa: E402
-from gcs.cli.rehearse import BUNDLED_CAPTURE, CAPTURE_PERIOD_S, _stop, _wait_ready  # noqa: E402
+from gcs.cli.rehearse import BUNDLED_CAPTURE, CAPTURE_PERIOD_S, stop_sitl, wait_ready  # noqa: E402
 from gcs.operation import forwarding_rtk, show_frame_of  # noqa: E402
 from gcs.workflow import ShowWorkflow, WorkflowOptions  # noqa: E402
 from planner.show import save_show  # noqa: E402
@@ -66,7 +66,7 @@ async def one_run(show_dir: Path, assets, faults: Path, drones: int, faulty: set
             start_new_session=True, cwd=REPO,
         )
         try:
-            await _wait_ready(sitl)
+            await wait_ready(sitl)
             operator: asyncio.Queue[str] = asyncio.Queue()
             operator.put_nowait("abort")  # the run stops at the go/no-go, before arming
             options = WorkflowOptions(expected_drones=drones, exclude_failing=True)
@@ -90,7 +90,7 @@ async def one_run(show_dir: Path, assets, faults: Path, drones: int, faulty: set
                 "other": sorted(d.sysid - 1 for d in other_failing),
             }
         finally:
-            await _stop(sitl)
+            await stop_sitl(sitl)
 
 
 def with_clock_fault(faults: Path, spec: str, tmp: Path) -> Path:
