@@ -147,7 +147,7 @@ class FleetLanding:
         first_gps_ms = min(c.at_gps_ms for c in heard.values())
         timely = {s: c for s, c in heard.items()
                   if s in self.stations and c.at_gps_ms <= first_gps_ms + 1000 * READY_TIMEOUT_S}
-        undelivered = {int(v) for c in timely.values() for v in str(c.args.get("undelivered", "")).split(",") if v}
+        undelivered = {int(v) for c in timely.values() for v in str(c.args.get("undelivered", "")).split(",") if v.isdigit()}
         covered = np.zeros(self.show.positions.shape[1], dtype=bool)
         for ready in timely.values():
             first, _, last = str(ready.args.get("share", "")).partition("-")
