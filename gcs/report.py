@@ -141,7 +141,11 @@ def show_report(
     elapsed_s = np.asarray(truth["gps_time_s"], dtype=np.float64) - (start_gps_s if start_gps_s is not None else np.nan)
     t_s = show_clock.show_time(elapsed_s) if show_clock is not None else elapsed_s
     if start_gps_s is not None and slots.size:
-        shifts = start_shifts_s(planned[:, slots], dt, t_s, flown_by_slot[:, slots])
+        # fitted before the first pause, where show time runs with elapsed time (a long pause, or a planned
+        # landing, which stays paused, left most samples at one show time: a zero step between them)
+        first_pause_s = show_clock.ramps[0].start_s if show_clock is not None and show_clock.ramps else np.inf
+        unpaused = elapsed_s < first_pause_s
+        shifts = start_shifts_s(planned[:, slots], dt, elapsed_s[unpaused], flown_by_slot[unpaused][:, slots])
         flown_healthy = np.isin(slots, healthy)
         if flown_healthy.any():
             figures["start_spread_ms"] = float(1000 * (shifts[flown_healthy].max() - shifts[flown_healthy].min()))

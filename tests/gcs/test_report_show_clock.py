@@ -32,3 +32,14 @@ def test_a_paused_and_continued_show_is_on_plan_at_the_clocks_show_time():
     assert paused.max_deviation_m < 1e-6
     # against the elapsed time the same flight is metres off: the figure would blame the pause on the drones
     assert _report(clock.show_time, None).max_deviation_m > 3.0
+
+
+def test_a_show_paused_for_most_of_its_record_still_gets_its_start_figures():
+    """A planned landing stays paused to the end (or a long pause): most samples share one show time. The
+    start shifts are fitted where show time runs with elapsed time, before the pause (a zero step between
+    samples used to stop the report with ZeroDivisionError)."""
+    clock = ShowClock()
+    clock.change_rate(3.0, 0.0)  # paused at 3 s of a 20 s record, never continued
+    report = _report(clock.show_time, clock)
+    assert report.max_deviation_m < 1e-6
+    assert abs(report.start_spread_ms) < 1.0
