@@ -180,6 +180,12 @@ async def land_share(
             if not staying:
                 break
             await _wait_down(workflow, landing_round.flying, DOWN_TIMEOUT_S + landing_round.duration_s)
+            still_up = set(landable(workflow, workflow.monitored))
+            down = [d for d in to_land if d not in still_up]  # e.g. it flew the round, and only its ack was lost
+            staying -= {show.first_slot + workflow.result.mapping.slots[d] for d in down}
+            to_land = [d for d in to_land if d not in down]
+            if not staying:
+                break
             rested = formation
             formation = show.takeoff.copy()  # the others are down on their spots now
             formation[sorted(staying)] = rested[sorted(staying)]
