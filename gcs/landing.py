@@ -38,10 +38,11 @@ from planner.landing import Landing, draft_landing, formation_at, verify_landing
 from planner.reshuffle import COLUMN_SAMPLE_MARGIN_M
 from planner.show import show_id_of
 
-LANDING_LEAD_S = 0.5
-"""ACTIVATE_LANDING names an instant this long after it is first sent (and not before the drones rest):
-it covers the copies and acknowledged retries below on a clean link; a drone that hears it late flies
-from the moment it does (its landing starts at rest, so it is only late, and it is reported)."""
+LANDING_LEAD_S = 1.0
+"""ACTIVATE_LANDING names an instant this long after it is first sent (and not before the drones rest), as a
+pause does (``gcs.show_pause.PAUSE_LEAD_S``): at 20 % uplink loss a drone misses the 3 copies and the 4 attempts
+of the first 0.75 s with p = 0.2**7. A drone that hears it late flies from the moment it does, out of step with
+the others (reported); with 0.5 s, one 100-drone layered landing on lossy-wifi came within 0.96 m."""
 LANDING_LIGHT = (32, 32, 32)
 """The drones' colour while landing (the takeoff grid's)."""
 ACTIVATION_EXTRA_COPIES = 2

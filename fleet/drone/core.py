@@ -65,6 +65,7 @@ class DroneCore:
         self._rtk_lost_at_s: float | None = None  # GPS time it began flying the show without RTK fixed
         self.landing: tuple[ShowProgram, int] | None = None  # the landing file's program and show id
         self._landing_at_s: float | None = None  # elapsed show time at which the landing is flown
+        self._landing_late_ms = 0  # how late (ms) that activation was applied
         self._show_program: ShowProgram | None = None  # the show's program while the landing is flown
 
     @property
@@ -230,8 +231,9 @@ class DroneCore:
         where the show is paused at rest on the landing's first point. Returns the result and how late it
         applies (ms). TEMPORARILY_REJECTED without that file; DENIED when not flying the show or not paused
         at its start by then; a repeat is ACCEPTED."""
-        if self._landing_at_s is not None:
-            return (MavResult.ACCEPTED if self.landing and self.landing[1] == show_id else MavResult.DENIED), 0
+        if self._landing_at_s is not None:  # a repeat says again how late the first one was applied
+            same = self.landing is not None and self.landing[1] == show_id
+            return (MavResult.ACCEPTED, self._landing_late_ms) if same else (MavResult.DENIED, 0)
         if not self._flying_show():
             return MavResult.DENIED, 0
         if self.landing is None or self.landing[1] != show_id:
@@ -243,7 +245,8 @@ class DroneCore:
         if not at_rest or np.linalg.norm(held_at - self.landing[0].first_point) > LANDING_START_TOLERANCE_M:
             return MavResult.DENIED, 0
         self._landing_at_s = start_s
-        return MavResult.ACCEPTED, max(0, round(1000 * (now_s - at_s))) if math.isfinite(at_s) else 0
+        self._landing_late_ms = max(0, round(1000 * (now_s - at_s))) if math.isfinite(at_s) else 0
+        return MavResult.ACCEPTED, self._landing_late_ms
 
     def _begin_landing(self) -> None:
         """From the named instant on, the landing file is the trajectory flown, on its own show clock."""
