@@ -122,8 +122,8 @@ def main() -> int:
             runs.append((f"drone {drone} clock {float(offset_s):+g} s", with_clock_fault(args.faults, args.clock_fault, Path(tmp)),
                          {int(drone)}))
         print(f"{args.drones} drones, demo show, {args.faults.name}; excluded for the clock: drone (simulator index): ms off the fleet")
-        print(f"| run | median SYSTEM_TIMEs kept | excluded, minimum-delay (now) | excluded, last 5 (before) "
-              f"| healthy spread now ms | healthy spread before ms | failing for other reasons |")
+        print("| run | median SYSTEM_TIMEs kept | excluded, minimum-delay (now) | excluded, last 5 (before) "
+              "| healthy spread now ms | healthy spread before ms | failing for other reasons |")
         print("|---|---|---|---|---|---|---|")
         for name, faults, faulty in runs:
             try:

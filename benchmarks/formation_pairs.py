@@ -73,7 +73,6 @@ def _stacked_discs(n: int, rng: np.random.Generator) -> np.ndarray:
 
 def _cylinder(n: int, rng: np.random.Generator) -> np.ndarray:
     per_ring = max(8, int(math.sqrt(n) * rng.uniform(0.6, 1.4)))
-    rings = math.ceil(n / per_ring)
     k = np.arange(n)
     radius = 1.0 / (2.0 * math.sin(math.pi / per_ring))
     phi = 2 * math.pi * (k % per_ring) / per_ring + 0.5 * (k // per_ring) * (2 * math.pi / per_ring)

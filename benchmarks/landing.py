@@ -124,7 +124,7 @@ def main() -> None:
     instants = args.show_times or draw_instants(plan, args.instants, args.seed)
     if args.plan_only:
         config = load_planner_config(None)
-        print(f"| show time s | phase | method | planned in s | landing s | min separation m |\n|---|---|---|---|---|---|")
+        print("| show time s | phase | method | planned in s | landing s | min separation m |\n|---|---|---|---|---|---|")
         for tau in instants:
             began = time.perf_counter()
             landing = plan_landing(formation_at(plan.positions, plan.dt, tau), plan.takeoff, plan.dt, config)

@@ -13,7 +13,6 @@ from __future__ import annotations
 import argparse
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from fleet.stage import ShowStage
 from gcs.flown import closest_pairs

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import socket
 import subprocess
 import sys
@@ -39,6 +40,17 @@ async def start_droneshow(*args: str, stdin=asyncio.subprocess.DEVNULL, merge_st
         sys.executable, "-m", "gcs.cli", *args, cwd=REPO, stdin=stdin, stdout=asyncio.subprocess.PIPE,
         stderr=asyncio.subprocess.STDOUT if merge_stderr else asyncio.subprocess.PIPE,
     )  # fmt: skip
+
+
+@contextlib.asynccontextmanager
+async def reaped(process: asyncio.subprocess.Process):
+    """``process`` for the block; killed and waited for on the way out if it still runs."""
+    try:
+        yield process
+    finally:
+        if process.returncode is None:
+            process.kill()
+            await process.wait()
 
 
 async def droneshow_output(*args: str, timeout_s: float) -> tuple[int, str, str]:

@@ -5,7 +5,6 @@ and its abort lands all."""
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import re
 import time
 from pathlib import Path
@@ -16,8 +15,7 @@ from fleet import gpstime
 from fleet.mavlink import params as P
 from fleet.stage import ShowStage
 from sitl.fleet import SimFleet
-from testkit import start_droneshow
-from testkit import free_udp_port
+from testkit import free_udp_port, reaped, start_droneshow
 
 CAPTURE = Path(__file__).parents[1] / "data" / "rtcm" / "pygpsdata-RTCM3.log"
 N = 6
@@ -55,16 +53,6 @@ def count_ftp_requests(sim: SimFleet) -> list[int]:
 
         vehicle.ftp.handle = counting
     return counter
-
-
-@contextlib.asynccontextmanager
-async def reaped(process: asyncio.subprocess.Process):
-    try:
-        yield process
-    finally:
-        if process.returncode is None:
-            process.kill()
-            await process.wait()
 
 
 async def test_a_station_killed_mid_show_is_replaced_by_droneshow_reattach_whose_abort_lands_all(tmp_path):

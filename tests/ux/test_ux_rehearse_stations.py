@@ -17,7 +17,7 @@ from scipy.spatial import cKDTree
 from fleet.stage import ShowStage
 
 from showkit import ring_show_yaml
-from test_reattach_cli import reaped
+from testkit import reaped
 
 REPO = Path(__file__).parents[2]
 MONITOR = re.compile(r"^(?P<station>[AB]) \| .*\[show\] t=\s*(?P<t>-?[\d.]+) s")
