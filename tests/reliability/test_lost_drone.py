@@ -89,6 +89,7 @@ async def test_a_silent_drone_is_shown_lost_is_not_retried_and_not_waited_for(tm
                     died_s = time.monotonic()
                     await until(lambda: "LOST=1" in flow.last_sample.line(), LOST_WITHIN_S + 5.0)
                     lost_after_s = time.monotonic() - died_s
+                    last_heard_stage = link.fleet[dead].stage  # it died waiting or taking off, as the start fell
                     console = Console(record=True, width=160)
                     console.print(Dashboard(view).render())
                     screen = console.export_text()
@@ -125,5 +126,6 @@ async def test_a_silent_drone_is_shown_lost_is_not_retried_and_not_waited_for(tm
     assert "not landed and disarmed (LOST, last stage" in result.failures[str(dead)]
     records = [item for r in read_flight_log(log_path).records if r["kind"] == "telemetry"
                for item in r["drones"] if item["id"] == str(dead)]
-    assert records[-1]["status"] == "LOST" and records[-1]["stage"] == ShowStage.WAITING
+    assert last_heard_stage in (ShowStage.WAITING, ShowStage.TAKEOFF)
+    assert records[-1]["status"] == "LOST" and records[-1]["stage"] == last_heard_stage  # the last stage heard, kept
     assert retained["status"] == "LOST", retained
