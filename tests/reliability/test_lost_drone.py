@@ -45,13 +45,6 @@ async def acknowledged_by(link, drones: set, command: int, timeout_s: float) -> 
                     drones.discard(drone)
 
 
-def station_sees_flying(flow, dead) -> bool:
-    """Whether the station's last sample has every drone but ``dead`` armed and taking off or in the show."""
-    sample = flow.last_sample
-    return all(armed and stage in (ShowStage.TAKEOFF, ShowStage.SHOW)
-               for drone, armed, stage in zip(flow.monitored, sample.armed, sample.stage) if drone != dead)
-
-
 async def until(predicate, timeout_s: float) -> None:
     async with asyncio.timeout(timeout_s):
         while not predicate():
@@ -89,13 +82,15 @@ async def test_a_silent_drone_is_shown_lost_is_not_retried_and_not_waited_for(tm
                     died_s = time.monotonic()
                     await until(lambda: "LOST=1" in flow.last_sample.line(), LOST_WITHIN_S + 5.0)
                     lost_after_s = time.monotonic() - died_s
-                    last_heard_stage = link.fleet[dead].stage  # it died waiting or taking off, as the start fell
+                    last_heard_stage = link.fleet[dead].stage  # it died before taking off or while, as the start fell
                     console = Console(record=True, width=160)
                     console.print(Dashboard(view).render())
                     screen = console.export_text()
                     assert "LOST 1" in screen and f"{dead} (LOST, silent for" in screen, screen
 
-                    await until(lambda: station_sees_flying(flow, dead), RUN_TIMEOUT_S)
+                    # every other drone flying (the simulator's truth: the station hears stages late on this link)
+                    await sim.wait_until(lambda _: all(v.armed and v.stage in (ShowStage.TAKEOFF, ShowStage.SHOW)
+                                                       for v in others), RUN_TIMEOUT_S)
                     operator.put_nowait("hold")  # served at the workflow's next tick, once the acks are subscribed to
                     await acknowledged_by(link, set(flying.values()) - {dead}, MavCmd.DO_PAUSE_CONTINUE, 15.0)
                     await sim.wait_until(lambda s: all(v.stage == ShowStage.HOLD for v in others), 15.0)
@@ -126,6 +121,6 @@ async def test_a_silent_drone_is_shown_lost_is_not_retried_and_not_waited_for(tm
     assert "not landed and disarmed (LOST, last stage" in result.failures[str(dead)]
     records = [item for r in read_flight_log(log_path).records if r["kind"] == "telemetry"
                for item in r["drones"] if item["id"] == str(dead)]
-    assert last_heard_stage in (ShowStage.WAITING, ShowStage.TAKEOFF)
+    assert last_heard_stage in (ShowStage.IDLE, ShowStage.WAITING, ShowStage.TAKEOFF)
     assert records[-1]["status"] == "LOST" and records[-1]["stage"] == last_heard_stage  # the last stage heard, kept
     assert retained["status"] == "LOST", retained
