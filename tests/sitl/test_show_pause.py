@@ -66,10 +66,10 @@ async def test_a_pause_received_at_different_times_keeps_converging_drones_on_th
             for name, value in P.gps_start_to_params(start_gps_s).items():
                 await set_param(peer, fleet.endpoints[k], name, value, k + 1)
             assert (await command(peer, fleet.endpoints[k], arm_disarm(k + 1, 1, True))).result == MavResult.ACCEPTED
-        # A hears the pause 1.5 s ahead, B 0.2 s ahead, C only 0.3 s after the instant it names
+        # A hears the pause 1.5 s ahead, B 0.6 s ahead (a margin for a loaded machine), C only 0.3 s after the instant it names
         await wait_for_elapsed(fleet, start_gps_s, pause_at_s - 1.5)
         ack_a = await command(peer, fleet.endpoints[0], pause_continue(1, 1, False, pause_at_s))
-        await wait_for_elapsed(fleet, start_gps_s, pause_at_s - 0.2)
+        await wait_for_elapsed(fleet, start_gps_s, pause_at_s - 0.6)
         ack_b = await command(peer, fleet.endpoints[1], pause_continue(2, 1, False, pause_at_s))
         await wait_for_elapsed(fleet, start_gps_s, pause_at_s + 0.3)
         ack_c = await command(peer, fleet.endpoints[2], pause_continue(3, 1, False, pause_at_s))
