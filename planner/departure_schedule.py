@@ -184,13 +184,6 @@ def precedence_order(legs: Legs, pairs: ConflictPairs, radius_m: float, use_rule
             after.append(a[start_on_leg])
     first = np.concatenate(before) if before else np.zeros(0, dtype=np.int64)
     second = np.concatenate(after) if after else np.zeros(0, dtype=np.int64)
-    return order_by_rules(first, second, legs.length_m)
-
-
-def order_by_rules(first: np.ndarray, second: np.ndarray, length: np.ndarray) -> np.ndarray:
-    """Drones (n = len(length)) longest first, every rule edge first[k] before second[k] kept
-    except inside a cycle, where only the cycle's own edges are broken, in favour of its longest."""
-    n = len(length)
     indegree = np.bincount(second, minlength=n)
     # edges inside a cycle (a strongly connected component) cannot all hold; the others can
     _, component = connected_components(csr_matrix((np.ones(len(first)), (first, second)), shape=(n, n)),
@@ -199,7 +192,7 @@ def order_by_rules(first: np.ndarray, second: np.ndarray, length: np.ndarray) ->
     order_by_edge = np.argsort(first, kind="stable")
     successors_start = np.searchsorted(first[order_by_edge], np.arange(n + 1))
     successors = second[order_by_edge]
-    rank = np.argsort(np.lexsort((np.arange(n), -length)))  # 0 = longest leg
+    rank = np.argsort(np.lexsort((np.arange(n), -legs.length_m)))  # 0 = longest leg
     ready = [int(rank[d]) for d in np.flatnonzero(indegree == 0)]
     heapq.heapify(ready)
     by_rank = np.argsort(rank)

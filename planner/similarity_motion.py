@@ -139,18 +139,12 @@ def _sampled(relative, centre, shift, axis, theta, scale, reach_m, stretch, limi
 
 def _limit_excess(positions: np.ndarray, dt: float, limits: Limits) -> float:
     """The time stretch that would bring the worst sampled speed, acceleration or jerk within the limits (<= 1: within)."""
-    return float(limit_excess_per_drone(positions.swapaxes(0, 1), dt, limits).max(initial=0.0))
-
-
-def limit_excess_per_drone(tracks: np.ndarray, dt: float, limits: Limits) -> np.ndarray:
-    """(n,) per drone of tracks (n, steps, 3): the time stretch that brings its worst sampled speed,
-    acceleration and jerk within the limits (<= 1: within), at rest before and after the samples."""
-    padded = np.concatenate([tracks[:, :1], tracks[:, :1], tracks, tracks[:, -1:], tracks[:, -1:]], axis=1)
-    excess = np.zeros(len(tracks))
+    padded = np.concatenate([positions[:1], positions[:1], positions, positions[-1:], positions[-1:]])
+    excess = 0.0
     derivative = padded
     for order, limit in ((1, limits.vmax_mps), (2, limits.amax_mps2), (3, limits.jmax_mps3)):
-        derivative = np.diff(derivative, axis=1) / dt
+        derivative = np.diff(derivative, axis=0) / dt
         if limit is not None:
-            peak = np.linalg.norm(derivative, axis=2).max(axis=1, initial=0.0)
-            excess = np.maximum(excess, (peak / limit) ** (1.0 / order))
+            peak = float(np.linalg.norm(derivative, axis=2).max(initial=0.0))
+            excess = max(excess, (peak / limit) ** (1.0 / order))
     return excess
