@@ -23,7 +23,7 @@ from scipy.spatial.transform import Rotation
 from planner import formations as F
 
 MIN_SPACING_M = 2.6
-SEED_SETS = {"A": 0, "B": 100_000}  # A: tuning; B: reporting (first seed of each set)
+SEED_SETS = {"A": 0, "B": 100_000, "C": 200_000}  # A: tuning; B: reporting; C: held out (first seed of each set)
 ALTITUDE_M = 50.0  # formations are centred about here; the lowest point stays above FLOOR_M
 FLOOR_M = 5.0
 

@@ -181,7 +181,7 @@ def pair_rows(results: list[dict], method: str = "scheduled-lines") -> list[list
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seeds", choices=sorted(SEED_SETS), default="B", help="seed set (A: tuning, B: reporting)")
+    parser.add_argument("--seeds", choices=sorted(SEED_SETS), default="B", help="seed set (A: tuning, B: reporting, C: held out)")
     parser.add_argument("--sizes", default="500,2000,5000")
     parser.add_argument("--pairs", default=None, help="pairs per size, comma-separated (default: 30 at 500, 10 at 2,000, "
                                                       "3 at 5,000, 2 at 10,000, 1 at 16,000)")

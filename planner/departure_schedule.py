@@ -303,9 +303,9 @@ def _window_samples(lo: np.ndarray, hi: np.ndarray, bends: np.ndarray) -> tuple[
     first[:, 2:] = np.maximum(bends[..., 0], lo[:, None])
     last[:, 2:] = np.minimum(bends[..., 1], hi[:, None])
     # sort each window's intervals by their first step, then cut off what an earlier one already covers
-    by_first = np.argsort(first, axis=1, kind="stable")
-    first = np.take_along_axis(first, by_first, axis=1)
-    last = np.take_along_axis(last, by_first, axis=1)
+    by_first = (np.argsort(first, axis=1, kind="stable") + np.arange(0, first.size, count)[:, None]).ravel()
+    first = first.ravel()[by_first].reshape(-1, count)
+    last = last.ravel()[by_first].reshape(-1, count)
     covered = np.maximum.accumulate(last, axis=1)
     first[:, 1:] = np.maximum(first[:, 1:], covered[:, :-1] + 1)
     lengths = np.maximum(last - first + 1, 0).ravel()
@@ -323,8 +323,8 @@ def _steps_window(profile: np.ndarray, interval_m: np.ndarray) -> np.ndarray:
     window = np.empty(interval_m.shape, dtype=np.int64)
     window[:, 0] = np.searchsorted(profile, interval_m[:, 0], side="left") - 1
     window[:, 1] = np.searchsorted(profile, interval_m[:, 1], side="right")
-    window[np.isneginf(interval_m[:, 0]), 0] = -FOREVER
-    window[np.isposinf(interval_m[:, 1]), 1] = FOREVER
+    window[interval_m[:, 0] == -np.inf, 0] = -FOREVER
+    window[interval_m[:, 1] == np.inf, 1] = FOREVER
     return window
 
 
@@ -380,7 +380,9 @@ def _clamp(steps: np.ndarray, last: int) -> np.ndarray:
 def _leg_positions(legs: Legs, drones: np.ndarray | int, along: np.ndarray) -> np.ndarray:
     """(k, 3) positions of drones[k] (or of one drone) along[k] metres along their legs (exactly on the target at the end)."""
     moving = legs.start[drones] + legs.direction[drones] * along[:, None]
-    return np.where((along >= legs.length_m[drones])[:, None], legs.end[drones], moving)
+    arrived = along >= legs.length_m[drones]
+    moving[arrived] = legs.end[drones] if np.ndim(drones) == 0 else legs.end[drones[arrived]]
+    return moving
 
 
 @dataclass
@@ -399,7 +401,10 @@ class Schedule:
 
     def positions_flat(self, legs: Legs, drones: np.ndarray | int, steps: np.ndarray) -> np.ndarray:
         """(k, 3) positions of drones[k] (or of one drone) at absolute steps[k]."""
-        return _leg_positions(legs, drones, self.profile[drones, _clamp(steps, self.profile.shape[1] - 1)])
+        width = self.profile.shape[1]
+        local = _clamp(steps, width - 1)
+        along = self.profile[drones][local] if np.ndim(drones) == 0 else self.profile.ravel()[drones * width + local]
+        return _leg_positions(legs, drones, along)
 
     def positions(self, legs: Legs, drones: np.ndarray, steps: np.ndarray) -> np.ndarray:
         """(len(steps), len(drones), 3) positions at absolute steps."""

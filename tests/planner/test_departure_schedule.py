@@ -124,3 +124,18 @@ def test_a_cycle_of_the_ordering_rules_breaks_only_its_own_edges():
     order = precedence_order(legs, conflict_pairs(legs, 2.52), 2.52).tolist()
     assert order.index(b) < order.index(a)  # the cycle is broken in favour of the longer leg
     assert order.index(a) < order.index(c)
+
+
+def test_positions_along_the_legs_are_exact_and_on_the_target_once_arrived():
+    from planner.departure_schedule import Schedule
+
+    start = np.array([[0.0, 0.0, 10.0], [5.0, 5.0, 10.0]])
+    end = np.array([[10.0, 0.0, 10.0], [5.0, 9.0, 10.0]])  # legs of 10 m along x and 4 m along y
+    legs = Legs(start, end, LIMITS, DT)
+    profile = np.array([[0.0, 2.5, 7.5, 10.0], [0.0, 0.0, 4.0, 4.0]])  # metres along each leg per step
+    schedule = Schedule(np.zeros(2, dtype=np.int64), profile, np.full(2, -1))
+    steps = np.array([-1, 1, 2, 3, 9])  # before the first step and after the last: clamped
+    np.testing.assert_array_equal(schedule.positions_flat(legs, 0, steps),
+                                  [[0, 0, 10], [2.5, 0, 10], [7.5, 0, 10], [10, 0, 10], [10, 0, 10]])
+    both = schedule.positions_flat(legs, np.array([1, 0, 1, 1]), np.array([1, 1, 2, 7]))
+    np.testing.assert_array_equal(both, [[5, 5, 10], [2.5, 0, 10], [5, 9, 10], [5, 9, 10]])
