@@ -26,7 +26,7 @@ scheduled:
   exponent: 3.0              # p of the sum of L^p that the bottleneck-capped assignment minimises
   limit_margin: 0.995        # legs are planned at this fraction of vmax, amax and jmax
   separation_margin_m: 0.02  # scheduled clearance above min_separation_m
-  delay_step_s: 0.08         # departure delays are multiples of this (whole samples)
+  delay_step_s: 0.04         # departure delays are multiples of this (whole samples)
   max_delay_factor: 1.0      # longest delay tried, as a multiple of the duration bound
   exchange_slack: 0.05       # a repair exchange may lengthen a leg to (1 + this) x the bottleneck
   repair_rounds: 2           # reschedules with the late drones first (0: none)

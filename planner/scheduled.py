@@ -70,7 +70,7 @@ class ScheduledParams:
     exponent: float = 3.0  # p of the sum L^p the assignment minimises
     limit_margin: float = 0.995  # legs are planned at this fraction of vmax, amax and jmax
     separation_margin_m: float = 0.02  # scheduled clearance above min_separation_m
-    delay_step_s: float = 0.08  # departure delays are multiples of this (rounded to whole samples)
+    delay_step_s: float = 0.04  # departure delays are multiples of this (rounded to whole samples)
     max_delay_factor: float = 1.0  # longest delay allowed, as a multiple of the duration bound
     capped: bool = True  # cap legs at the bottleneck length (ablation: False)
     delays: bool = True  # schedule departure delays (ablation: False, everyone leaves at once)
