@@ -2,29 +2,49 @@
 
 from __future__ import annotations
 
+import dataclasses
+from dataclasses import dataclass
 from pathlib import Path
 
 from fleet import showfile
+from gcs.landing_files import StoredLandings
 from gcs.policy import ShowPolicy
 from gcs.workflow import ShowAssets
 from planner.errors import InputError
+from planner.show import ShowPlan
+
+
+@dataclass
+class PlannedShow(ShowPlan):
+    """A ShowPlan with the landings planned for it before the flight (gcs.landing_files; None: none)."""
+
+    landings: StoredLandings | None = None
 
 
 def show_plan_from(path: Path, generate: int | None = None):
     """The ``planner.show.ShowPlan`` that ``path`` names: a show YAML, planned now (for ``generate`` drones
-    if given), or a SHOWDIR planned before by ``droneshow plan-show``, read back in well under a second."""
+    if given), or a SHOWDIR planned before by ``droneshow plan-show``, read back in well under a second
+    (a :class:`PlannedShow`, with the landings stored there)."""
     from planner.show import load_show, plan_show
 
     if Path(path).is_dir():
         if generate is not None:
             raise InputError(f"{path}: a planned show directory has its drones already; --generate/--drones re-plan a show YAML")
-        return load_show(path)
+        plan = load_show(path)
+        return with_landings(plan, StoredLandings.load(path, plan.show_id))
     return plan_show(path, generate)
 
 
+def with_landings(plan: ShowPlan, landings: StoredLandings | None) -> PlannedShow:
+    """``plan`` carrying ``landings``."""
+    fields = {f.name: getattr(plan, f.name) for f in dataclasses.fields(ShowPlan)}
+    return PlannedShow(**fields, landings=landings)
+
+
 def assets_from_plan(plan, firmware: str = "droneshow") -> ShowAssets:
-    """Encode one show file per slot of ``plan`` (a ``planner.show.ShowPlan``) and validate its policy;
-    for ``firmware="skybrush"`` the files are Skybrush's ``.skyb`` (``fleet.skybrush.convert``)."""
+    """Encode one show file per slot of ``plan`` (a ``planner.show.ShowPlan``, or a :class:`PlannedShow` whose
+    stored landings the assets keep) and validate its policy; for ``firmware="skybrush"`` the files are
+    Skybrush's ``.skyb`` (``fleet.skybrush.convert``), and no landing is stored."""
     policy = ShowPolicy.from_dict(plan.policy, f"show {plan.name!r}")
     files = [
         showfile.encode(
@@ -43,6 +63,7 @@ def assets_from_plan(plan, firmware: str = "droneshow") -> ShowAssets:
         heading_deg=float(plan.heading_deg),
         policy=policy,
         files=files,
+        landings=getattr(plan, "landings", None) if firmware == "droneshow" else None,
     )
 
 

@@ -2,8 +2,9 @@
 
 Neighbours in the air belong to different stations' shares, so a landing planned for one share could
 cross another's paused drones. Instead every station plans the landing of the *whole* show from the same
-paused formation (planner.landing is deterministic: the same formation gives the same tracks and show
-id on every station), delivers and activates only its own share, and the stations agree, over signed
+paused formation (the landing stored for it in the SHOWDIR when the show rests on a grid point, else
+planned then: planner.landing is deterministic, the same formation gives the same tracks and show id on
+every station), delivers and activates only its own share, and the stations agree, over signed
 fleet commands (gcs.mqtt), on when each round begins and who stays paused:
 
 - ``land``: sent by the station whose operator asked (``land``, or ``abort`` under ``abort: land``)
@@ -108,7 +109,8 @@ class FleetLanding:
         rest_elapsed_s = command.at_gps_ms / 1000 - workflow.result.start_gps_s
         self.stations = await self.stations_in_show()
         log.info("[show] landing: stations in the show: %s", ", ".join(sorted(self.stations)))
-        await land_share(workflow, workflow.monitored, self.show, formation, rest_elapsed_s, time.monotonic(), self.agree)
+        await land_share(workflow, workflow.monitored, self.show, formation, rest_elapsed_s, time.monotonic(), self.agree,
+                         self.show.stored_at(show_time_s))
 
     def _on_ready(self, command: FleetCommand) -> None:
         round_no = command.args.get("round")

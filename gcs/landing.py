@@ -23,28 +23,25 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial import cKDTree
 
-from fleet import showfile
 from fleet.mavlink.codec import AUTOPILOT_COMPONENT_ID
 from fleet.mavlink.commands import LANDING_FILE_PATH, MavCmd, activate_landing_params, command_long
 from fleet.show_clock import PAUSE_RAMP_S
 from fleet.stage import ShowStage
 from fleet.state import DroneId
 from gcs.commands import CommandClient
+from gcs.landing_files import StoredLanding, StoredLandings, landing_files
 from gcs.retry import Backoff
 from gcs.upload import upload_fleet
 from planner.config import load_planner_config
 from planner.errors import InputError
-from planner.landing import Landing, draft_landing, formation_at, verify_landing
+from planner.landing import draft_landing, formation_at, verify_landing
 from planner.reshuffle import COLUMN_SAMPLE_MARGIN_M
-from planner.show import show_id_of
 
 LANDING_LEAD_S = 1.0
 """ACTIVATE_LANDING names an instant this long after it is first sent (and not before the drones rest), as a
 pause does (``gcs.show_pause.PAUSE_LEAD_S``): at 20 % uplink loss a drone misses the 3 copies and the 4 attempts
 of the first 0.75 s with p = 0.2**7. A drone that hears it late flies from the moment it does, out of step with
 the others (reported); with 0.5 s, one 100-drone layered landing on lossy-wifi came within 0.96 m."""
-LANDING_LIGHT = (32, 32, 32)
-"""The drones' colour while landing (the takeoff grid's)."""
 ACTIVATION_EXTRA_COPIES = 2
 """Unacknowledged ACTIVATE_LANDINGs sent to every drone before the acknowledged one (repeats are harmless)."""
 ACTIVATION_BACKOFF = Backoff(max_retries=12, base_timeout_s=0.25, factor=1.0, max_timeout_s=0.25)
@@ -56,6 +53,8 @@ LANDING_ON_THEIR_OWN = (ShowStage.LANDING, ShowStage.LANDED, ShowStage.RTL)
 landing leaves it to that, rather than waiting rounds for a drone that refuses a landing file."""
 DOWN_TIMEOUT_S = 120.0
 """How long a round waits for its drones to be down before the next round plans for those still up."""
+MOVING_M = 0.05
+"""A slot whose landing ends this far from where it begins flies it (the others are on the ground and stay)."""
 
 
 @dataclass
@@ -63,10 +62,11 @@ class LandingRound:
     """One round's figures: who flies it, who stays, and the times from the command (s, station clock)."""
 
     method: str
+    """How it lands (planner.landing's method), and "stored" when it was planned before the flight."""
     flying: list[DroneId]
     staying: list[DroneId]
     planned_s: float
-    """From the command to the drafted plan (it is verified while the files are delivered)."""
+    """From the command to the drafted plan (it is verified while the files are delivered; a stored one: at once)."""
     fitted_s: float
     """To the landing files fitted and encoded."""
     delivered_s: float
@@ -100,18 +100,29 @@ class LandingOutcome:
 @dataclass(frozen=True)
 class LandingShow:
     """What a landing is planned over: the plan of every slot of the show (positions (steps, n, 3) show frame,
-    ``dt`` s apart; takeoff (n, 3)). With several stations it is the whole show, of which this station's
-    workflow slot k is show slot ``first_slot + k``: every station plans the same landing of every drone."""
+    ``dt`` s apart; takeoff (n, 3)) and the landings stored for it before the flight (``stored``, of every
+    slot; None: every landing is planned when commanded). With several stations it is the whole show, of which
+    this station's workflow slot k is show slot ``first_slot + k``: every station flies the same landing of every drone."""
 
     positions: np.ndarray
     dt: float
     takeoff: np.ndarray
     first_slot: int = 0
+    stored: StoredLandings | None = None
 
     @classmethod
     def of(cls, assets) -> LandingShow:
         """The show of a station that flies all of it (``assets``: gcs.workflow.ShowAssets)."""
-        return cls(assets.positions, assets.dt, assets.takeoff)
+        return cls(assets.positions, assets.dt, assets.takeoff, stored=assets.landings)
+
+    @classmethod
+    def of_plan(cls, plan, first_slot: int) -> LandingShow:
+        """The whole show of ``plan`` (a planner.show.ShowPlan, or gcs.assets.PlannedShow with stored landings)."""
+        return cls(plan.positions, plan.dt, plan.takeoff, first_slot, getattr(plan, "landings", None))
+
+    def stored_at(self, show_time_s: float) -> StoredLanding | None:
+        """The landing stored for a show at rest at ``show_time_s``, if it rests on a grid point."""
+        return self.stored.at(show_time_s) if self.stored is not None else None
 
 
 Agreement = Callable[[int, set[int]], Awaitable[tuple[set[int], float]]]
@@ -138,7 +149,9 @@ async def land_show(workflow, drones: list[DroneId]) -> LandingOutcome:
     clock = workflow.show_clock
     rest_elapsed_s = clock.ramps[-1].start_s + PAUSE_RAMP_S if clock.ramps else 0.0
     assets, slots = workflow.assets, workflow.result.mapping.slots
-    formation = formation_at(assets.positions, assets.dt, float(clock.show_time(rest_elapsed_s)))
+    show = LandingShow.of(assets)
+    rest_show_s = float(clock.show_time(rest_elapsed_s))
+    formation = formation_at(assets.positions, assets.dt, rest_show_s)
     flying_slots = [slots[d] for d in landable(workflow, drones)]
     down = np.setdiff1d(np.arange(len(formation)), flying_slots)
     formation[down] = assets.takeoff[down]  # not flying the show: on the ground, where they stay
@@ -146,7 +159,7 @@ async def land_show(workflow, drones: list[DroneId]) -> LandingOutcome:
     async def alone(_round: int, undelivered: set[int]) -> tuple[set[int], float]:
         return undelivered, workflow.fleet_gps_now_s(drones) - workflow.result.start_gps_s + LANDING_LEAD_S
 
-    await land_share(workflow, drones, LandingShow.of(assets), formation, rest_elapsed_s, commanded_s, alone)
+    await land_share(workflow, drones, show, formation, rest_elapsed_s, commanded_s, alone, show.stored_at(rest_show_s))
     return outcome
 
 
@@ -159,18 +172,19 @@ def landable(workflow, drones: list[DroneId]) -> list[DroneId]:
 
 async def land_share(
     workflow, drones: list[DroneId], show: LandingShow, formation: np.ndarray, rest_elapsed_s: float, commanded_s: float,
-    agree: Agreement,
+    agree: Agreement, stored: StoredLanding | None = None,
 ) -> None:
     """Land this station's flying ``drones`` in rounds (into ``workflow.landing``): the first from ``formation``
-    (n, 3), the show's slots at rest from elapsed ``rest_elapsed_s``; each later one lands those that stayed
-    paused from where they rest, everyone else on their spots. ``agree`` (:data:`Agreement`) settles with the
-    other stations who stays and when a round begins."""
+    (n, 3), the show's slots at rest from elapsed ``rest_elapsed_s`` (``stored``: the landing stored for it,
+    flown as it is; None: planned now); each later one lands those that stayed paused from where they rest,
+    everyone else on their spots, planned then. ``agree`` (:data:`Agreement`) settles with the other stations
+    who stays and when a round begins."""
     outcome = workflow.landing
     to_land = landable(workflow, drones)
     try:
         for round_no in range(ROUNDS):
             landing_round, to_land, staying = await _land_round(workflow, to_land, show, formation, rest_elapsed_s,
-                                                                commanded_s, agree, round_no)
+                                                                commanded_s, agree, round_no, stored if round_no == 0 else None)
             outcome.rounds.append(landing_round)
             workflow.say(
                 f"planned landing ({landing_round.method}): {len(landing_round.flying)} drones fly it from "
@@ -199,26 +213,32 @@ async def land_share(
 
 async def _land_round(
     workflow, drones: list[DroneId], show: LandingShow, formation: np.ndarray, rest_elapsed_s: float, commanded_s: float,
-    agree: Agreement, round_no: int,
+    agree: Agreement, round_no: int, stored: StoredLanding | None,
 ) -> tuple[LandingRound, list[DroneId], set[int]]:
-    """Plan the landing from ``formation`` (every show slot), deliver this station's part to ``drones``, settle
-    with ``agree`` and activate it at or after elapsed ``rest_elapsed_s``; returns the round, this station's
-    drones that stay paused, and the show slots that stay (every station's)."""
-    config = load_planner_config(None)
-    landing = await asyncio.to_thread(draft_landing, formation, show.takeoff, show.dt, config)
-    verified = asyncio.create_task(asyncio.to_thread(verify_landing, landing, formation, show.takeoff, config))
+    """Plan the landing from ``formation`` (every show slot; ``stored``: planned before the flight), deliver this
+    station's part to ``drones``, settle with ``agree`` and activate it at or after elapsed ``rest_elapsed_s``;
+    returns the round, this station's drones that stay paused, and the show slots that stay (every station's)."""
     assets, slots = workflow.assets, workflow.result.mapping.slots
     columns = np.array([show.first_slot + slots[d] for d in drones], dtype=np.int64)
-    planned_s = time.monotonic() - commanded_s
-    show_id, files = await asyncio.to_thread(landing_files, landing, show, assets, columns) if drones else (0, [])
-    fitted_s = time.monotonic() - commanded_s
+    if stored is not None:  # verified and encoded before the flight: its tracks are read while the files go out
+        checked = asyncio.create_task(asyncio.to_thread(stored.landing, show.dt))
+        show_id, files = stored.show_id, [stored.files[c] for c in columns.tolist()]
+        planned_s = fitted_s = time.monotonic() - commanded_s
+    else:
+        config = load_planner_config(None)
+        landing = await asyncio.to_thread(draft_landing, formation, show.takeoff, show.dt, config)
+        checked = asyncio.create_task(asyncio.to_thread(verify_landing, landing, formation, show.takeoff, config))
+        planned_s = time.monotonic() - commanded_s
+        show_id, files = await asyncio.to_thread(landing_files, landing, show.takeoff, assets.origin, assets.heading_deg,
+                                                 columns) if drones else (0, [])
+        fitted_s = time.monotonic() - commanded_s
     upload = await upload_fleet(workflow.link, dict(zip(drones, files)), workflow.options.upload, path=LANDING_FILE_PATH)
-    landing = await verified  # LandingError: nothing is activated, every drone stays paused
+    landing = await checked  # LandingError (or a damaged stored file): nothing is activated, every drone stays paused
     delivered_s = time.monotonic() - commanded_s
     for drone, reason in upload.failures.items():
         workflow.say(f"drone {drone} slot {slots[drone]}: landing file not delivered ({reason}): it stays paused")
     undelivered, ready_s = await agree(round_no, {show.first_slot + slots[d] for d in upload.failures})
-    moving = np.flatnonzero(np.any(landing.positions[0] != landing.positions[-1], axis=1))
+    moving = np.flatnonzero(np.linalg.norm(landing.positions[0] - landing.positions[-1], axis=1) > MOVING_M)
     staying = staying_slots(landing.positions, moving, np.intersect1d(sorted(undelivered), moving), landing_separation_m())
     flying = [d for d, column in zip(drones, columns) if column not in staying]
     now_s, now_elapsed_s = time.monotonic(), workflow.fleet_gps_now_s(drones) - workflow.result.start_gps_s
@@ -231,7 +251,8 @@ async def _land_round(
     activated_at_s = now_s - commanded_s + max(0.0, at_s - now_elapsed_s)
     workflow.result.landings.append(FlownLanding(landing.positions[:, share], landing.dt, at_s,
                                                  [slots[d] for d in flying if d not in refused]))
-    landing_round = LandingRound(landing.method, [d for d in flying if d not in refused], stay, planned_s, fitted_s,
+    method = f"{landing.method}, stored" if stored is not None else landing.method
+    landing_round = LandingRound(method, [d for d in flying if d not in refused], stay, planned_s, fitted_s,
                                  delivered_s, activated_at_s, landing.duration_s)
     return landing_round, stay, staying | {show.first_slot + slots[d] for d in refused}
 
@@ -245,17 +266,6 @@ def float32_not_before(value: float) -> float:
 def landing_separation_m() -> float:
     """How far a landing track must stay from a drone that stays paused (the separation plus the sample margin)."""
     return load_planner_config(None).limits.min_separation_m + COLUMN_SAMPLE_MARGIN_M
-
-
-def landing_files(landing: Landing, show: LandingShow, assets, slots: np.ndarray) -> tuple[int, list[bytes]]:
-    """The landing's show id (the same for every station of ``show``) and the show file of each of ``slots``
-    (columns of ``landing``: the trajectory from the formation at rest), in ``assets``' show frame,
-    fitted all at once (``fleet.showfile.fit_shows``: 500 drones in about a second)."""
-    colors = np.broadcast_to(np.array(LANDING_LIGHT, dtype=np.uint8), landing.positions.shape).copy()
-    show_id = show_id_of(landing.positions, colors, show.takeoff)
-    trajectories = showfile.fit_shows(landing.positions[:, slots], colors[:, slots], landing.dt, slots.tolist(), show_id,
-                                      assets.origin, assets.heading_deg)
-    return show_id, [showfile.encode(trajectory) for trajectory in trajectories]
 
 
 def staying_slots(positions: np.ndarray, flying: np.ndarray, undelivered: np.ndarray, clearance_m: float) -> set[int]:

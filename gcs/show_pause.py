@@ -16,6 +16,7 @@ import numpy as np
 
 from fleet.mavlink.codec import AUTOPILOT_COMPONENT_ID
 from fleet.mavlink.commands import MavCmd, MavResult, pause_continue
+from fleet.show_clock import PAUSE_RAMP_S
 from fleet.stage import ShowStage
 from fleet.state import LINK_LOST_S, DroneId
 from gcs.commands import CommandClient
@@ -91,8 +92,11 @@ class ShowPause:
     async def pause_show(self, drones: list[DroneId], sample: MonitorSample, resume: bool, by_operator: bool = False) -> None:
         """Pause (or continue) the show's time on every flying drone in step, from the instant PAUSE_LEAD_S
         from now (:meth:`apply_pause`); with several stations (:attr:`share_pause`) on every station's drones,
-        returning once this station's clock has it (at most PAUSE_LEAD_S later)."""
+        returning once this station's clock has it (at most PAUSE_LEAD_S later). A pause of a show with stored
+        landings begins up to a grid step later, so that it rests on a grid point (:meth:`_rest_on_grid`)."""
         at_gps_ms = round((self.fleet_gps_now_s(drones) + PAUSE_LEAD_S) * 1000)
+        if not resume:
+            at_gps_ms = self._rest_on_grid(at_gps_ms)
         if self.share_pause is None:
             await self.apply_pause(drones, sample, resume, at_gps_ms)
         elif self.show_clock.target_rate == float(resume):
@@ -104,6 +108,23 @@ class ShowPause:
                 async with asyncio.timeout(PAUSE_LEAD_S):
                     while self.show_clock.target_rate != float(resume):
                         await self._clock_changed.wait()
+
+    def _rest_on_grid(self, at_gps_ms: int) -> int:
+        """The first pause instant (GPS ms) at or after ``at_gps_ms`` from which the show comes to rest on a
+        point of its landing grid (the rest is PAUSE_RAMP_S / 2 of show time after the pause begins at rate 1),
+        so that a landing from it is the stored one; ``at_gps_ms`` itself if the show has no stored landings,
+        does not run at rate 1 then (a continue's ramp) or is past the grid."""
+        landings, start_gps_s = self.assets.landings, self.result.start_gps_s
+        if landings is None or start_gps_s is None or not self.plans_landing or self.show_clock.target_rate != 1.0:
+            return at_gps_ms
+        at_s = at_gps_ms / 1000 - start_gps_s
+        if self.show_clock.rate(at_s) != (1.0, 0.0):
+            return at_gps_ms
+        show_time_s = float(self.show_clock.show_time(at_s))
+        rest_s = landings.rest_time_from(show_time_s + PAUSE_RAMP_S / 2)
+        if rest_s is None:
+            return at_gps_ms
+        return round((start_gps_s + at_s + rest_s - PAUSE_RAMP_S / 2 - show_time_s) * 1000)
 
     def _say_unchanged(self, resume: bool) -> None:
         self.say(f"{'continue' if resume else 'pause'}: the show is {'not paused' if resume else 'already paused'}")

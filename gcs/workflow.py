@@ -27,6 +27,7 @@ from fleet.show_clock import ShowClock
 from fleet.state import DroneId
 from gcs.commands import CommandClient
 from gcs.landing import FlownLanding, LandingOutcome, land_show
+from gcs.landing_files import StoredLandings
 from gcs.mapping import SlotMapping, map_by_id, map_by_position
 from gcs.monitor import DroneFault, MonitorLimits, MonitorSample, ShowMonitor, ToShowFrame
 from gcs.params import ParamClient
@@ -83,6 +84,8 @@ class ShowAssets:
     heading_deg: float
     policy: ShowPolicy
     files: list[bytes]
+    landings: StoredLandings | None = None
+    """The landings planned before the flight for the whole show (gcs.landing_files); None: planned when commanded."""
 
     @property
     def duration_s(self) -> float:

@@ -194,7 +194,8 @@ def plan_show(show_yaml, n_drones: int | None = None, config: PlannerConfig | No
     path = Path(show_yaml)
     where = str(path)
     raw = _mapping(where, "(top level)", read_yaml(path, ShowError))
-    _known(where, "", raw, ("name", "drones", "origin", "takeoff", "formations", "policy", "planner_config"))
+    _known(where, "", raw, ("name", "drones", "origin", "takeoff", "formations", "policy", "planner_config",
+                             "landings"))  # landings: planner.landing_grid
     n = n_drones if n_drones is not None else raw.get("drones", 100)
     if isinstance(n, bool) or not isinstance(n, int) or n < 1:
         raise ShowError(f"{where}: drones: must be a positive integer, got {n!r}")

@@ -71,7 +71,7 @@ def run(args: argparse.Namespace) -> int:
     if args.station is not None:
         agreement = BrokerStartAgreement(fleet.mqtt, fleet.signing_key, assets.name, n_slots, args.station,
                                          fleet.stations, share, show_digest(plan), assets.policy.countdown_s,
-                                         landing_show=LandingShow(plan.positions, plan.dt, plan.takeoff, share.first))
+                                         landing_show=LandingShow.of_plan(plan, share.first))
     setup_logging(ui=not args.no_ui)
     options = WorkflowOptions(
         expected_drones=fleet.expected_drones or len(assets.files),

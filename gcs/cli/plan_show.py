@@ -1,9 +1,11 @@
-"""``droneshow plan-show SHOW.yaml -o SHOWDIR/ [--drones N] [--executor dask://HOST:PORT]``: plan, verify and write a whole show."""
+"""``droneshow plan-show SHOW.yaml -o SHOWDIR/ [--drones N] [--landings-grid S] [--executor dask://HOST:PORT]``: plan,
+verify and write a whole show, and the landing from every point of its landing grid (gcs.landing_files)."""
 
 from __future__ import annotations
 
 import argparse
 import contextlib
+import shutil
 import time
 from collections.abc import Iterator
 from concurrent.futures import Executor, ProcessPoolExecutor
@@ -23,6 +25,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--drones", type=int, default=None, help="number of drones (regenerates generated formations)")
     parser.add_argument("--config", default=None, help="planner YAML (default: config/planner.yaml)")
     parser.add_argument(
+        "--landings-grid", type=float, default=None, metavar="S",
+        help="show time between two stored landings, 0 for none (default: the show's landings.grid_s, else 0.5)",
+    )
+    parser.add_argument(
         "--executor", default="local",
         help="where the transitions are planned: local (a process pool, one process per core; the default) "
              "or dask://HOST:PORT (the scheduler of a running Dask cluster; needs droneshow[cluster])",
@@ -30,20 +36,34 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from gcs.landing_files import LANDINGS_DIR, plan_stored_landings
     from planner.config import load_planner_config
+    from planner.landing_grid import landing_grid_s
     from planner.show import plan_show, save_show
 
     began = time.perf_counter()
     config = load_planner_config(args.config) if args.config else None
+    show_yaml = args.show or config_path("shows", "demo.yaml")
+    grid_s = landing_grid_s(show_yaml) if args.landings_grid is None else args.landings_grid
+    if not 0 <= grid_s <= 60:
+        raise InputError(f"--landings-grid: must be 0..60 s (0: no stored landings), got {grid_s}")
     # one local pool plans (unless a cluster does) and then writes the drones' CSV files
     with ProcessPoolExecutor() as local, open_executor(args.executor) as cluster:
-        show = plan_show(args.show or config_path("shows", "demo.yaml"), n_drones=args.drones, config=config,
-                         executor=cluster or local)
+        show = plan_show(show_yaml, n_drones=args.drones, config=config, executor=cluster or local)
+        planned_s = time.perf_counter() - began
         save_show(args.output, show, writers=local)
+        shutil.rmtree(f"{args.output}/{LANDINGS_DIR}", ignore_errors=True)  # a re-planned show's old landings
+        landings = plan_stored_landings(show, grid_s, cluster or local, config) if grid_s > 0 else None
+        if landings is not None:
+            landings.save(args.output)
     print(
         f"show {show.name!r} id {show.show_id:#010x}: {show.positions.shape[1]} drones, {show.duration_s:.1f} s, "
-        f"verified ({len(show.report.get('violations', []))} violations), planned in {time.perf_counter() - began:.1f} s"
+        f"verified ({len(show.report.get('violations', []))} violations), planned in {planned_s:.1f} s"
     )
+    if landings is not None:
+        methods = sorted({m["method"] for m in landings.meta})
+        print(f"  landings: {len(landings.grid.samples)} grid points {grid_s:g} s apart, {len(landings.meta)} distinct "
+              f"({', '.join(methods)}), verified and encoded; {time.perf_counter() - began:.1f} s in all")
     for name, t0, t1 in show.phases:
         print(f"  {t0:7.2f} - {t1:7.2f} s  {name}")
     print("  whole show: " + _figures(show.report["figures"]))

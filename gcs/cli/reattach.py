@@ -55,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
     if args.station is not None:  # this station of the show: its label, and the relay of aborts and pauses
         station = BrokerStartAgreement(fleet.mqtt, fleet.signing_key, plan.name, n_slots, args.station, fleet.stations,
                                        share, show_digest(plan), policy.countdown_s,
-                                       landing_show=LandingShow(plan.positions, plan.dt, plan.takeoff, share.first))
+                                       landing_show=LandingShow.of_plan(plan, share.first))
     setup_logging(ui=not args.no_ui)
     rtk_source = args.rtk or fleet.rtk_source
     log_path = args.log if args.log is not None else default_log_path(plan.name)

@@ -1,0 +1,86 @@
+"""``land`` mid-transition on a show with stored landings: the pause is timed so that the show rests on a
+point of the landing grid, and the drones fly the landing planned and encoded before the flight, nothing
+planned at landing time: the first drone descends about 5 s after the command (the 1 s lead, up to one grid
+step, the 4 s ramp), each on its own spot, keeping the separation (from the simulator's truth)."""
+
+from __future__ import annotations
+
+import asyncio
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+import pytest
+
+import gcs.landing
+from config import config_path
+from fleet.mavlink.link import MavlinkLink
+from fleet.stage import ShowStage
+from gcs.assets import assets_from_plan, with_landings
+from gcs.flown import closest_pairs
+from gcs.landing_files import plan_stored_landings
+from gcs.report import rehearsal_report
+from planner.show import plan_show
+from reliability_kit import RUN_TIMEOUT_S, sim_columns
+from showkit import forwarding_rtk, workflow
+from sitl.fleet import SimFleet
+
+N = 20
+GRID_S = 0.5
+MIN_SEPARATION_M = 2.3  # the plan's 2.5 m less what the simulated controller may track off it
+ON_SPOT_M = 0.3
+FIRST_DESCENT_S = 6.0  # the pause's 1 s lead, the wait for the grid point (< 0.5 s) and its 4 s ramp
+DESCENT_M = 0.2
+
+
+@pytest.fixture(scope="module")
+def stored_plan():
+    plan = plan_show(config_path("shows", "demo.yaml"), n_drones=N)
+    plan.policy.update(countdown_s=4, rtk_required=False)
+    with ProcessPoolExecutor(max_workers=2) as pool:
+        return with_landings(plan, plan_stored_landings(plan, GRID_S, pool))
+
+
+async def test_land_mid_transition_flies_the_stored_landing_from_a_grid_point_within_6_s(stored_plan, monkeypatch):
+    plan = stored_plan
+    assets = assets_from_plan(plan)
+
+    def no_planning(*args, **kwargs):
+        raise AssertionError("a landing was planned at landing time")
+
+    monkeypatch.setattr(gcs.landing, "draft_landing", no_planning)
+    start_s, end_s = next((a, b) for name, a, b in plan.phases if name == "transition:helix")
+    async with MavlinkLink(bind=("127.0.0.1", 0)) as link:
+        async with SimFleet(N, gcs=link.local_address, takeoff=assets.takeoff, origin=assets.origin) as sim:
+            async with forwarding_rtk(link):
+                operator: asyncio.Queue[str] = asyncio.Queue()
+                flow = workflow(link, assets, N, operator=operator)
+                show = asyncio.create_task(flow.run())
+                await sim.wait_until(lambda s: flow.result.start_gps_s is not None and
+                                     s.vehicles[0].gps_time_s - flow.result.start_gps_s > (start_s + end_s) / 2, RUN_TIMEOUT_S)
+                commanded_gps_s = sim.physics_gps_s
+                operator.put_nowait("land")
+                result = await asyncio.wait_for(show, RUN_TIMEOUT_S)
+                truth = sim.recorder.arrays()
+    assert len(result.landed) == N and result.failures == {}, result.failures
+    first = flow.landing.rounds[0]
+    assert first.method.endswith("stored") and len(first.flying) == N, (first.method, len(first.flying))
+    # the show came to rest on a grid point: the landing flown is the one stored for it
+    rest_show_s = float(flow.show_clock.show_time(result.landings[0].at_s))
+    assert np.min(np.abs(plan.landings.grid.times_s - rest_show_s)) < 0.005, rest_show_s
+    after = truth["gps_time_s"] >= commanded_gps_s
+    positions = truth["positions"][after].astype(float)
+    distances, pairs = closest_pairs(positions)
+    assert distances.min() >= MIN_SEPARATION_M, (distances.min(), pairs[int(np.argmin(distances))])
+    slots = sim_columns(result, sim)
+    off_spot_m = np.linalg.norm(positions[-1, :, :2] - assets.takeoff[slots, :2], axis=1)
+    assert off_spot_m.max() < ON_SPOT_M, off_spot_m.round(2)
+    assert np.all(truth["stages"][-1] == ShowStage.LANDED)
+    # the first descent in the truth: a drone flying the landing 0.2 m below where it rested
+    t_s = truth["gps_time_s"][after] - commanded_gps_s
+    stages = truth["stages"][after]
+    landing_from = int(np.argmax((stages == ShowStage.LANDING).any(axis=1)))
+    lower = positions[landing_from, :, 2] - positions[landing_from:, :, 2] > DESCENT_M
+    descent = np.flatnonzero(lower.any(axis=1))
+    assert descent.size and t_s[landing_from + descent[0]] <= FIRST_DESCENT_S, t_s[landing_from + descent[0]]
+    report = rehearsal_report(assets, result, truth)
+    assert report.max_deviation_m < 1.0, report.max_deviation_m
