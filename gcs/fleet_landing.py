@@ -33,9 +33,13 @@ from collections.abc import Awaitable, Callable
 import numpy as np
 
 from fleet.show_clock import PAUSE_RAMP_S
-from gcs.landing import LANDING_LEAD_S, LandingOutcome, LandingShow, land_share
+from gcs.landing import (
+    LANDING_LEAD_S, MOVING_M, FlownLanding, LandingOutcome, LandingShow, float32_not_before, land_share,
+    landing_separation_m, staying_slots,
+)
 from gcs.mqtt import FleetCommand, MqttBridge
-from planner.landing import formation_at
+from planner.config import load_planner_config
+from planner.landing import draft_landing, formation_at
 
 log = logging.getLogger("droneshow.landing")
 
@@ -164,3 +168,22 @@ class FleetLanding:
             ready_gps_ms = max(c.at_gps_ms for c in timely.values())
         undelivered |= set(np.flatnonzero(~covered).tolist()) if silent else set()
         return undelivered, ready_gps_ms / 1000 - self.workflow.result.start_gps_s + LANDING_LEAD_S
+
+
+def first_round_flown(show: LandingShow, land: FleetCommand, readies: list[FleetCommand], start_gps_s: float) -> FlownLanding:
+    """The first round of the landing of the whole ``show`` as the stations flew it, from the fleet commands on
+    the broker (the first ``land``, the round's ``readies``): the landing every station flies from its show
+    time (the stored one, else planned alike), from the instant they activate it, by every slot but those
+    that stay paused (undelivered, or whose landing passes one that is). The show's slot numbers."""
+    show_time_s = float(land.args["show_time_s"])
+    stored = show.stored_at(show_time_s)
+    formation = formation_at(show.positions, show.dt, show_time_s)
+    landing = stored.landing(show.dt) if stored is not None else draft_landing(formation, show.takeoff, show.dt,
+                                                                               load_planner_config(None))
+    rest_elapsed_s = land.at_gps_ms / 1000 - start_gps_s
+    ready_s = max((c.at_gps_ms for c in readies), default=land.at_gps_ms) / 1000 - start_gps_s + LANDING_LEAD_S
+    undelivered = {int(v) for c in readies for v in str(c.args.get("undelivered", "")).split(",") if v.isdigit()}
+    moving = np.flatnonzero(np.linalg.norm(landing.positions[0] - landing.positions[-1], axis=1) > MOVING_M)
+    staying = staying_slots(landing.positions, moving, np.intersect1d(sorted(undelivered), moving), landing_separation_m())
+    flying = [int(s) for s in moving if int(s) not in staying]
+    return FlownLanding(landing.positions, landing.dt, float32_not_before(max(rest_elapsed_s, ready_s)), flying)

@@ -62,7 +62,7 @@ class LandingRound:
     """One round's figures: who flies it, who stays, and the times from the command (s, station clock)."""
 
     method: str
-    """How it lands (planner.landing's method), and "stored" when it was planned before the flight."""
+    """How it lands (planner.landing's method)."""
     flying: list[DroneId]
     staying: list[DroneId]
     planned_s: float
@@ -74,6 +74,8 @@ class LandingRound:
     activated_at_s: float
     """From the command to the named instant (the first descent, for drones at rest by then)."""
     duration_s: float
+    stored: bool = False
+    """Planned, verified and encoded before the flight (gcs.landing_files), not when commanded."""
 
 
 @dataclass(frozen=True)
@@ -190,7 +192,7 @@ async def land_share(
                 f"planned landing ({landing_round.method}): {len(landing_round.flying)} drones fly it from "
                 f"{landing_round.activated_at_s:.1f} s after the command (planned in {landing_round.planned_s:.1f} s, "
                 f"files by {landing_round.fitted_s:.1f} s, delivered and verified by {landing_round.delivered_s:.1f} s), "
-                f"{len(to_land)} stay paused"
+                f"{len(to_land)} stay paused{'; stored before the flight' if landing_round.stored else ''}"
             )
             if not staying:
                 break
@@ -251,9 +253,8 @@ async def _land_round(
     activated_at_s = now_s - commanded_s + max(0.0, at_s - now_elapsed_s)
     workflow.result.landings.append(FlownLanding(landing.positions[:, share], landing.dt, at_s,
                                                  [slots[d] for d in flying if d not in refused]))
-    method = f"{landing.method}, stored" if stored is not None else landing.method
-    landing_round = LandingRound(method, [d for d in flying if d not in refused], stay, planned_s, fitted_s,
-                                 delivered_s, activated_at_s, landing.duration_s)
+    landing_round = LandingRound(landing.method, [d for d in flying if d not in refused], stay, planned_s, fitted_s,
+                                 delivered_s, activated_at_s, landing.duration_s, stored is not None)
     return landing_round, stay, staying | {show.first_slot + slots[d] for d in refused}
 
 

@@ -81,7 +81,10 @@ class StoredLandings:
         i = int(np.argmin(np.abs(times - show_time_s)))
         if abs(times[i] - show_time_s) > REST_TOLERANCE_S:
             return None
-        j = int(self.grid.landing[i])
+        return self.landing_of(int(self.grid.landing[i]))
+
+    def landing_of(self, j: int) -> StoredLanding:
+        """Landing ``j`` (of ``meta``), read from the SHOWDIR the first time."""
         if self._landings[j] is None:
             self._landings[j] = _read_landing(self.directory / LANDINGS_DIR / f"landing_{j:04d}.npz", self.meta[j])
         return self._landings[j]
@@ -91,15 +94,12 @@ class StoredLandings:
         folder = Path(directory) / LANDINGS_DIR
         folder.mkdir(parents=True, exist_ok=True)
         for j in range(len(self.meta)):
-            landing = self._landings[j] if self._landings[j] is not None else self.at(self._time_of(j))
+            landing = self.landing_of(j)
             ends = np.cumsum([len(data) for data in landing.files], dtype=np.int64)
             np.savez(folder / f"landing_{j:04d}.npz", blob=np.frombuffer(b"".join(landing.files), dtype=np.uint8), ends=ends)
         index = {"show_id": self.show_id, "grid_s": self.grid_s, "dt": self.grid.dt, "samples": self.grid.samples.tolist(),
                  "landing": self.grid.landing.tolist(), "landings": self.meta}
         (folder / "index.json").write_text(json.dumps(index) + "\n")
-
-    def _time_of(self, j: int) -> float:
-        return float(self.grid.times_s[int(np.argmax(self.grid.landing == j))])
 
     @classmethod
     def load(cls, directory: Path, show_id: int) -> StoredLandings | None:

@@ -36,7 +36,9 @@ from gcs.cli.rehearse import MAX_STATIONS, SITL_READY_TIMEOUT_S, stop_sitl, wait
 from gcs.cli.replay import log_report
 from gcs.console import operator_commands
 from gcs.flightlog import read_flight_log
-from gcs.mqtt import CommandRefused, CommandVerifier, topic_root
+from gcs.fleet_landing import LAND, READY, first_round_flown
+from gcs.landing import LandingShow
+from gcs.mqtt import CommandRefused, CommandVerifier, FleetCommand, topic_root
 from gcs.policy import ShowPolicy
 from gcs.report import ShowReport, show_report
 from gcs.stations import PAUSE_COMMANDS, SlotRange
@@ -108,9 +110,12 @@ async def rehearse_stations(
         (root / "broker").mkdir()
         stations = [Station(n, share, _free_udp_port(), root / n, log_path.with_name(f"{log_path.stem}-{n}{log_path.suffix}"))
                     for n, share in zip(names, cuts)]
+        if getattr(plan, "landings", None) is not None:
+            plan.landings.save(show_dir)  # every station flies the stored landing of the show time it rests at
         pauses: list[tuple[bool, int]] = []
+        landing: list[FleetCommand] = []
         with local_broker(root / "broker", users) as broker:
-            recording = asyncio.create_task(_record_pauses(broker.port, users["rehearse"], key, plan.name, pauses))
+            recording = asyncio.create_task(_record_pauses(broker.port, users["rehearse"], key, plan.name, pauses, landing))
             try:
                 for i, station in enumerate(stations):
                     station.directory.mkdir()
@@ -136,7 +141,7 @@ async def rehearse_stations(
         truth = merge_records([dict(np.load(s.truth_path)) for s in stations])
         if keep_truth is not None:
             np.savez(keep_truth, **truth)
-    return _report(plan, stations, truth, pauses)
+    return _report(plan, stations, truth, pauses, landing)
 
 
 def _free_udp_port() -> int:
@@ -212,9 +217,11 @@ async def _run_stations(stations: list[Station], stdin: bool, timeout_s: float) 
         relaying.cancel()
 
 
-async def _record_pauses(port: int, password: str, key: bytes, show: str, pauses: list[tuple[bool, int]]) -> None:
+async def _record_pauses(port: int, password: str, key: bytes, show: str, pauses: list[tuple[bool, int]],
+                         landing: list[FleetCommand]) -> None:
     """Append every verified fleet pause and continue on the broker to ``pauses`` as (continue, GPS ms),
-    in the broker's order, which is every station's; runs until cancelled."""
+    in the broker's order, which is every station's, and the landing's fleet commands (``land`` and
+    ``landing-ready``) to ``landing``; runs until cancelled."""
     verifier = CommandVerifier(key, show)
     try:
         async with aiomqtt.Client("127.0.0.1", port, username="rehearse", password=password) as client:
@@ -224,8 +231,19 @@ async def _record_pauses(port: int, password: str, key: bytes, show: str, pauses
                     command = verifier.verify_fleet(bytes(message.payload or b""))
                     if command.name in PAUSE_COMMANDS.values():
                         pauses.append((command.name == PAUSE_COMMANDS[True], command.at_gps_ms))
+                    elif command.name in (LAND, READY):
+                        landing.append(command)
     except aiomqtt.MqttError as exc:
         log.warning("[end] rehearse: lost the broker, the report's show clock may miss pauses: %s", exc)
+
+
+def _landings_flown(plan, landing: list[FleetCommand], start_gps_s: float | None) -> list:
+    """The planned landing's first round as the stations flew it (gcs.fleet_landing.first_round_flown), if one was."""
+    lands = [c for c in landing if c.name == LAND and isinstance(c.args.get("show_time_s"), (int, float))]
+    if not lands or start_gps_s is None:
+        return []
+    readies = [c for c in landing if c.name == READY and c.args.get("round") == 0]
+    return [first_round_flown(LandingShow.of_plan(plan, 0), lands[0], readies, start_gps_s)]
 
 
 def _show_clock(pauses: list[tuple[bool, int]], start_gps_s: float) -> ShowClock:
@@ -236,9 +254,11 @@ def _show_clock(pauses: list[tuple[bool, int]], start_gps_s: float) -> ShowClock
     return clock
 
 
-def _report(plan, stations: list[Station], truth: dict, pauses: list[tuple[bool, int]]) -> ShowReport:
+def _report(plan, stations: list[Station], truth: dict, pauses: list[tuple[bool, int]],
+            landing: list[FleetCommand]) -> ShowReport:
     """The whole show's report: flown figures from ``truth`` (every simulator's), station figures from
-    the flight logs and outputs, the show clock from ``pauses``."""
+    the flight logs and outputs, the show clock from ``pauses``; from a planned landing's instant on, its
+    drones are compared with the landing (its first round, from the fleet commands ``landing``)."""
     from gcs.flown import truth_by_slot
 
     logs = [log_report(read_flight_log(s.log_path)) if s.log_path.exists() else None for s in stations]
@@ -264,6 +284,7 @@ def _report(plan, stations: list[Station], truth: dict, pauses: list[tuple[bool,
         landed=sum(r.landed for r in logs if r is not None), upload_s=max(uploads, default=float("nan")),
         rtk_fixed_fraction=sum(f * n for f, n in samples) / max(sum(n for _, n in samples), 1),
         failures=failures, alerts=sum(r.alerts for r in logs if r is not None), truth=truth, show_clock=clock,
+        landings=_landings_flown(plan, landing, start_gps_s),
     )
     report.extra["stations"] = {s.name: str(s.share) for s in stations}
     report.extra["pauses"] = [{"continue": r.to_rate == 1.0, "at_s": round(r.start_s, 3)} for r in (clock.ramps if clock else [])]

@@ -63,7 +63,7 @@ async def test_land_mid_transition_flies_the_stored_landing_from_a_grid_point_wi
                 truth = sim.recorder.arrays()
     assert len(result.landed) == N and result.failures == {}, result.failures
     first = flow.landing.rounds[0]
-    assert first.method.endswith("stored") and len(first.flying) == N, (first.method, len(first.flying))
+    assert first.stored and len(first.flying) == N, (first.stored, len(first.flying))
     # the show came to rest on a grid point: the landing flown is the one stored for it
     rest_show_s = float(flow.show_clock.show_time(result.landings[0].at_s))
     assert np.min(np.abs(plan.landings.grid.times_s - rest_show_s)) < 0.005, rest_show_s

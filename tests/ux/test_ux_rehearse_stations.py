@@ -177,6 +177,7 @@ async def test_land_at_station_a_mid_transition_lands_both_shares_on_one_plan_ke
     assert "the whole show lands from show time" in text
     report = json.loads((tmp_path / "r.json").read_text())
     assert report["drones"] == report["landed"] == 20 and report["failures"] == [], report
+    assert report["max_deviation_m"] < 1.0, report  # from the landing's instant, each drone against the landing plan
     truth = dict(np.load(tmp_path / "t.npz"))
     held = (truth["stages"] == ShowStage.HOLD).any(axis=1)
     since_pause = int(np.argmax(held))
