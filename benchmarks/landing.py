@@ -39,11 +39,11 @@ from pathlib import Path
 
 import numpy as np
 
-from gcs.flown import closest_pairs
 from config import config_path
 from fleet.stage import ShowStage
 from gcs.assets import assets_from_plan, show_plan_from, with_landings
 from gcs.cli.rehearse import BUNDLED_CAPTURE, rehearse
+from gcs.flown import closest_pairs
 from gcs.landing_files import plan_stored_landings
 from planner.config import load_planner_config
 from planner.landing import formation_at, plan_landing
@@ -123,7 +123,7 @@ def draw_instants(plan, count: int, seed: int) -> list[float]:
 
 def grid_only(sizes: list[int], grid_s: float) -> None:
     """Time the stored landings' planning of the demo at each of ``sizes`` drones."""
-    print(f"| drones | show s | grid points | distinct landings | methods | show planned in s | landings planned in s | MB |\n"
+    print("| drones | show s | grid points | distinct landings | methods | show planned in s | landings planned in s | MB |\n"
           "|---|---|---|---|---|---|---|---|", flush=True)
     for n in sizes:
         with ProcessPoolExecutor() as pool:

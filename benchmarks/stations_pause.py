@@ -1,8 +1,8 @@
 """One pause and one landing for all stations: the operator's ``hold`` at station A of a two-station rehearsal,
 mid-transition, and (``--land-at``) its ``land`` later on.
 
-    nice -n 10 python benchmarks/stations_pause.py [--drones 500] [--hold-at 9.0] [--pause-s 8] [--land-at 30]
-                                                   [--baseline 5eaaff9]
+    nice -n 10 python benchmarks/stations_pause.py [--drones 500 | --showdir DIR] [--hold-at 9.0] [--pause-s 8]
+                                                   [--land-at 30] [--baseline 5eaaff9 | --baseline none]
 
 Plans the demo show for N drones once, then flies it twice with ``droneshow rehearse SHOWDIR --stations 2``
 (two simulated networks of N/2 drones, two ``droneshow fly`` stations, mosquitto): once with this
@@ -17,7 +17,9 @@ many landed, and the simulators' late steps (a starved simulator flies coarse st
 With ``--land-at T`` station A's operator also types ``land`` at show time T (after the continue): it
 prints the smallest distance between airborne drones from that command to the ground, and how many
 drones landed on their own takeoff spot (within 0.3 m). Compare with ``--baseline`` a commit whose
-stations planned the landing of their own share only.
+stations planned the landing of their own share only. ``--showdir`` flies a ``droneshow plan-show`` SHOWDIR
+(with its stored landings: the pauses then rest on the landing grid, and the landing is the stored one)
+instead of planning the demo; ``--baseline none`` flies this code only.
 """
 
 from __future__ import annotations
@@ -152,33 +154,43 @@ def main() -> None:
     parser.add_argument("--hold-at", type=float, help="show time (s) the pause begins (default: mid first transition)")
     parser.add_argument("--pause-s", type=float, default=8.0)
     parser.add_argument("--land-at", type=float, help="show time (s, elapsed since the start) station A lands the show")
-    parser.add_argument("--baseline", default=BASELINE, help="the commit whose stations fly the comparison run")
+    parser.add_argument("--baseline", default=BASELINE, help="the commit whose stations fly the comparison run (none: no comparison)")
+    parser.add_argument("--showdir", type=Path, help="a plan-show SHOWDIR to fly (default: the demo planned for --drones)")
     args = parser.parse_args()
+    from gcs.assets import show_plan_from
     from planner.show import plan_show, save_show
 
     with tempfile.TemporaryDirectory(prefix="stations-pause-") as tmp:
         root = Path(tmp)
         began = time.perf_counter()
-        plan = plan_show(config_path("shows", "demo.yaml"), args.drones)
-        save_show(root / "show", plan)
+        if args.showdir is not None:
+            plan, show_dir = show_plan_from(args.showdir), args.showdir
+            args.drones = plan.positions.shape[1]
+        else:
+            plan, show_dir = plan_show(config_path("shows", "demo.yaml"), args.drones), root / "show"
+            save_show(show_dir, plan)
         transition = next((a, b) for name, a, b in plan.phases if name.startswith("transition"))
         hold_at_s = args.hold_at if args.hold_at is not None else round(sum(transition) / 2, 2)
         print(f"demo, {args.drones} drones planned in {time.perf_counter() - began:.0f} s; pause at show time "
               f"{hold_at_s:.2f} s (first transition {transition[0]:.2f}-{transition[1]:.2f} s) for {args.pause_s:.0f} s", flush=True)
-        subprocess.run(["git", "-C", str(REPO), "worktree", "add", "--detach", str(root / "baseline"), args.baseline],
-                       check=True, capture_output=True)
+        runs = [("one show (this code)", None)]
+        if args.baseline != "none":
+            subprocess.run(["git", "-C", str(REPO), "worktree", "add", "--detach", str(root / "baseline"), args.baseline],
+                           check=True, capture_output=True)
+            runs.append((f"per station ({args.baseline})", root / "baseline"))
         try:
             rows = []
-            for label, baseline in (("one show (this code)", None), (f"per station ({args.baseline})", root / "baseline")):
+            for label, baseline in runs:
                 out = root / label.split()[0]
                 out.mkdir()
-                run = asyncio.run(rehearse(root / "show", out, hold_at_s, args.pause_s, baseline, args.land_at))
+                run = asyncio.run(rehearse(show_dir, out, hold_at_s, args.pause_s, baseline, args.land_at))
                 rows.append((label, figures(run, plan)))
                 print(f"  {label}: done", flush=True)
         finally:
             with contextlib.suppress(subprocess.CalledProcessError):
-                subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force", str(root / "baseline")],
-                               check=True, capture_output=True)
+                if len(runs) > 1:
+                    subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force", str(root / "baseline")],
+                                   check=True, capture_output=True)
     print(f"{'stations code':<26} {'in HOLD':>9} {'first HOLD spread':>18} {'min sep paused':>15} {'min sep flight':>15} "
           f"{'(s from pause)':>14} {'landed':>7} {'exit':>4} {'sim late steps':>14} {'min sep landing':>15} {'on own spot':>11}")
     for label, f in rows:

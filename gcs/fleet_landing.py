@@ -34,8 +34,15 @@ import numpy as np
 
 from fleet.show_clock import PAUSE_RAMP_S
 from gcs.landing import (
-    LANDING_LEAD_S, MOVING_M, FlownLanding, LandingOutcome, LandingShow, float32_not_before, land_share,
-    landing_separation_m, staying_slots,
+    LANDING_LEAD_S,
+    MOVING_M,
+    FlownLanding,
+    LandingOutcome,
+    LandingShow,
+    float32_not_before,
+    land_share,
+    landing_separation_m,
+    staying_slots,
 )
 from gcs.mqtt import FleetCommand, MqttBridge
 from planner.config import load_planner_config

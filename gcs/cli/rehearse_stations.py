@@ -35,8 +35,8 @@ from gcs.broker import local_broker
 from gcs.cli.rehearse import MAX_STATIONS, SITL_READY_TIMEOUT_S, stop_sitl, wait_ready
 from gcs.cli.replay import log_report
 from gcs.console import operator_commands
-from gcs.flightlog import read_flight_log
 from gcs.fleet_landing import LAND, READY, first_round_flown
+from gcs.flightlog import read_flight_log
 from gcs.landing import LandingShow
 from gcs.mqtt import CommandRefused, CommandVerifier, FleetCommand, topic_root
 from gcs.policy import ShowPolicy

@@ -12,9 +12,14 @@ from fleet.show_clock import PAUSE_RAMP_S, ShowClock
 from gcs.assets import show_plan_from
 from gcs.landing_files import REST_TOLERANCE_S, StoredLandings, plan_stored_landings
 from gcs.show_pause import ShowPause
-from planner.errors import InputError
 from planner.config import load_planner_config
-from planner.landing_grid import DEFAULT_GRID_S, landing_grid, landing_grid_s, validate_landings
+from planner.errors import InputError
+from planner.landing_grid import (
+    DEFAULT_GRID_S,
+    landing_grid,
+    landing_grid_s,
+    validate_landings,
+)
 from planner.show import ShowPlan, save_show, show_id_of
 
 DT = 0.04

@@ -52,7 +52,9 @@ def test_dask_cluster_plans_the_same_showdir_as_the_local_pool(cluster, tmp_path
     local = plan_show_cli(tmp_path / "local")
     assert local.returncode == 0, local.stderr
     files = digests(tmp_path / "local")
-    assert len(files) == int(DRONES) + 3  # show.npz, show.json, report.json and one CSV per drone
+    show_files = [name for name in files if not name.startswith("landings/")]
+    assert len(show_files) == int(DRONES) + 3  # show.npz, show.json, report.json and one CSV per drone
+    assert "landings/index.json" in files  # and the stored landings, planned on the cluster too
     assert digests(tmp_path / "cluster") == files
     # the cluster did plan them: the transitions, the free return and the staged return
     planned = cluster.scheduler.task_prefixes

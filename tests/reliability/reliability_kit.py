@@ -2,19 +2,20 @@
 
 from __future__ import annotations
 
+import asyncio
 import dataclasses
 
 import numpy as np
 import yaml
+from showkit import REPO, forwarding_rtk, station, workflow  # noqa: F401 (the reliability tests' station)
 
 from fleet.mavlink.codec import MavCodec
+from fleet.mavlink.link import MavlinkLink
 from fleet.stage import ShowStage
 from gcs.flown import max_deviation_m, start_shifts_s
-from gcs.workflow import WorkflowResult
+from gcs.workflow import ShowWorkflow, WorkflowResult
 from sitl.faults import LinkFaults, RtkOutage
 from sitl.fleet import SimFleet
-
-from showkit import REPO, forwarding_rtk, station, workflow  # noqa: F401 (the reliability tests' station)
 
 RUN_TIMEOUT_S = 120.0
 
@@ -101,3 +102,22 @@ def rtk_outage_in(sim: SimFleet, in_s: float, duration_s: float) -> None:
     outage = RtkOutage(sim.world.sim_time_s() + in_s, duration_s)
     for vehicle in sim.vehicles:
         vehicle.faults = dataclasses.replace(vehicle.faults, rtk_outages=(*vehicle.faults.rtk_outages, outage))
+
+
+async def land_mid_phase(assets, n: int, phases, phase: str) -> tuple[ShowWorkflow, WorkflowResult, SimFleet, dict, float]:
+    """Fly ``assets`` on n simulated drones and say ``land`` in the middle of ``phase`` (of the plan's ``phases``);
+    the workflow, its result, the fleet, its truth and the GPS time of the command, once the show is over."""
+    start_s, end_s = next((a, b) for name, a, b in phases if name == phase)
+    async with MavlinkLink(bind=("127.0.0.1", 0)) as link:
+        async with SimFleet(n, gcs=link.local_address, takeoff=assets.takeoff, origin=assets.origin) as sim:
+            async with forwarding_rtk(link):
+                operator: asyncio.Queue[str] = asyncio.Queue()
+                flow = workflow(link, assets, n, operator=operator)
+                show = asyncio.create_task(flow.run())
+                await sim.wait_until(lambda s: flow.result.start_gps_s is not None and
+                                     s.vehicles[0].gps_time_s - flow.result.start_gps_s > (start_s + end_s) / 2, RUN_TIMEOUT_S)
+                commanded_gps_s = sim.physics_gps_s
+                operator.put_nowait("land")
+                result = await asyncio.wait_for(show, RUN_TIMEOUT_S)
+                truth = sim.recorder.arrays()
+    return flow, result, sim, truth, commanded_gps_s

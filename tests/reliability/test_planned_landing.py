@@ -15,7 +15,7 @@ from gcs.assets import assets_from_plan
 from gcs.flown import closest_pairs
 from gcs.report import rehearsal_report
 from planner.show import plan_show
-from reliability_kit import RUN_TIMEOUT_S, forwarding_rtk, sim_columns, when_all_in_stage, workflow
+from reliability_kit import RUN_TIMEOUT_S, forwarding_rtk, land_mid_phase, sim_columns, when_all_in_stage, workflow
 from showkit import ring_show_yaml
 from sitl.faults import RtkOutage
 from sitl.fleet import SimFleet
@@ -31,19 +31,7 @@ async def test_land_mid_transition_flies_every_drone_to_its_own_spot_keeping_the
     plan = plan_show(config_path("shows", "demo.yaml"), n_drones=N)
     plan.policy.update(countdown_s=4, rtk_required=False)
     assets = assets_from_plan(plan)
-    start_s, end_s = next((a, b) for name, a, b in plan.phases if name == "transition:helix")
-    async with MavlinkLink(bind=("127.0.0.1", 0)) as link:
-        async with SimFleet(N, gcs=link.local_address, takeoff=assets.takeoff, origin=assets.origin) as sim:
-            async with forwarding_rtk(link):
-                operator: asyncio.Queue[str] = asyncio.Queue()
-                flow = workflow(link, assets, N, operator=operator)
-                show = asyncio.create_task(flow.run())
-                await sim.wait_until(lambda s: flow.result.start_gps_s is not None and
-                                     s.vehicles[0].gps_time_s - flow.result.start_gps_s > (start_s + end_s) / 2, RUN_TIMEOUT_S)
-                commanded_gps_s = sim.physics_gps_s
-                operator.put_nowait("land")
-                result = await asyncio.wait_for(show, RUN_TIMEOUT_S)
-                truth = sim.recorder.arrays()
+    _, result, sim, truth, commanded_gps_s = await land_mid_phase(assets, N, plan.phases, "transition:helix")
     assert len(result.landed) == N and result.failures == {}, result.failures
     after = truth["gps_time_s"] >= commanded_gps_s
     positions = truth["positions"][after].astype(float)

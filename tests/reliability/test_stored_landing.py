@@ -5,7 +5,6 @@ step, the 4 s ramp), each on its own spot, keeping the separation (from the simu
 
 from __future__ import annotations
 
-import asyncio
 from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
@@ -13,16 +12,13 @@ import pytest
 
 import gcs.landing
 from config import config_path
-from fleet.mavlink.link import MavlinkLink
 from fleet.stage import ShowStage
 from gcs.assets import assets_from_plan, with_landings
 from gcs.flown import closest_pairs
 from gcs.landing_files import plan_stored_landings
 from gcs.report import rehearsal_report
 from planner.show import plan_show
-from reliability_kit import RUN_TIMEOUT_S, sim_columns
-from showkit import forwarding_rtk, workflow
-from sitl.fleet import SimFleet
+from reliability_kit import land_mid_phase, sim_columns
 
 N = 20
 GRID_S = 0.5
@@ -48,19 +44,7 @@ async def test_land_mid_transition_flies_the_stored_landing_from_a_grid_point_wi
         raise AssertionError("a landing was planned at landing time")
 
     monkeypatch.setattr(gcs.landing, "draft_landing", no_planning)
-    start_s, end_s = next((a, b) for name, a, b in plan.phases if name == "transition:helix")
-    async with MavlinkLink(bind=("127.0.0.1", 0)) as link:
-        async with SimFleet(N, gcs=link.local_address, takeoff=assets.takeoff, origin=assets.origin) as sim:
-            async with forwarding_rtk(link):
-                operator: asyncio.Queue[str] = asyncio.Queue()
-                flow = workflow(link, assets, N, operator=operator)
-                show = asyncio.create_task(flow.run())
-                await sim.wait_until(lambda s: flow.result.start_gps_s is not None and
-                                     s.vehicles[0].gps_time_s - flow.result.start_gps_s > (start_s + end_s) / 2, RUN_TIMEOUT_S)
-                commanded_gps_s = sim.physics_gps_s
-                operator.put_nowait("land")
-                result = await asyncio.wait_for(show, RUN_TIMEOUT_S)
-                truth = sim.recorder.arrays()
+    flow, result, sim, truth, commanded_gps_s = await land_mid_phase(assets, N, plan.phases, "transition:helix")
     assert len(result.landed) == N and result.failures == {}, result.failures
     first = flow.landing.rounds[0]
     assert first.stored and len(first.flying) == N, (first.stored, len(first.flying))
