@@ -3,6 +3,7 @@ one, from the simulator's truth.
 
     python -m benchmarks.landing [--drones 500] [--instants 10 | --show-times T ...] [--links clean lossy-wifi]
                                  [--seed 1] [--modes stored live vertical] [--showdir DIR] [--grid-s 0.5]
+                                 [--grid-near-instants]
     python -m benchmarks.landing --plan-only [--drones 500] [--instants 10]
     python -m benchmarks.landing --grid-only [--drones 100 500 1000] [--grid-s 0.5]
 
@@ -21,6 +22,8 @@ process's stdin, a pipe). From the truth record:
 "stored" is `land` on a show with stored landings (the pause rests on a grid point, the stored files are
 uploaded during the ramp), "live" `land` on the same show without them (planned, fitted and encoded when
 commanded), "vertical" `land SLOT` for every slot, NAV_LAND to each drone, flown in the same run.
+``--grid-near-instants`` stores only the grid points that a land at
+the instants can rest on (the same landing path at landing time, for a fraction of the planning).
 ``--plan-only`` times planner.landing alone; ``--grid-only`` times the stored landings' planning (what
 plan-show adds), on a local pool of one process per core.
 """
@@ -148,6 +151,9 @@ def main() -> None:
     parser.add_argument("--modes", nargs="+", choices=MODES, default=list(MODES))
     parser.add_argument("--showdir", type=Path, help="a plan-show SHOWDIR with stored landings (default: plan them here)")
     parser.add_argument("--grid-s", type=float, default=DEFAULT_GRID_S)
+    parser.add_argument("--grid-near-instants", action="store_true",
+                        help="store only the grid points a land at the instants can rest on (2.5-5 s later): "
+                             "the same landing path, without planning the whole grid")
     parser.add_argument("--plan-only", action="store_true")
     parser.add_argument("--grid-only", action="store_true")
     args = parser.parse_args()
@@ -177,7 +183,8 @@ def main() -> None:
     if "stored" in args.modes and getattr(plan, "landings", None) is None:
         began = time.perf_counter()
         with ProcessPoolExecutor() as pool:
-            plan = with_landings(plan, plan_stored_landings(plan, args.grid_s, pool))
+            within = [(tau + 2.5, tau + 5.0) for tau in instants] if args.grid_near_instants else None
+            plan = with_landings(plan, plan_stored_landings(plan, args.grid_s, pool, within=within))
         print(f"stored landings: {len(plan.landings.meta)} planned in {time.perf_counter() - began:.1f} s", flush=True)
     stored_assets = assets_from_plan(plan) if "stored" in args.modes else None
     live_assets = assets_from_plan(live)

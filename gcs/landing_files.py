@@ -136,12 +136,13 @@ def _read_landing(path: Path, meta: dict) -> StoredLanding:
     return StoredLanding(meta["show_id"], meta["method"], meta["duration_s"], files)
 
 
-def plan_stored_landings(plan, grid_s: float, executor: Executor, config: PlannerConfig | None = None) -> StoredLandings:
+def plan_stored_landings(plan, grid_s: float, executor: Executor, config: PlannerConfig | None = None,
+                         within: list[tuple[float, float]] | None = None) -> StoredLandings:
     """Plan, verify and encode the landing from every distinct formation of ``plan``'s landing grid
-    (a planner.show.ShowPlan; ``grid_s`` apart), one task per formation on ``executor``. LandingError if
-    one cannot be planned."""
+    (a planner.show.ShowPlan; ``grid_s`` apart, ``within`` those show-time windows if given), one task per
+    formation on ``executor``. LandingError if one cannot be planned."""
     config = config or load_planner_config(None)
-    grid = landing_grid(plan.positions, plan.dt, grid_s)
+    grid = landing_grid(plan.positions, plan.dt, grid_s, within)
     futures = [executor.submit(_stored_landing, plan.positions[k], plan.takeoff, plan.dt, plan.origin, plan.heading_deg, config)
                for k in grid.formations.tolist()]
     landings = [future.result() for future in futures]

@@ -63,15 +63,19 @@ class LandingGrid:
         return self.samples * self.dt
 
 
-def landing_grid(positions: np.ndarray, dt: float, grid_s: float) -> LandingGrid:
+def landing_grid(positions: np.ndarray, dt: float, grid_s: float, within: list[tuple[float, float]] | None = None) -> LandingGrid:
     """The grid of a plan ``positions`` (steps, n, 3) every ``dt`` s: every round(grid_s / dt) samples from
-    0 to the end, the last sample included; grid points with identical formations share one landing."""
+    0 to the end, the last sample included (``within``: only those in these show-time windows, s); grid
+    points with identical formations share one landing."""
     if grid_s <= 0:
         raise ValueError(f"a landing grid needs a step > 0 s, got {grid_s}")
     step = max(1, round(grid_s / dt))
     samples = np.arange(0, positions.shape[0], step, dtype=np.int64)
     if samples[-1] != positions.shape[0] - 1:
         samples = np.append(samples, positions.shape[0] - 1)
+    if within is not None:
+        t_s = samples * dt
+        samples = samples[np.any([(t_s >= a) & (t_s <= b) for a, b in within], axis=0)]
     seen: dict[bytes, int] = {}
     landing = np.empty(len(samples), dtype=np.int64)
     formations = []
