@@ -142,10 +142,13 @@ async def land_show(workflow, drones: list[DroneId]) -> LandingOutcome:
         workflow.say("land: a planned landing is already under way")
         return workflow.landing
     outcome = workflow.landing = LandingOutcome()
+    pausing = None
     if workflow.show_clock.target_rate != 0.0:
-        # acknowledged before the planning thread competes with the link for the interpreter (0.1 s on a clean link)
-        await workflow.pause_show(drones, workflow.last_sample, resume=False, by_operator=True)
+        pausing = asyncio.create_task(workflow.pause_show(drones, workflow.last_sample, resume=False, by_operator=True))
+        while workflow.show_clock.target_rate != 0.0 and not pausing.done():  # pause_show's retries bound it
+            await asyncio.sleep(0.01)
     if workflow.fleet_landing is not None:
+        await pausing if pausing is not None else None
         workflow.fleet_landing.send()
         return outcome
     clock = workflow.show_clock
@@ -161,7 +164,12 @@ async def land_show(workflow, drones: list[DroneId]) -> LandingOutcome:
     async def alone(_round: int, undelivered: set[int]) -> tuple[set[int], float]:
         return undelivered, workflow.fleet_gps_now_s(drones) - workflow.result.start_gps_s + LANDING_LEAD_S
 
-    await land_share(workflow, drones, show, formation, rest_elapsed_s, commanded_s, alone, show.stored_at(rest_show_s))
+    stored = show.stored_at(rest_show_s)
+    if pausing is not None and stored is None:
+        await pausing  # acknowledged before the planning thread competes with the link for the interpreter
+    # a stored landing's files go out while the pause is still being acknowledged (they share the link)
+    landing = land_share(workflow, drones, show, formation, rest_elapsed_s, commanded_s, alone, stored)
+    await (asyncio.gather(pausing, landing) if pausing is not None and not pausing.done() else landing)
     return outcome
 
 

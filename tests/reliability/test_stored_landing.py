@@ -1,7 +1,7 @@
 """``land`` mid-transition on a show with stored landings: the pause is timed so that the show rests on a
 point of the landing grid, and the drones fly the landing planned and encoded before the flight, nothing
-planned at landing time: the first drone descends about 5 s after the command (the 1 s lead, up to one grid
-step, the 4 s ramp), each on its own spot, keeping the separation (from the simulator's truth)."""
+planned at landing time: the first drone descends about 6 s after the command (the 1 s lead, up to one grid
+step, the 4 s ramp, then the descent), each on its own spot, keeping the separation (from the simulator's truth)."""
 
 from __future__ import annotations
 
@@ -24,7 +24,8 @@ N = 20
 GRID_S = 0.5
 MIN_SEPARATION_M = 2.3  # the plan's 2.5 m less what the simulated controller may track off it
 ON_SPOT_M = 0.3
-FIRST_DESCENT_S = 6.0  # the pause's 1 s lead, the wait for the grid point (< 0.5 s) and its 4 s ramp
+FIRST_DESCENT_S = 7.0  # the pause's 1 s lead, the wait for the grid point (< 0.5 s), its 4 s ramp, 0.6 s to descend
+# 0.2 m: 5.6-6.1 s, and up to 0.25 s more seen under load; a 100-drone live plan took 8.9-14.4 s (benchmarks/landing.py)
 DESCENT_M = 0.2
 
 
