@@ -18,9 +18,9 @@ from planner.errors import InputError
 from planner.yaml_input import read_yaml
 
 DEFAULT_GRID_S = 0.5
-"""Show time between two grid points. A landing from a flying show waits at most this long (in show time)
-for the next one to come to rest on; at 0.5 s the 100-drone demo has 89 distinct landings, planned by
-``droneshow plan-show`` in about a minute on 2 cores (``python -m benchmarks.landing --grid-only``)."""
+"""Show time between two grid points (on 25 Hz samples: 0.48 s). A landing from a flying show waits at most
+this long (in show time) for the next one to come to rest on; at 0.5 s the 100-drone demo has 98 distinct
+landings, planned in 4-7 minutes on 2 shared cores (``python -m benchmarks.landing --grid-only --drones 100``)."""
 
 
 def validate_landings(where: str, raw) -> float:

@@ -12,7 +12,7 @@ from showkit import REPO, forwarding_rtk, station, workflow  # noqa: F401 (the r
 from fleet.mavlink.codec import MavCodec
 from fleet.mavlink.link import MavlinkLink
 from fleet.stage import ShowStage
-from gcs.flown import max_deviation_m, start_shifts_s
+from gcs.flown import closest_pairs, max_deviation_m, start_shifts_s
 from gcs.workflow import ShowWorkflow, WorkflowResult
 from sitl.faults import LinkFaults, RtkOutage
 from sitl.fleet import SimFleet
@@ -121,3 +121,16 @@ async def land_mid_phase(assets, n: int, phases, phase: str) -> tuple[ShowWorkfl
                 result = await asyncio.wait_for(show, RUN_TIMEOUT_S)
                 truth = sim.recorder.arrays()
     return flow, result, sim, truth, commanded_gps_s
+
+
+def landed_apart_on_own_spots(result: WorkflowResult, sim: SimFleet, truth: dict, assets, since_gps_s: float,
+                              min_separation_m: float, on_spot_m: float) -> np.ndarray:
+    """Assert that from ``since_gps_s`` on (the truth) no two drones came within ``min_separation_m`` and each
+    landed within ``on_spot_m`` of its own takeoff spot; the positions (T, n, 3) from then."""
+    positions = truth["positions"][truth["gps_time_s"] >= since_gps_s].astype(float)
+    distances, pairs = closest_pairs(positions)
+    assert distances.min() >= min_separation_m, (distances.min(), pairs[int(np.argmin(distances))])
+    off_spot_m = np.linalg.norm(positions[-1, :, :2] - assets.takeoff[sim_columns(result, sim), :2], axis=1)
+    assert off_spot_m.max() < on_spot_m, off_spot_m.round(2)  # each on its own spot: distinct and free
+    assert np.all(truth["stages"][-1] == ShowStage.LANDED)
+    return positions

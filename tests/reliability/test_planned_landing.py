@@ -15,7 +15,9 @@ from gcs.assets import assets_from_plan
 from gcs.flown import closest_pairs
 from gcs.report import rehearsal_report
 from planner.show import plan_show
-from reliability_kit import RUN_TIMEOUT_S, forwarding_rtk, land_mid_phase, sim_columns, when_all_in_stage, workflow
+from reliability_kit import (
+    RUN_TIMEOUT_S, forwarding_rtk, land_mid_phase, landed_apart_on_own_spots, sim_columns, when_all_in_stage, workflow,
+)
 from showkit import ring_show_yaml
 from sitl.faults import RtkOutage
 from sitl.fleet import SimFleet
@@ -33,14 +35,8 @@ async def test_land_mid_transition_flies_every_drone_to_its_own_spot_keeping_the
     assets = assets_from_plan(plan)
     _, result, sim, truth, commanded_gps_s = await land_mid_phase(assets, N, plan.phases, "transition:helix")
     assert len(result.landed) == N and result.failures == {}, result.failures
+    landed_apart_on_own_spots(result, sim, truth, assets, commanded_gps_s, MIN_SEPARATION_M, ON_SPOT_M)
     after = truth["gps_time_s"] >= commanded_gps_s
-    positions = truth["positions"][after].astype(float)
-    distances, pairs = closest_pairs(positions)
-    assert distances.min() >= MIN_SEPARATION_M, (distances.min(), pairs[int(np.argmin(distances))])
-    slots = sim_columns(result, sim)
-    off_spot_m = np.linalg.norm(positions[-1, :, :2] - assets.takeoff[slots, :2], axis=1)
-    assert off_spot_m.max() < ON_SPOT_M, off_spot_m.round(2)  # each on its own spot: distinct and free
-    assert np.all(truth["stages"][-1] == ShowStage.LANDED)
     # the landing's first motion: drones leave the paused formation (at rest) soon after the command
     stages = truth["stages"][after]
     flying_landing = np.flatnonzero((stages == ShowStage.LANDING).any(axis=1))

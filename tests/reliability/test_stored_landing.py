@@ -14,11 +14,10 @@ import gcs.landing
 from config import config_path
 from fleet.stage import ShowStage
 from gcs.assets import assets_from_plan, with_landings
-from gcs.flown import closest_pairs
 from gcs.landing_files import plan_stored_landings
 from gcs.report import rehearsal_report
 from planner.show import plan_show
-from reliability_kit import land_mid_phase, sim_columns
+from reliability_kit import land_mid_phase, landed_apart_on_own_spots
 
 N = 20
 GRID_S = 0.5
@@ -52,14 +51,8 @@ async def test_land_mid_transition_flies_the_stored_landing_from_a_grid_point_wi
     # the show came to rest on a grid point: the landing flown is the one stored for it
     rest_show_s = float(flow.show_clock.show_time(result.landings[0].at_s))
     assert np.min(np.abs(plan.landings.grid.times_s - rest_show_s)) < 0.005, rest_show_s
+    positions = landed_apart_on_own_spots(result, sim, truth, assets, commanded_gps_s, MIN_SEPARATION_M, ON_SPOT_M)
     after = truth["gps_time_s"] >= commanded_gps_s
-    positions = truth["positions"][after].astype(float)
-    distances, pairs = closest_pairs(positions)
-    assert distances.min() >= MIN_SEPARATION_M, (distances.min(), pairs[int(np.argmin(distances))])
-    slots = sim_columns(result, sim)
-    off_spot_m = np.linalg.norm(positions[-1, :, :2] - assets.takeoff[slots, :2], axis=1)
-    assert off_spot_m.max() < ON_SPOT_M, off_spot_m.round(2)
-    assert np.all(truth["stages"][-1] == ShowStage.LANDED)
     # the first descent in the truth: a drone flying the landing 0.2 m below where it rested
     t_s = truth["gps_time_s"][after] - commanded_gps_s
     stages = truth["stages"][after]
