@@ -18,17 +18,18 @@ from planner.errors import InputError
 from planner.yaml_input import read_yaml
 
 DEFAULT_GRID_S = 0.5
-"""Show time between two grid points (on 25 Hz samples: 0.48 s). A landing from a flying show waits at most
-this long (in show time) for the next one to come to rest on; at 0.5 s the 100-drone demo has 98 distinct
-landings, planned in 4-7 minutes on 2 shared cores (``python -m benchmarks.landing --grid-only --drones 100``)."""
+"""Show time between two grid points when ``landings:`` names no ``grid_s`` (on 25 Hz samples: 0.48 s). A landing
+from a flying show waits at most this long (in show time) for the next one to come to rest on; at 0.5 s the 100-drone
+demo has 98 distinct landings, planned in 4-7 minutes on 2 shared cores (``python -m benchmarks.landing --grid-only
+--drones 100``). A show YAML without ``landings:`` stores none: that cost is asked for, not imposed."""
 
 
 def validate_landings(where: str, raw) -> float:
     """The show YAML's ``landings:`` section as its grid step in seconds (0: no stored landings).
 
-    ``landings: {grid_s: 0.5}``; ``landings: off`` (or ``grid_s: 0``) stores none; absent: DEFAULT_GRID_S."""
+    ``landings: {grid_s: 0.5}`` (``landings: {}``: DEFAULT_GRID_S); absent, ``landings: off`` or ``grid_s: 0``: none."""
     if raw is None:
-        return DEFAULT_GRID_S
+        return 0.0
     if raw is False or raw == "off":
         return 0.0
     if not isinstance(raw, dict):

@@ -26,7 +26,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", default=None, help="planner YAML (default: config/planner.yaml)")
     parser.add_argument(
         "--landings-grid", type=float, default=None, metavar="S",
-        help="show time between two stored landings, 0 for none (default: the show's landings.grid_s, else 0.5)",
+        help="show time between two stored landings, 0 for none (default: the show's landings.grid_s, else none)",
     )
     parser.add_argument(
         "--executor", default="local",
@@ -38,7 +38,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from gcs.landing_files import LANDINGS_DIR, plan_stored_landings
     from planner.config import load_planner_config
-    from planner.landing_grid import landing_grid_s
+    from planner.landing_grid import DEFAULT_GRID_S, landing_grid_s
     from planner.show import plan_show, save_show
 
     began = time.perf_counter()
@@ -64,6 +64,9 @@ def run(args: argparse.Namespace) -> int:
         methods = sorted({m["method"] for m in landings.meta})
         print(f"  landings: {len(landings.grid.samples)} grid points {grid_s:g} s apart, {len(landings.meta)} distinct "
               f"({', '.join(methods)}), verified and encoded; {time.perf_counter() - began:.1f} s in all")
+    else:
+        print(f"  landings: none stored (--landings-grid {DEFAULT_GRID_S:g}, or 'landings: {{grid_s: {DEFAULT_GRID_S:g}}}' in the "
+              "show YAML, plans and verifies one from every point of a grid: a 'land' then flies it, nothing planned)")
     for name, t0, t1 in show.phases:
         print(f"  {t0:7.2f} - {t1:7.2f} s  {name}")
     print("  whole show: " + _figures(show.report["figures"]))

@@ -62,14 +62,16 @@ def test_a_bad_landings_key_is_one_line_naming_it(raw, error):
     assert "\n" not in str(caught.value) and str(caught.value).startswith("show.yaml: ")
 
 
-def test_the_landings_key_sets_the_grid_off_or_the_default(tmp_path):
+def test_the_landings_key_sets_the_grid_and_without_it_none_are_stored(tmp_path):
     show = tmp_path / "show.yaml"
     show.write_text("name: x\nlandings: {grid_s: 1.5}\n")
     assert landing_grid_s(show) == 1.5
     show.write_text("name: x\nlandings: off\n")
     assert landing_grid_s(show) == 0.0
-    show.write_text("name: x\n")
+    show.write_text("name: x\nlandings: {}\n")
     assert landing_grid_s(show) == DEFAULT_GRID_S
+    show.write_text("name: x\n")  # not asked for: plan-show stores none
+    assert landing_grid_s(show) == 0.0
 
 
 def test_stored_landings_survive_the_showdir_and_fly_as_verified(tmp_path):

@@ -47,9 +47,9 @@ def cluster():
 @pytest.mark.timeout(240)
 def test_dask_cluster_plans_the_same_showdir_as_the_local_pool(cluster, tmp_path):
     address = cluster.scheduler_address.replace("tcp://", "dask://")
-    on_cluster = plan_show_cli(tmp_path / "cluster", "--executor", address)
+    on_cluster = plan_show_cli(tmp_path / "cluster", "--executor", address, "--landings-grid", "0.5")
     assert on_cluster.returncode == 0, on_cluster.stderr
-    local = plan_show_cli(tmp_path / "local")
+    local = plan_show_cli(tmp_path / "local", "--landings-grid", "0.5")
     assert local.returncode == 0, local.stderr
     files = digests(tmp_path / "local")
     show_files = [name for name in files if not name.startswith("landings/")]
