@@ -2,8 +2,9 @@
 
 Neighbours in the air belong to different stations' shares, so a landing planned for one share could
 cross another's paused drones. Instead every station plans the landing of the *whole* show from the same
-paused formation (planner.landing is deterministic: the same formation gives the same tracks and show
-id on every station), delivers and activates only its own share, and the stations agree, over signed
+paused formation (the landing stored for it in the SHOWDIR when the show rests on a grid point, else
+planned then: planner.landing is deterministic, the same formation gives the same tracks and show id on
+every station), delivers and activates only its own share, and the stations agree, over signed
 fleet commands (gcs.mqtt), on when each round begins and who stays paused:
 
 - ``land``: sent by the station whose operator asked (``land``, or ``abort`` under ``abort: land``)
@@ -32,9 +33,20 @@ from collections.abc import Awaitable, Callable
 import numpy as np
 
 from fleet.show_clock import PAUSE_RAMP_S
-from gcs.landing import LANDING_LEAD_S, LandingOutcome, LandingShow, land_share
+from gcs.landing import (
+    LANDING_LEAD_S,
+    MOVING_M,
+    FlownLanding,
+    LandingOutcome,
+    LandingShow,
+    float32_not_before,
+    land_share,
+    landing_separation_m,
+    staying_slots,
+)
 from gcs.mqtt import FleetCommand, MqttBridge
-from planner.landing import formation_at
+from planner.config import load_planner_config
+from planner.landing import draft_landing, formation_at
 
 log = logging.getLogger("droneshow.landing")
 
@@ -108,7 +120,8 @@ class FleetLanding:
         rest_elapsed_s = command.at_gps_ms / 1000 - workflow.result.start_gps_s
         self.stations = await self.stations_in_show()
         log.info("[show] landing: stations in the show: %s", ", ".join(sorted(self.stations)))
-        await land_share(workflow, workflow.monitored, self.show, formation, rest_elapsed_s, time.monotonic(), self.agree)
+        await land_share(workflow, workflow.monitored, self.show, formation, rest_elapsed_s, time.monotonic(), self.agree,
+                         self.show.stored_at(show_time_s))
 
     def _on_ready(self, command: FleetCommand) -> None:
         round_no = command.args.get("round")
@@ -162,3 +175,22 @@ class FleetLanding:
             ready_gps_ms = max(c.at_gps_ms for c in timely.values())
         undelivered |= set(np.flatnonzero(~covered).tolist()) if silent else set()
         return undelivered, ready_gps_ms / 1000 - self.workflow.result.start_gps_s + LANDING_LEAD_S
+
+
+def first_round_flown(show: LandingShow, land: FleetCommand, readies: list[FleetCommand], start_gps_s: float) -> FlownLanding:
+    """The first round of the landing of the whole ``show`` as the stations flew it, from the fleet commands on
+    the broker (the first ``land``, the round's ``readies``): the landing every station flies from its show
+    time (the stored one, else planned alike), from the instant they activate it, by every slot but those
+    that stay paused (undelivered, or whose landing passes one that is). The show's slot numbers."""
+    show_time_s = float(land.args["show_time_s"])
+    stored = show.stored_at(show_time_s)
+    formation = formation_at(show.positions, show.dt, show_time_s)
+    landing = stored.landing(show.dt) if stored is not None else draft_landing(formation, show.takeoff, show.dt,
+                                                                               load_planner_config(None))
+    rest_elapsed_s = land.at_gps_ms / 1000 - start_gps_s
+    ready_s = max((c.at_gps_ms for c in readies), default=land.at_gps_ms) / 1000 - start_gps_s + LANDING_LEAD_S
+    undelivered = {int(v) for c in readies for v in str(c.args.get("undelivered", "")).split(",") if v.isdigit()}
+    moving = np.flatnonzero(np.linalg.norm(landing.positions[0] - landing.positions[-1], axis=1) > MOVING_M)
+    staying = staying_slots(landing.positions, moving, np.intersect1d(sorted(undelivered), moving), landing_separation_m())
+    flying = [int(s) for s in moving if int(s) not in staying]
+    return FlownLanding(landing.positions, landing.dt, float32_not_before(max(rest_elapsed_s, ready_s)), flying)

@@ -47,12 +47,14 @@ def cluster():
 @pytest.mark.timeout(240)
 def test_dask_cluster_plans_the_same_showdir_as_the_local_pool(cluster, tmp_path):
     address = cluster.scheduler_address.replace("tcp://", "dask://")
-    on_cluster = plan_show_cli(tmp_path / "cluster", "--executor", address)
+    on_cluster = plan_show_cli(tmp_path / "cluster", "--executor", address, "--landings-grid", "0.5")
     assert on_cluster.returncode == 0, on_cluster.stderr
-    local = plan_show_cli(tmp_path / "local")
+    local = plan_show_cli(tmp_path / "local", "--landings-grid", "0.5")
     assert local.returncode == 0, local.stderr
     files = digests(tmp_path / "local")
-    assert len(files) == int(DRONES) + 3  # show.npz, show.json, report.json and one CSV per drone
+    show_files = [name for name in files if not name.startswith("landings/")]
+    assert len(show_files) == int(DRONES) + 3  # show.npz, show.json, report.json and one CSV per drone
+    assert "landings/index.json" in files  # and the stored landings, planned on the cluster too
     assert digests(tmp_path / "cluster") == files
     # the cluster did plan them: the transitions, the free return and the staged return
     planned = cluster.scheduler.task_prefixes
