@@ -66,35 +66,53 @@ def bottleneck_lower_bound(distances: np.ndarray) -> float:
     return float(max(distances.min(axis=1).max(), distances.min(axis=0).max()))
 
 
-def _augment_minimax(distances: np.ndarray, match: np.ndarray, owner: np.ndarray, free_row: int) -> float:
-    """Augment ``match`` (row -> column) and ``owner`` (column -> row) in place along the alternating path from
-    free_row to a free column whose longest new leg is shortest; returns that leg (m).
+RELAX_CHUNK_ROWS = 256  # rows of distances relaxed at once by _augment_within (keeps the temporaries to a few MB)
+
+
+def _augment_within(distances: np.ndarray, match: np.ndarray, owner: np.ndarray, free_row: int, bound_m: float) -> float:
+    """Augment ``match`` (row -> column) and ``owner`` (column -> row) in place along an alternating path
+    from free_row to a free column whose longest new leg is at most ``bound_m`` if there is one, else
+    as short as possible; returns the bound the path keeps (m): ``bound_m`` or that longest leg.
 
     A Dijkstra over columns with the label "longest leg on the way" (matched legs cost nothing to
-    walk back along): each step settles the unsettled column with the smallest label, one
-    vectorised row of ``distances`` at a time.
+    walk back along), in buckets: the columns whose label is within the bound are settled a block at
+    a time and the rows that own them relax the others together (vectorised, not one column at a
+    time) until a free column is within the bound; only when no unsettled column is within the bound
+    does the bound rise, to the smallest label left (the next column plain Dijkstra would settle:
+    every path from the settled columns to another leaves them along a leg longer than the bound).
     """
     n = distances.shape[1]
     label = distances[free_row].copy()
     parent = np.full(n, free_row, dtype=np.int64)  # the row from which each column is reached
     settled = np.zeros(n, dtype=bool)
     while True:
-        column = int(np.argmin(np.where(settled, np.inf, label)))
-        if owner[column] < 0:
+        reach = ~settled & (label <= bound_m)
+        if not reach.any():
+            bound_m = float(label[~settled].min())
+            reach = ~settled & (label <= bound_m)
+        free = np.flatnonzero(reach & (owner < 0))
+        if len(free):
+            column = int(free[np.argmin(label[free])])
             break
-        settled[column] = True
-        row = owner[column]
-        through = np.maximum(distances[row], label[column])
-        better = (through < label) & ~settled
-        label[better] = through[better]
-        parent[better] = row
-    longest = float(label[column])
+        columns = np.flatnonzero(reach)
+        for first in range(0, len(columns), RELAX_CHUNK_ROWS):
+            block = columns[first : first + RELAX_CHUNK_ROWS]
+            settled[block] = True
+            rows = owner[block]
+            through = np.maximum(distances[rows], label[block][:, None])  # (block, n)
+            best = np.argmin(through, axis=0)
+            shortest = through[best, np.arange(n)]
+            better = (shortest < label) & ~settled
+            label[better] = shortest[better]
+            parent[better] = rows[best[better]]
+            if (better & (owner < 0) & (label <= bound_m)).any():
+                break  # a free column within the bound: the rest of the bucket is not needed
     while column >= 0:  # flip the path: each row on it takes the column it was reached by
         row = int(parent[column])
         previous = int(match[row])
         match[row], owner[column] = column, row
         column = previous
-    return longest
+    return bound_m
 
 
 def bottleneck_matching(distances: np.ndarray) -> tuple[np.ndarray, float]:
@@ -102,12 +120,14 @@ def bottleneck_matching(distances: np.ndarray) -> tuple[np.ndarray, float]:
 
     Returns ((n,) target per drone, that longest leg in metres). Exact: the answer is one of the
     entries. A greedy matching within bottleneck_lower_bound (``_greedy_matching_under``) leaves a
-    few drones unmatched; each is then matched along the alternating path whose longest new leg is
-    shortest (``_augment_minimax``). The answer is the longest of those legs and the lower bound:
-    when a drone has no augmenting path within a threshold that all matched legs are within, no
-    perfect matching exists there (the symmetric difference with one would hold such a path).
-    On a long move (most legs alike) this replaces the twenty Hopcroft-Karp runs of a bisection
-    over thresholds, each of seconds to minutes.
+    few drones unmatched; each is then matched along an alternating path within the longest leg so
+    far, or, where there is none, along the one whose longest new leg is shortest (``_augment_within``).
+    The answer is the longest leg so far at the end: when a drone has no augmenting path within a
+    threshold that all matched legs are within, no perfect matching exists there (the symmetric
+    difference with one would hold such a path). On a long move (most legs alike) this replaces the
+    twenty Hopcroft-Karp runs of a bisection over thresholds, each of seconds to minutes; settling
+    the columns within the bound in buckets took the 5,000-drone sphere -> lattice (3 m) from 41.2 s
+    to SECONDS_5000 (benchmarks/assignment.py).
     """
     lower = bottleneck_lower_bound(distances)
     match = _greedy_matching_under(distances, lower)
@@ -116,7 +136,7 @@ def bottleneck_matching(distances: np.ndarray) -> tuple[np.ndarray, float]:
     owner[match[matched]] = matched
     bottleneck_m = lower
     for row in np.flatnonzero(match < 0).tolist():
-        bottleneck_m = max(bottleneck_m, _augment_minimax(distances, match, owner, row))
+        bottleneck_m = _augment_within(distances, match, owner, row, bottleneck_m)
     return match.astype(np.intp), bottleneck_m
 
 
