@@ -8,7 +8,10 @@ For each size, two measurements in the same run:
   each transition, the staged return), of the rest of planning in the calling process (takeoff
   climb, reshuffle, whole-show verification) and of writing the SHOWDIR;
 - the whole command `droneshow plan-show -o DIR --drones N` in its own process, as a user runs
-  it (one local process per core): wall time, user CPU of it and its pool, peak memory.
+  it (one local process per core): wall time, user CPU of it and its pool, peak memory;
+- the baseline of the free return: the same plan with every scheduled-lines option of the show
+  (the chain search included, as plan-show planned it before planner.show.FREE_RETURN_SCHEDULED):
+  its CPU seconds and how long the return lasts, beside those of the free return plan-show flies.
 The target is 1,000 drones <= 15 s. The figures are wall-clock and CPU time: say how loaded the machine was.
 """
 
@@ -27,10 +30,12 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from config import config_path  # noqa: E402
+from planner.scheduled import plan_scheduled  # noqa: E402
 from planner.show import plan_show, save_show  # noqa: E402
 
 TIMEOUT_S = 1800.0
 TARGET_S = {1000: 15.0}
+PART_KEYS = ("free return", "transitions", "staged return", "in process", "writing")  # the parts plan-show runs
 
 
 class TimingExecutor(Executor):
@@ -38,15 +43,20 @@ class TimingExecutor(Executor):
 
     def __init__(self):
         self.calls: list[tuple[str, float]] = []
+        self.arguments: list[tuple] = []
+        self.results: list = []
 
     def submit(self, fn, /, *args, **kwargs) -> Future:
         future: Future = Future()
         began = time.process_time()
         try:
-            future.set_result(fn(*args, **kwargs))
+            self.results.append(fn(*args, **kwargs))
+            future.set_result(self.results[-1])
         except Exception as exc:  # the caller sees it from result(), as from any executor
+            self.results.append(None)
             future.set_exception(exc)
         self.calls.append((fn.__name__, time.process_time() - began))
+        self.arguments.append(args)
         return future
 
 
@@ -60,6 +70,12 @@ def parts(drones: int) -> dict[str, float]:
     staged = sum(seconds for name, seconds in timing.calls if name == "staged_return")
     result = {"free return": plans[0], "transitions": sum(plans[1:]), "longest transition": max(plans[1:]),
               "staged return": staged, "in process": total - sum(plans) - staged}
+    last, air, _ = timing.arguments[0]
+    show_config = timing.arguments[1][2]  # a transition's: the show's own options
+    began = time.process_time()
+    before = plan_scheduled(last, air, show_config)
+    result["free return before"] = time.process_time() - began
+    result["free return lasts"], result["free return lasted before"] = timing.results[0].duration_s, before.duration_s
     with tempfile.TemporaryDirectory() as tmp:
         began = time.process_time()
         save_show(tmp, show)
@@ -91,23 +107,27 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     print(f"load average at start: {os.getloadavg()[0]:.1f} ({os.cpu_count()} cores)")
     header = ["drones", "free return", "transitions (longest)", "staged return", "in process", "writing",
-              "one process, sum", "plan-show wall", "user CPU", "peak memory", "target"]
+              "one process, sum", "plan-show wall", "user CPU", "peak memory", "target",
+              "free return before (CPU, lasts)", "free return (lasts)"]
     print("| " + " | ".join(header) + " |")
     print("|" + "---|" * len(header))
     for drones in (int(s) for s in args.sizes.split(",")):
         cpu = None if args.skip_parts else parts(drones)
+        parts_s = sum(v for k, v in cpu.items() if k in PART_KEYS) if cpu else 0.0
         run = whole_command(drones)
         cells = [str(drones)]
         if cpu:
             cells += [f"{cpu['free return']:.1f} s", f"{cpu['transitions']:.1f} s ({cpu['longest transition']:.1f} s)",
                       f"{cpu['staged return']:.1f} s", f"{cpu['in process']:.1f} s", f"{cpu['writing']:.1f} s",
-                      f"{sum(v for k, v in cpu.items() if k != 'longest transition'):.1f} s"]
+                      f"{parts_s:.1f} s"]
         else:
             cells += ["-"] * 6
         status = "" if run["exit"] == 0 else f" (exit {run['exit']})"
         target = TARGET_S.get(drones)
         cells += [f"{run['wall_s']:.1f} s{status}", f"{run['user_s']:.1f} s", f"{run['peak_gb']:.2f} GB",
                   f"<= {target:g} s" if target else "-"]
+        cells += ([f"{cpu['free return before']:.1f} s, {cpu['free return lasted before']:.2f} s", f"{cpu['free return lasts']:.2f} s"]
+                  if cpu else ["-", "-"])
         print("| " + " | ".join(cells) + " |", flush=True)
     print(f"load average at end: {os.getloadavg()[0]:.1f}")
     return 0
