@@ -67,14 +67,17 @@ def capped_assignment(start: np.ndarray, end: np.ndarray, exponent: float, cappe
     n = len(start)
     rows = np.arange(n)
     dense = exact and n <= DENSE_SOLVER_MAX_DRONES
-    # exact, and quick: one Hopcroft-Karp run and a few augmenting paths (the cost-scaling solver,
+    # exact, and quick: a greedy start and a few augmenting paths (the cost-scaling solver,
     # by contrast, takes seconds to find that a cap below the bottleneck admits no assignment)
-    _, cap_m = bottleneck_matching(distances)
+    bottleneck, cap_m = bottleneck_matching(distances)
     if dense:
         return _capped_optimum(distances, cap_m, exponent, capped), cap_m
-    # the sparse graph keeps a perfect matching within the cap; Hopcroft-Karp's (rather than the
-    # bottleneck search's own) is the one the swap-stable fallback was measured with
-    bottleneck = maximum_bipartite_matching(csr_matrix(distances <= cap_m * (1 + 1e-12)), perm_type="column")
+    # the sparse graph keeps a perfect matching within the cap. Up to DENSE_SOLVER_MAX_DRONES (the
+    # swap-stable fallback) it is Hopcroft-Karp's, the one the fallback was measured with; above,
+    # the bottleneck search's own: Hopcroft-Karp's graph holds every leg within the cap, most of
+    # the n^2 legs on a long move
+    if n <= DENSE_SOLVER_MAX_DRONES:
+        bottleneck = maximum_bipartite_matching(csr_matrix(distances <= cap_m * (1 + 1e-12)), perm_type="column")
     k = min(NEAREST_TARGETS, n)
     nearest = _nearest_allowed(distances, cap_m, capped, k)
     rows = np.concatenate([np.repeat(rows, k), rows])

@@ -51,3 +51,21 @@ def test_capped_optimum_matches_scipy_dense_solver_at_hundreds():
     sparse_legs = distances[np.arange(400), sparse]
     assert np.unique(sparse).size == 400 and sparse_cap == cap_m and sparse_legs.max() <= cap_m * (1 + 1e-12)
     assert reference - 1e-9 <= ((sparse_legs / cap_m) ** 3).sum() <= 1.05 * reference
+
+
+def test_above_the_dense_solver_the_bottleneck_matching_keeps_the_sparse_graph_perfect(monkeypatch):
+    import planner.capped_assignment as capped_module
+
+    start = helix(400, 3.1, center=(0, 0, 40))
+    end = cube_lattice(400, 2.75, center=(10, 0, 45))
+    _, cap_m = capped_assignment(start, end, 3.0)
+    monkeypatch.setattr(capped_module, "DENSE_SOLVER_MAX_DRONES", 100)
+    monkeypatch.setattr(capped_module, "NEAREST_TARGETS", 2)  # too few near targets for a perfect matching alone
+
+    def no_dense_graph(*args, **kwargs):
+        raise AssertionError("Hopcroft-Karp's graph of every leg within the cap is n^2 memory")
+
+    monkeypatch.setattr(capped_module, "maximum_bipartite_matching", no_dense_graph)
+    assignment, sparse_cap = capped_assignment(start, end, 3.0)
+    legs = cdist(start, end)[np.arange(400), assignment]
+    assert np.unique(assignment).size == 400 and sparse_cap == cap_m and legs.max() <= cap_m * (1 + 1e-12)
