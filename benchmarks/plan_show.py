@@ -1,6 +1,11 @@
 """Where `droneshow plan-show` spends its time on the embedded demo show, and the whole command's wall time.
 
     python benchmarks/plan_show.py [--sizes 100,500,1000] [--skip-parts]
+    python benchmarks/plan_show.py --free-return 1000
+
+The second form plans only the demo's free return to the takeoff grid at that size, once per set
+of scheduled-lines options in FREE_RETURN_OPTIONS (the one plan-show uses among them), and prints
+each one's CPU seconds and how long the return lasts.
 
 For each size, two measurements in the same run:
 - parts (the baseline: everything in one process, one after another): the CPU seconds of each
@@ -18,6 +23,7 @@ The target is 1,000 drones <= 15 s. The figures are wall-clock and CPU time: say
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import subprocess
 import sys
@@ -27,15 +33,27 @@ import time
 from concurrent.futures import Executor, Future
 from pathlib import Path
 
+import numpy as np
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from config import config_path  # noqa: E402
+from planner import formations  # noqa: E402
+from planner.config import load_planner_config  # noqa: E402
 from planner.scheduled import plan_scheduled  # noqa: E402
-from planner.show import plan_show, save_show  # noqa: E402
+from planner.show import FREE_RETURN_SCHEDULED, plan_show, save_show  # noqa: E402
 
 TIMEOUT_S = 1800.0
 TARGET_S = {1000: 15.0}
 PART_KEYS = ("free return", "transitions", "staged return", "in process", "writing")  # the parts plan-show runs
+FREE_RETURN_OPTIONS = {
+    "every option (before)": {},
+    "repair rounds, no chain search (plan-show)": FREE_RETURN_SCHEDULED,
+    "repair rounds, a quarter of the chain search": {"search_drones": 0, "search_drones_late": 500},
+    "one repair round, no chain search": {"repair_rounds": 1, "search_drones": 0, "search_drones_late": 0},
+    "the chain search, no repair round": {"repair_rounds": 0},
+    "no repair, no chain search (the landing's)": {"repair_rounds": 0, "search_drones": 0, "search_drones_late": 0},
+}
 
 
 class TimingExecutor(Executor):
@@ -100,12 +118,30 @@ def whole_command(drones: int) -> dict:
             "exit": os.waitstatus_to_exitcode(status)}
 
 
+def free_return_options(drones: int) -> None:
+    """Plan the demo's free return (its cube into the takeoff grid 5 m up) with each of FREE_RETURN_OPTIONS."""
+    cube = formations.cube_lattice(drones, 3.0, center=(0.0, 0.0, 22.0))
+    air = formations.takeoff_grid(drones, 3.0) + np.array([0.0, 0.0, 5.0])
+    config = load_planner_config(None)
+    print("| free return planned with | CPU | return lasts |")
+    print("|---|---|---|")
+    for name, options in FREE_RETURN_OPTIONS.items():
+        began = time.process_time()
+        plan = plan_scheduled(cube, air, dataclasses.replace(config, scheduled={**config.scheduled, **options}))
+        print(f"| {name} | {time.process_time() - began:.1f} s | {plan.duration_s:.2f} s |", flush=True)
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", default="100,500,1000")
     parser.add_argument("--skip-parts", action="store_true", help="time only the whole command")
+    parser.add_argument("--free-return", type=int, metavar="N", help="only the free return at N drones, per option set")
     args = parser.parse_args(argv)
     print(f"load average at start: {os.getloadavg()[0]:.1f} ({os.cpu_count()} cores)")
+    if args.free_return:
+        free_return_options(args.free_return)
+        print(f"load average at end: {os.getloadavg()[0]:.1f}")
+        return 0
     header = ["drones", "free return", "transitions (longest)", "staged return", "in process", "writing",
               "one process, sum", "plan-show wall", "user CPU", "peak memory", "target",
               "free return before (CPU, lasts)", "free return (lasts)"]

@@ -109,27 +109,32 @@ SWAP_ROUNDS = 30  # swap rounds over one set of near-leg pairs
 SWAP_RADIUS_M = 6.0  # legs closer than this are tried as swap partners
 
 
+def _swap_gains(start, target, i, j, exponent: float, scale: float, cap_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """(gain in sum (L / scale)^p of swapping the targets of drones i[k] and j[k], whether both new legs stay within cap_m)."""
+    now = (np.linalg.norm(target[i] - start[i], axis=1) / scale) ** exponent + (
+        np.linalg.norm(target[j] - start[j], axis=1) / scale
+    ) ** exponent
+    li, lj = np.linalg.norm(target[j] - start[i], axis=1), np.linalg.norm(target[i] - start[j], axis=1)
+    return now - (li / scale) ** exponent - (lj / scale) ** exponent, np.maximum(li, lj) <= cap_m * (1 + 1e-12)
+
+
 def improve_by_swaps(start, end, assignment, exponent: float, cap_m: float) -> np.ndarray:
     """Swap targets between drones with nearby legs while that lowers sum L^p and keeps every leg <= cap_m.
 
     The result is stable against the swaps that matter for collisions: those between legs that pass
     near each other (for p = 2 such stability is what keeps CAPT's drones apart). Finding the near
     pairs is the costly part, so each set of pairs is swapped over until it gains nothing, and the
-    pairs are found again only after that.
+    pairs are found again only after that. After a round of swaps only the pairs with a drone that
+    swapped get their gains computed again (the others' legs are as they were).
     """
     assignment = assignment.copy()
     scale = max(cap_m if np.isfinite(cap_m) else 1.0, 1e-9)
     for _ in range(SWAP_PASSES):
         i, j = near_leg_pairs(start, end[assignment], SWAP_RADIUS_M)
+        gain, within = _swap_gains(start, end[assignment], i, j, exponent, scale, cap_m)
         swapped = False
         for _ in range(SWAP_ROUNDS):
-            target = end[assignment]
-            now = (np.linalg.norm(target[i] - start[i], axis=1) / scale) ** exponent + (
-                np.linalg.norm(target[j] - start[j], axis=1) / scale
-            ) ** exponent
-            li, lj = np.linalg.norm(target[j] - start[i], axis=1), np.linalg.norm(target[i] - start[j], axis=1)
-            gain = now - (li / scale) ** exponent - (lj / scale) ** exponent
-            good = (gain > 1e-12) & (np.maximum(li, lj) <= cap_m * (1 + 1e-12))
+            good = (gain > 1e-12) & within
             if not good.any():
                 break
             swapped = True
@@ -139,6 +144,8 @@ def improve_by_swaps(start, end, assignment, exponent: float, cap_m: float) -> n
                 if not (used[a] or used[b]):
                     assignment[a], assignment[b] = assignment[b], assignment[a]
                     used[a] = used[b] = True
+            again = np.flatnonzero(used[i] | used[j])
+            gain[again], within[again] = _swap_gains(start, end[assignment], i[again], j[again], exponent, scale, cap_m)
         if not swapped:
             break
     return assignment
