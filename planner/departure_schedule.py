@@ -113,13 +113,26 @@ def near_leg_pairs(start: np.ndarray, end: np.ndarray, radius_m: float) -> tuple
     first = np.concatenate([[0], np.cumsum(counts)[:-1]])
     fraction = (np.arange(owner.size) - first[owner]) / np.maximum(counts[owner] - 1, 1)
     points = start[owner] + fraction[:, None] * (end - start)[owner]
-    # two legs within radius have samples within radius + spacing of each other
-    hits = cKDTree(points).query_pairs(radius_m + LEG_SAMPLE_SPACING_M, output_type="ndarray")
-    a, b = owner[hits[:, 0]], owner[hits[:, 1]]
-    keep = a != b
-    n = len(start)
-    codes = np.unique(np.minimum(a[keep], b[keep]) * n + np.maximum(a[keep], b[keep]))
+    # two legs within radius have samples within radius + spacing of each other; the points are
+    # taken NEAR_PAIR_CHUNK_POINTS at a time in x order, each with the later points within reach
+    # (its pairs with an own point are kept), so the sample pairs held at once stay bounded
+    reach, n = radius_m + LEG_SAMPLE_SPACING_M, len(start)
+    by_x = np.argsort(points[:, 0], kind="stable")
+    x = points[by_x, 0]
+    codes = [np.zeros(0, dtype=np.int64)]
+    for first in range(0, len(by_x), NEAR_PAIR_CHUNK_POINTS):
+        own = min(NEAR_PAIR_CHUNK_POINTS, len(by_x) - first)
+        near = by_x[first : np.searchsorted(x, x[first + own - 1] + reach, side="right")]
+        hits = cKDTree(points[near]).query_pairs(reach, output_type="ndarray")
+        hits = hits[hits.min(axis=1) < own]
+        a, b = owner[near[hits[:, 0]]], owner[near[hits[:, 1]]]
+        keep = a != b
+        codes.append(np.unique(np.minimum(a[keep], b[keep]) * n + np.maximum(a[keep], b[keep])))
+    codes = np.unique(np.concatenate(codes))
     return codes // n, codes % n
+
+
+NEAR_PAIR_CHUNK_POINTS = 131072  # leg sample points whose pairs near_leg_pairs finds at once (one chunk up to ~5,000 drones)
 
 
 NEAR_INTERVAL_CHUNK = 2048  # pairs per pass, so that the (pairs, samples, 3) temporaries stay in cache
