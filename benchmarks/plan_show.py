@@ -48,8 +48,8 @@ TARGET_S = {1000: 15.0}
 PART_KEYS = ("free return", "transitions", "staged return", "in process", "writing")  # the parts plan-show runs
 FREE_RETURN_OPTIONS = {
     "every option (before)": {},
-    "repair rounds, no chain search (plan-show)": FREE_RETURN_SCHEDULED,
-    "repair rounds, a quarter of the chain search": {"search_drones": 0, "search_drones_late": 500},
+    "repair rounds, a quarter of the chain search (plan-show)": FREE_RETURN_SCHEDULED,
+    "repair rounds, no chain search": {"search_drones": 0, "search_drones_late": 0},
     "one repair round, no chain search": {"repair_rounds": 1, "search_drones": 0, "search_drones_late": 0},
     "the chain search, no repair round": {"repair_rounds": 0},
     "no repair, no chain search (the landing's)": {"repair_rounds": 0, "search_drones": 0, "search_drones_late": 0},
@@ -94,6 +94,7 @@ def parts(drones: int) -> dict[str, float]:
     before = plan_scheduled(last, air, show_config)
     result["free return before"] = time.process_time() - began
     result["free return lasts"], result["free return lasted before"] = timing.results[0].duration_s, before.duration_s
+    result["show lasts"] = show.duration_s
     with tempfile.TemporaryDirectory() as tmp:
         began = time.process_time()
         save_show(tmp, show)
@@ -144,7 +145,7 @@ def main(argv=None) -> int:
         return 0
     header = ["drones", "free return", "transitions (longest)", "staged return", "in process", "writing",
               "one process, sum", "plan-show wall", "user CPU", "peak memory", "target",
-              "free return before (CPU, lasts)", "free return (lasts)"]
+              "free return before (CPU, lasts)", "free return (lasts)", "show lasts"]
     print("| " + " | ".join(header) + " |")
     print("|" + "---|" * len(header))
     for drones in (int(s) for s in args.sizes.split(",")):
@@ -162,8 +163,8 @@ def main(argv=None) -> int:
         target = TARGET_S.get(drones)
         cells += [f"{run['wall_s']:.1f} s{status}", f"{run['user_s']:.1f} s", f"{run['peak_gb']:.2f} GB",
                   f"<= {target:g} s" if target else "-"]
-        cells += ([f"{cpu['free return before']:.1f} s, {cpu['free return lasted before']:.2f} s", f"{cpu['free return lasts']:.2f} s"]
-                  if cpu else ["-", "-"])
+        cells += ([f"{cpu['free return before']:.1f} s, {cpu['free return lasted before']:.2f} s", f"{cpu['free return lasts']:.2f} s",
+                   f"{cpu['show lasts']:.2f} s"] if cpu else ["-", "-", "-"])
         print("| " + " | ".join(cells) + " |", flush=True)
     print(f"load average at end: {os.getloadavg()[0]:.1f}")
     return 0

@@ -45,11 +45,11 @@ DEFAULT_POLICY = {"abort": "land", "allow_exclude": False, "rtk_required": True,
 POLICY_CHOICES = {"abort": ("land", "hold"), "rtk_loss": ("continue", "hold")}
 GROUND_COLOR = (32, 32, 32)
 LAYER_MARGIN_M = 0.1  # reshuffle layers are the separation plus this apart (3 m before: 500 drones 110.9 -> 106.8 s)
-FREE_RETURN_SCHEDULED = {"search_drones": 0, "search_drones_late": 0}
-"""scheduled-lines options of the free return to the takeoff grid: its repair rounds, but no chain search.
-The return is the longest plan of plan-show and the chain search most of it, for little: on the demo the
-return lasts 20.36 s with or without it at 1,000 drones (19.5 -> 14.2 s of CPU) and 14.92 s against
-14.60 s at 500 (11.9 -> 4.4 s); the reshuffle after it is the same (benchmarks/plan_show.py)."""
+FREE_RETURN_SCHEDULED = {"search_drones": 0, "search_drones_late": 500}
+"""scheduled-lines options of the free return to the takeoff grid: its repair rounds and a quarter of the
+chain search's budget. The return is the longest plan of plan-show and the chain search most of it: on the
+demo at 1,000 drones the full search costs about 5 s of CPU and the return lasts 20.36 s with or without it;
+at 200-500 drones a short search still shortens it (``python benchmarks/plan_show.py --free-return N``)."""
 
 
 class ShowError(InputError):

@@ -168,7 +168,7 @@ def test_without_a_staged_return_the_layered_reshuffle_still_lands_each_drone_on
     assert small_show.duration_s < layered.duration_s  # the shorter ending is chosen
 
 
-def test_the_free_return_is_planned_without_the_chain_search_and_with_the_other_options_as_given(tmp_path):
+def test_the_free_return_is_planned_with_a_short_chain_search_and_the_other_options_as_given(tmp_path):
     import planner.show as show_module
 
     planner_yaml = tmp_path / "planner.yaml"
@@ -186,7 +186,7 @@ def test_the_free_return_is_planned_without_the_chain_search_and_with_the_other_
     assert show.report["ok"]
     free_return = [args for fn, args in submitted if fn is show_module.plan_scheduled and args[1][:, 2].max() < 6]
     assert len(free_return) == 1  # the return to the takeoff grid, 5 m up; the transitions fly to formations higher up
-    assert free_return[0][2].scheduled == {"repair_rounds": 1, "search_drones": 0, "search_drones_late": 0}
+    assert free_return[0][2].scheduled == {"repair_rounds": 1, "search_drones": 0, "search_drones_late": 500}
     transitions = [args for fn, args in submitted if fn is show_module.plan_scheduled and args[1][:, 2].max() >= 6]
     assert transitions and all(args[2].scheduled == {"repair_rounds": 1, "search_drones": 50} for args in transitions)
 
