@@ -105,6 +105,9 @@ def point_segment_distance(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> 
     return np.linalg.norm(points - closest, axis=-1)
 
 
+NEAR_PAIR_CHUNK_POINTS = 131072  # leg sample points whose pairs near_leg_pairs finds at once (one chunk up to ~5,000 drones)
+
+
 def near_leg_pairs(start: np.ndarray, end: np.ndarray, radius_m: float) -> tuple[np.ndarray, np.ndarray]:
     """Drone pairs (i < j) whose legs may pass within radius_m (a superset, from sampled leg points)."""
     length = np.linalg.norm(end - start, axis=1)
@@ -130,9 +133,6 @@ def near_leg_pairs(start: np.ndarray, end: np.ndarray, radius_m: float) -> tuple
         codes.append(np.unique(np.minimum(a[keep], b[keep]) * n + np.maximum(a[keep], b[keep])))
     codes = np.unique(np.concatenate(codes))
     return codes // n, codes % n
-
-
-NEAR_PAIR_CHUNK_POINTS = 131072  # leg sample points whose pairs near_leg_pairs finds at once (one chunk up to ~5,000 drones)
 
 
 NEAR_INTERVAL_CHUNK = 2048  # pairs per pass, so that the (pairs, samples, 3) temporaries stay in cache
