@@ -126,8 +126,9 @@ def bottleneck_matching(distances: np.ndarray) -> tuple[np.ndarray, float]:
     threshold that all matched legs are within, no perfect matching exists there (the symmetric
     difference with one would hold such a path). On a long move (most legs alike) this replaces the
     twenty Hopcroft-Karp runs of a bisection over thresholds, each of seconds to minutes. Settling
-    the columns within the bound in blocks rather than one at a time gives the same answer up to 9x
-    sooner (2,000 drones, the demo's cube into the takeoff grid: 6.7 -> 1.2 s; benchmarks/bottleneck.py).
+    the columns within the bound in blocks rather than one at a time gives the same answer, mostly
+    sooner (2,000 drones, the demo's cube into the takeoff grid 4.18 -> 0.71 s, but the benchmark's
+    sphere case 0.84 -> 1.16 s: benchmarks/bottleneck.py).
     """
     lower = bottleneck_lower_bound(distances)
     match = _greedy_matching_under(distances, lower)
