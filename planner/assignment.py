@@ -67,6 +67,7 @@ def bottleneck_lower_bound(distances: np.ndarray) -> float:
 
 
 RELAX_CHUNK_ROWS = 256  # rows of distances relaxed at once by _augment_within (keeps the temporaries to a few MB)
+FIRST_BLOCK_ROWS = 16  # its first block; each next one is twice as large, up to RELAX_CHUNK_ROWS
 
 
 def _augment_within(distances: np.ndarray, match: np.ndarray, owner: np.ndarray, free_row: int, bound_m: float) -> float:
@@ -76,7 +77,7 @@ def _augment_within(distances: np.ndarray, match: np.ndarray, owner: np.ndarray,
 
     A Dijkstra over columns with the label "longest leg on the way" (matched legs cost nothing to
     walk back along), in buckets: the columns whose label is within the bound are settled a block at
-    a time and the rows that own them relax the others together (vectorised, not one column at a
+    a time, nearest first, and the rows that own them relax the others together (vectorised, not one column at a
     time) until a free column is within the bound; only when no unsettled column is within the bound
     does the bound rise, to the smallest label left (the next column plain Dijkstra would settle:
     every path from the settled columns to another leaves them along a leg longer than the bound).
@@ -95,8 +96,11 @@ def _augment_within(distances: np.ndarray, match: np.ndarray, owner: np.ndarray,
             column = int(free[np.argmin(label[free])])
             break
         columns = np.flatnonzero(reach)
-        for first in range(0, len(columns), RELAX_CHUNK_ROWS):
-            block = columns[first : first + RELAX_CHUNK_ROWS]
+        columns = columns[np.argsort(label[columns], kind="stable")]  # nearest first, as Dijkstra would
+        first, size = 0, FIRST_BLOCK_ROWS
+        while first < len(columns):
+            block = columns[first : first + size]
+            first, size = first + size, min(2 * size, RELAX_CHUNK_ROWS)
             settled[block] = True
             rows = owner[block]
             through = np.maximum(distances[rows], label[block][:, None])  # (block, n)
@@ -127,8 +131,8 @@ def bottleneck_matching(distances: np.ndarray) -> tuple[np.ndarray, float]:
     difference with one would hold such a path). On a long move (most legs alike) this replaces the
     twenty Hopcroft-Karp runs of a bisection over thresholds, each of seconds to minutes. Settling
     the columns within the bound in blocks rather than one at a time gives the same answer, mostly
-    sooner (2,000 drones, the demo's cube into the takeoff grid 4.18 -> 0.71 s, but the benchmark's
-    sphere case 0.84 -> 1.16 s: benchmarks/bottleneck.py).
+    sooner (2,000 drones, the demo's cube into the takeoff grid 4.02 -> 0.42 s, but the benchmark's
+    sphere case 0.72 -> 1.41 s, where the bound rises often: benchmarks/bottleneck.py).
     """
     lower = bottleneck_lower_bound(distances)
     match = _greedy_matching_under(distances, lower)
