@@ -4,8 +4,8 @@
     python benchmarks/plan_show.py --free-return 1000
 
 The second form plans only the demo's free return to the takeoff grid at that size, once per set
-of scheduled-lines options in FREE_RETURN_OPTIONS (the one plan-show uses among them), and prints
-each one's CPU seconds and how long the return lasts.
+of scheduled-lines options in FREE_RETURN_OPTIONS (plan-show uses every option), and prints each
+one's CPU seconds and how long the return lasts: the options a quicker free return was judged by.
 
 For each size, two measurements in the same run:
 - parts (the baseline: everything in one process, one after another): the CPU seconds of each
@@ -14,9 +14,7 @@ For each size, two measurements in the same run:
   climb, reshuffle, whole-show verification) and of writing the SHOWDIR;
 - the whole command `droneshow plan-show -o DIR --drones N` in its own process, as a user runs
   it (one local process per core): wall time, user CPU of it and its pool, peak memory;
-- the baseline of the free return: the same plan with every scheduled-lines option of the show
-  (the chain search included, as plan-show planned it before planner.show.FREE_RETURN_SCHEDULED):
-  its CPU seconds and how long the return lasts, beside those of the free return plan-show flies.
+and how long the free return and the whole show last.
 The target is 1,000 drones <= 15 s. The figures are wall-clock and CPU time: say how loaded the machine was.
 """
 
@@ -41,14 +39,14 @@ from config import config_path  # noqa: E402
 from planner import formations  # noqa: E402
 from planner.config import load_planner_config  # noqa: E402
 from planner.scheduled import plan_scheduled  # noqa: E402
-from planner.show import FREE_RETURN_SCHEDULED, plan_show, save_show  # noqa: E402
+from planner.show import plan_show, save_show  # noqa: E402
 
 TIMEOUT_S = 1800.0
 TARGET_S = {1000: 15.0}
 PART_KEYS = ("free return", "transitions", "staged return", "in process", "writing")  # the parts plan-show runs
 FREE_RETURN_OPTIONS = {
-    "every option (before)": {},
-    "repair rounds, a quarter of the chain search (plan-show)": FREE_RETURN_SCHEDULED,
+    "every option (plan-show)": {},
+    "repair rounds, a quarter of the chain search": {"search_drones": 0, "search_drones_late": 500},
     "repair rounds, no chain search": {"search_drones": 0, "search_drones_late": 0},
     "one repair round, no chain search": {"repair_rounds": 1, "search_drones": 0, "search_drones_late": 0},
     "the chain search, no repair round": {"repair_rounds": 0},
@@ -61,7 +59,6 @@ class TimingExecutor(Executor):
 
     def __init__(self):
         self.calls: list[tuple[str, float]] = []
-        self.arguments: list[tuple] = []
         self.results: list = []
 
     def submit(self, fn, /, *args, **kwargs) -> Future:
@@ -74,7 +71,6 @@ class TimingExecutor(Executor):
             self.results.append(None)
             future.set_exception(exc)
         self.calls.append((fn.__name__, time.process_time() - began))
-        self.arguments.append(args)
         return future
 
 
@@ -88,13 +84,7 @@ def parts(drones: int) -> dict[str, float]:
     staged = sum(seconds for name, seconds in timing.calls if name == "staged_return")
     result = {"free return": plans[0], "transitions": sum(plans[1:]), "longest transition": max(plans[1:]),
               "staged return": staged, "in process": total - sum(plans) - staged}
-    last, air, _ = timing.arguments[0]
-    show_config = timing.arguments[1][2]  # a transition's: the show's own options
-    began = time.process_time()
-    before = plan_scheduled(last, air, show_config)
-    result["free return before"] = time.process_time() - began
-    result["free return lasts"], result["free return lasted before"] = timing.results[0].duration_s, before.duration_s
-    result["show lasts"] = show.duration_s
+    result["free return lasts"], result["show lasts"] = timing.results[0].duration_s, show.duration_s
     with tempfile.TemporaryDirectory() as tmp:
         began = time.process_time()
         save_show(tmp, show)
@@ -145,7 +135,7 @@ def main(argv=None) -> int:
         return 0
     header = ["drones", "free return", "transitions (longest)", "staged return", "in process", "writing",
               "one process, sum", "plan-show wall", "user CPU", "peak memory", "target",
-              "free return before (CPU, lasts)", "free return (lasts)", "show lasts"]
+              "free return lasts", "show lasts"]
     print("| " + " | ".join(header) + " |")
     print("|" + "---|" * len(header))
     for drones in (int(s) for s in args.sizes.split(",")):
@@ -163,8 +153,7 @@ def main(argv=None) -> int:
         target = TARGET_S.get(drones)
         cells += [f"{run['wall_s']:.1f} s{status}", f"{run['user_s']:.1f} s", f"{run['peak_gb']:.2f} GB",
                   f"<= {target:g} s" if target else "-"]
-        cells += ([f"{cpu['free return before']:.1f} s, {cpu['free return lasted before']:.2f} s", f"{cpu['free return lasts']:.2f} s",
-                   f"{cpu['show lasts']:.2f} s"] if cpu else ["-", "-", "-"])
+        cells += [f"{cpu['free return lasts']:.2f} s", f"{cpu['show lasts']:.2f} s"] if cpu else ["-", "-"]
         print("| " + " | ".join(cells) + " |", flush=True)
     print(f"load average at end: {os.getloadavg()[0]:.1f}")
     return 0

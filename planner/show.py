@@ -14,7 +14,6 @@ transition. The whole trajectory is verified against the limits before it is ret
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import json
 import math
 import os
@@ -45,11 +44,6 @@ DEFAULT_POLICY = {"abort": "land", "allow_exclude": False, "rtk_required": True,
 POLICY_CHOICES = {"abort": ("land", "hold"), "rtk_loss": ("continue", "hold")}
 GROUND_COLOR = (32, 32, 32)
 LAYER_MARGIN_M = 0.1  # reshuffle layers are the separation plus this apart (3 m before: 500 drones 110.9 -> 106.8 s)
-FREE_RETURN_SCHEDULED = {"search_drones": 0, "search_drones_late": 500}
-"""scheduled-lines options of the free return to the takeoff grid: its repair rounds and a quarter of the
-chain search's budget. The return is the longest plan of plan-show and the chain search most of it: on the
-demo at 1,000 drones the full search costs about 5 s of CPU and the return lasts 20.36 s with or without it;
-at 200-500 drones a short search still shortens it (``python benchmarks/plan_show.py --free-return N``)."""
 
 
 class ShowError(InputError):
@@ -274,7 +268,7 @@ def _segments(ground, altitude, row_interval, ground_color, specs, dt, config, e
     with contextlib.nullcontext(executor) if executor is not None else _local_pool() as pool:
         # the free return to the takeoff grid (for the fallback ending) is independent of the
         # transitions and usually the longest plan of all, so it starts first
-        free_home = pool.submit(plan_scheduled, specs[-1].points, air, free_return_config(config))
+        free_home = pool.submit(plan_scheduled, specs[-1].points, air, config)
         starts = [air] + [spec.points for spec in specs[:-1]]
         transitions = [pool.submit(plan_scheduled, s, spec.points, config) for s, spec in zip(starts, specs)]
         segments = [_takeoff(ground, air, row_interval, ground_colors, dt, config)]
@@ -300,11 +294,6 @@ def _segments(ground, altitude, row_interval, ground_color, specs, dt, config, e
         fade = _fade(color, ground_colors, len(pos)) if phase == "return" else np.broadcast_to(ground_colors, pos.shape).copy()
         segments.append((phase, pos, fade))
     return segments, transition_figures
-
-
-def free_return_config(config: PlannerConfig) -> PlannerConfig:
-    """``config`` with FREE_RETURN_SCHEDULED: the options the free return to the takeoff grid is planned with."""
-    return dataclasses.replace(config, scheduled={**config.scheduled, **FREE_RETURN_SCHEDULED})
 
 
 def _timeline(segments: list[tuple[str, np.ndarray, np.ndarray]], dt: float):

@@ -168,29 +168,6 @@ def test_without_a_staged_return_the_layered_reshuffle_still_lands_each_drone_on
     assert small_show.duration_s < layered.duration_s  # the shorter ending is chosen
 
 
-def test_the_free_return_is_planned_with_a_short_chain_search_and_the_other_options_as_given(tmp_path):
-    import planner.show as show_module
-
-    planner_yaml = tmp_path / "planner.yaml"
-    planner_yaml.write_text(yaml.safe_dump({"scheduled": {"repair_rounds": 1, "search_drones": 50}}))
-    path = write_show(tmp_path, planner_config=str(planner_yaml))
-    submitted = []
-
-    class Recording(ThreadPoolExecutor):
-        def submit(self, fn, /, *args, **kwargs):
-            submitted.append((fn, args))
-            return super().submit(fn, *args, **kwargs)
-
-    with Recording(max_workers=2) as threads:
-        show = plan_show(path, n_drones=16, executor=threads)
-    assert show.report["ok"]
-    free_return = [args for fn, args in submitted if fn is show_module.plan_scheduled and args[1][:, 2].max() < 6]
-    assert len(free_return) == 1  # the return to the takeoff grid, 5 m up; the transitions fly to formations higher up
-    assert free_return[0][2].scheduled == {"repair_rounds": 1, "search_drones": 0, "search_drones_late": 500}
-    transitions = [args for fn, args in submitted if fn is show_module.plan_scheduled and args[1][:, 2].max() >= 6]
-    assert transitions and all(args[2].scheduled == {"repair_rounds": 1, "search_drones": 50} for args in transitions)
-
-
 def test_report_keeps_bound_figures_per_transition_and_only_whole_show_figures_for_the_show(small_show):
     report = json.loads(json.dumps(small_show.report, allow_nan=False))  # strict JSON: no inf, no nan
     assert not {"duration_over_bound", "lower_bound_s", "min_sum_length_m", "path_over_min_sum"} & set(report["figures"])
