@@ -8,7 +8,9 @@ fleet (droneshow's own firmware, the baseline), the same on ``config/faults/loss
 process per drone (``gcs.rehearse_agents``). Printed: drones landed, start spread, max deviation from the plan,
 smallest flown separation, the spacing of the setpoints as the simulated autopilots read them off their sockets
 (every 40 ms planned; the median of the drones' p50, the highest p99 and max, and the highest p99 of the distance
-from 40 ms) and the agents' CPU (share of one core per agent from ready to stop, mean and max).
+from 40 ms), how late the agents' setpoint loops woke for their ticks (the median of their p50, the highest p99
+and max: the loop's own lateness, against which the wire spacing shows what MAVSDK, the link and the simulator's
+reading add) and the agents' CPU (share of one core per agent from ready to stop, mean and max).
 
 Faults (``--fault-drones`` each): an agent killed 8 s into its SHOW stage (the autopilot's own loss action must
 take over: PX4 lands after COM_OF_LOSS_T + COM_FAIL_ACT_T, ArduPilot after FS_GCS_TIMEOUT; the station's LOST
@@ -82,9 +84,11 @@ def flight_row(label: str, run: dict) -> str:
     extra = r.get("extra", {})
     wire = wire_figures(run)
     wire_text = " / ".join(f"{wire[q]:5.1f}" for q in ("p50", "p99", "max", "jitter_p99")) if wire else "-"
+    late = extra.get("tick_lateness_ms")
+    late_text = " / ".join(f"{late[q]:5.1f}" for q in ("p50", "p99", "max")) if late else "-"
     cpu = f"{100 * extra['agent_cpu_fraction_mean']:4.1f} / {100 * extra['agent_cpu_fraction_max']:4.1f} %" if "agent_cpu_fraction_max" in extra else "-"
     return (f"{label:<30} {r['landed']:>3}/{r['drones']:<3} {r['start_spread_ms']:>8.1f} {r['max_deviation_m']:>8.2f} "
-            f"{r['min_separation_m']:>8.2f} {lost_alerts(run):>5}   {wire_text:<31} {cpu}")  # fmt: skip
+            f"{r['min_separation_m']:>8.2f} {lost_alerts(run):>5}   {wire_text:<31} {late_text:<21} {cpu}")  # fmt: skip
 
 
 
@@ -138,9 +142,10 @@ async def main() -> None:
             "PX4 + agents": await fly(args.drones, AgentOptions("px4"), workdir, "px4"),
             "ArduPilot + agents": await fly(args.drones, AgentOptions("ardupilot"), workdir, "ardupilot"),
         }
-        print(f"\nDemo show, {args.drones} drones each (truth-measured; LOST alerts; setpoint spacing on the wire, ms; agent CPU mean / max of one core)")
+        print(f"\nDemo show, {args.drones} drones each (truth-measured; LOST alerts; setpoint spacing on the wire, ms; "
+              "the agents' setpoint-loop tick lateness, ms; agent CPU mean / max of one core)")
         print(f"{'fleet':<30} {'landed':>7} {'spread ms':>9} {'max dev m':>9} {'min sep m':>9} {'LOST':>5}   "
-              f"{'wire p50 / p99 / max / |-40| p99':<31} agent CPU")  # fmt: skip
+              f"{'wire p50 / p99 / max / |-40| p99':<31} {'tick late p50/p99/max':<21} agent CPU")  # fmt: skip
         for label, run in flights.items():
             print(flight_row(label, run))
             out[label] = {k: v for k, v in run["report"].items() if k != "extra"} | {

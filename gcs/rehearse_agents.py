@@ -41,7 +41,8 @@ STREAM_GAP_S = 1.0
 _READY = re.compile(r"agent: drone (\d+) \((\w+)\) ready on ([\d.]+):(\d+)")
 _STAGE = re.compile(r"drone (\d+): stage (\w+)")
 _CLOCK_CHANGE = re.compile(r"show (pause|continue) at ([-\d.]+) s after the start")
-_SPACING = re.compile(r"agent: (\d+) setpoints, spacing ms p1 ([\d.]+) p50 ([\d.]+) p99 ([\d.]+) max ([\d.]+)")
+_SPACING = re.compile(r"agent: (\d+) setpoints, spacing ms p1 ([\d.]+) p50 ([\d.]+) p99 ([\d.]+) max ([\d.]+); "
+                      r"tick lateness ms p50 ([-\d.]+) p99 ([-\d.]+) max ([-\d.]+)")
 
 
 @dataclass(frozen=True)
@@ -129,8 +130,8 @@ class AgentProcesses:
         self.gcs = gcs
         self.params = params or {}
         self.faults = faults
-        self.spacing_ms: list[tuple[float, float, float, float]] = []
-        """Per agent that reported it on exit: setpoint spacing p1, p50, p99, max (ms)."""
+        self.spacing_ms: list[tuple[float, ...]] = []
+        """Per agent that reported it on exit: setpoint spacing p1, p50, p99, max, its loop's tick lateness p50, p99, max (ms)."""
         self._killed: set[int] = set()
         self.cpu_fraction: list[float] = []
         """Per agent: CPU time over wall time from ready to stop (of one core)."""
@@ -232,15 +233,17 @@ class AgentProcesses:
                 relay.transport.close()
 
     def figures(self) -> dict:
-        """What the report adds for the agents: CPU per agent, the setpoint spacing they reported
-        (the lowest p1, the median p50, the highest p99 and max among them), the fault events."""
+        """What the report adds for the agents: CPU per agent, the setpoint spacing and their loops' tick lateness
+        they reported (the lowest p1, the median p50, the highest p99 and max among them), the fault events."""
         nan = float("nan")
-        spacing = np.array(self.spacing_ms) if self.spacing_ms else np.full((1, 4), nan)
+        spacing = np.array(self.spacing_ms) if self.spacing_ms else np.full((1, 7), nan)
         return {
             "agent_cpu_fraction_max": round(max(self.cpu_fraction, default=nan), 4),
             "agent_cpu_fraction_mean": round(float(np.mean(self.cpu_fraction)) if self.cpu_fraction else nan, 4),
             "setpoint_spacing_ms": {"p1": float(spacing[:, 0].min()), "p50": float(np.median(spacing[:, 1])),
-                                    "p99": float(spacing[:, 2].max()), "max": float(spacing[:, 3].max())},  # fmt: skip
+                                    "p99": float(spacing[:, 2].max()), "max": float(spacing[:, 3].max())},
+            "tick_lateness_ms": {"p50": float(np.median(spacing[:, 4])), "p99": float(spacing[:, 5].max()),
+                                 "max": float(spacing[:, 6].max())},  # fmt: skip
             "agent_events": [{"t_unix": t, "drone": k, "what": what} for t, k, what in self.events],
         }
 

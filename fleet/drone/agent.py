@@ -7,7 +7,9 @@
 
 One agent runs per drone, on its companion computer. It presents the droneshow protocol to the
 station on ``listen`` and flies the stored show on the autopilot (``MavsdkAutopilot``): the core
-ticks on an absolute 25 Hz schedule, so a late tick never shifts the ones after it.
+ticks on an absolute 25 Hz schedule, so a late tick never shifts the ones after it, and that schedule is
+moved to tick at each instant the show names (its start, a pause or continue, a landing's activation), so
+that the first setpoint reflecting it leaves at that instant instead of up to one period later.
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ from fleet.stage import ShowStage
 log = logging.getLogger(__name__)
 
 SETPOINT_RATE_HZ = 25.0
+SETPOINT_PERIOD_S = 1.0 / SETPOINT_RATE_HZ
 ARM_LEAD_S = 2.0
 """The autopilot is armed this long before the GPS start time (``MavsdkAutopilot.arm_for_start``): enough for
 its arming and mode commands to be acknowledged, well inside PX4's COM_DISARM_PRFLT and ArduPilot's DISARM_DELAY."""
@@ -59,10 +62,11 @@ class AgentEndpoint(DroneEndpoint):
         self._coming_down = False  # landing, returning or falling at the last tick
         self.link_losses = 0
 
-    def tick(self) -> None:
+    def tick(self, gps_time_s: float | None = None) -> None:
+        """One tick of the core at GPS time ``gps_time_s`` (default: the autopilot's GNSS time now)."""
         self.autopilot.loop_ticked()
         if self.autopilot.link_lost:
-            self.gps_time_s = self.autopilot.gps_time_s()
+            self.gps_time_s = self.autopilot.gps_time_s() if gps_time_s is None else gps_time_s
             if self._stage_before_loss is None:
                 self._stage_before_loss = self.stage
                 if self.stage in _FLYING_STAGES:
@@ -76,7 +80,7 @@ class AgentEndpoint(DroneEndpoint):
             log.warning("drone %d %s: autopilot link back", self.number, self.stage.name)
         self._prepare_autopilot()
         stage = self.stage
-        super().tick()
+        super().tick(gps_time_s)
         if self.stage != stage:
             log.info("drone %d: stage %s", self.number, self.stage.name)
         activity = self.autopilot.activity
@@ -84,6 +88,18 @@ class AgentEndpoint(DroneEndpoint):
             self.on_touchdown()
         self._coming_down = activity in _COMING_DOWN
 
+    def request_pause(self, resume: bool, at_s: float) -> tuple[int, int]:
+        result = super().request_pause(resume, at_s)
+        self.on_instant_named()
+        return result
+
+    def request_landing(self, show_id: int, at_s: float) -> tuple[int, int]:
+        result = super().request_landing(show_id, at_s)
+        self.on_instant_named()
+        return result
+
+    def on_instant_named(self) -> None:
+        """A command may have named a new instant (``next_instant_gps_s``): the agent's loop replaces this to look again."""
 
     def _prepare_autopilot(self) -> None:
         """Arm the autopilot ARM_LEAD_S before the start; disarm it on the ground when the core is not armed."""
@@ -109,9 +125,10 @@ class Agent:
         self.gcs = gcs
         self.signing_key = signing_key
         self.endpoint: AgentEndpoint | None = None
-        self.tick_lateness_s: deque[float] = deque(maxlen=1000)  # how late each of the last ticks ran (s)
+        self.tick_lateness_s: deque[float] = deque(maxlen=100_000)  # how late the setpoint loop woke for each tick (s)
         self._transport: asyncio.DatagramTransport | None = None
         self._tasks: list[asyncio.Task] = []
+        self._wake: asyncio.Future | None = None  # the setpoint loop's sleep, while it sleeps
 
     @property
     def port(self) -> int:
@@ -125,19 +142,23 @@ class Agent:
         loop = asyncio.get_running_loop()
         number = (self.autopilot.system_id - 1) % 250  # the station sees the autopilot's system id
         self.endpoint = AgentEndpoint(self.autopilot, number, self.gcs, self.signing_key)
+        self.endpoint.on_instant_named = self._wake_setpoint_loop
         self._transport, _ = await loop.create_datagram_endpoint(lambda: self.endpoint, local_addr=self.listen)
         self._tasks = [
-            asyncio.create_task(self._every(1.0 / SETPOINT_RATE_HZ, self._tick, record=True), name="agent-setpoints"),
+            asyncio.create_task(self._tick_setpoints(), name="agent-setpoints"),
             asyncio.create_task(self._every(TELEMETRY_TICK_S, self._send_due_telemetry), name="agent-telemetry"),
         ]
 
     def spacing_line(self) -> str:
-        """One line on the setpoints sent: how many, and percentiles of their spacing (ms)."""
+        """One line on the setpoints sent: how many, percentiles of their spacing (ms), and of how late the setpoint
+        loop woke for its ticks (ms: the share of the spacing's jitter that is this process's, not MAVSDK's or the link's)."""
         spacing_ms = 1000 * np.asarray(self.autopilot.setpoint_spacing_s)
         if not spacing_ms.size:
             return "agent: no setpoints sent"
         p1, p50, p99, top = np.percentile(spacing_ms, (1, 50, 99, 100))
-        return f"agent: {spacing_ms.size + 1} setpoints, spacing ms p1 {p1:.1f} p50 {p50:.1f} p99 {p99:.1f} max {top:.1f}"
+        late50, late99, late_top = np.percentile(1000 * np.asarray(self.tick_lateness_s), (50, 99, 100))
+        return (f"agent: {spacing_ms.size + 1} setpoints, spacing ms p1 {p1:.1f} p50 {p50:.1f} p99 {p99:.1f} max {top:.1f}; "
+                f"tick lateness ms p50 {late50:.1f} p99 {late99:.1f} max {late_top:.1f}")
 
     async def close(self) -> None:
         for task in self._tasks:
@@ -148,15 +169,53 @@ class Agent:
             self._transport.close()
         await self.autopilot.close()
 
-    def _tick(self) -> None:
-        self.endpoint.tick()
-
     def _send_due_telemetry(self) -> None:
         endpoint = self.endpoint
         for _, msg_id in endpoint.streams.pop_due(endpoint.now(), _ALIVE):
             endpoint.send_stream(msg_id)
 
-    async def _every(self, period_s: float, work, record: bool = False) -> None:
+    async def _tick_setpoints(self) -> None:
+        """The core's tick at deadlines k * SETPOINT_PERIOD_S from the last named instant (the core's
+        ``next_instant_gps_s``: the grid is moved so that a tick falls on it, given the GPS time of the instant,
+        not of a wake-up a moment later); a late tick does not move the next deadline, ticks missed
+        altogether are skipped. A command that names a new instant wakes the loop to look again."""
+        loop = asyncio.get_running_loop()
+        endpoint, autopilot = self.endpoint, self.autopilot
+        deadline = loop.time()
+        while True:
+            now = loop.time()
+            if now - deadline > SETPOINT_PERIOD_S:
+                deadline += SETPOINT_PERIOD_S * int((now - deadline) / SETPOINT_PERIOD_S)
+            instant_gps_s = endpoint.next_instant_gps_s()
+            instant_s = None if instant_gps_s is None else now + instant_gps_s - autopilot.gps_time_s()
+            on_instant = instant_s is not None and instant_s < deadline
+            if on_instant:
+                deadline = instant_s
+            if not await self._sleep_until(deadline):
+                continue  # woken by a newly named instant
+            self.tick_lateness_s.append(loop.time() - deadline)
+            try:
+                endpoint.tick(max(autopilot.gps_time_s(), instant_gps_s) if on_instant else None)
+            except Exception:  # noqa: BLE001 - one bad tick must not stop the drone
+                log.exception("agent: setpoint tick failed")
+            deadline += SETPOINT_PERIOD_S
+
+    async def _sleep_until(self, deadline_s: float) -> bool:
+        """Sleep until loop time ``deadline_s``: True, or False when ``_wake_setpoint_loop`` woke it before."""
+        loop = asyncio.get_running_loop()
+        self._wake = woken = loop.create_future()
+        timer = loop.call_at(deadline_s, _resolve, woken, True)
+        try:
+            return await woken
+        finally:
+            timer.cancel()
+            self._wake = None
+
+    def _wake_setpoint_loop(self) -> None:
+        if self._wake is not None:
+            _resolve(self._wake, False)
+
+    async def _every(self, period_s: float, work) -> None:
         """``work()`` at deadlines start + k * period_s: a late tick does not move the next deadline;
         ticks missed altogether are skipped (never run back to back)."""
         loop = asyncio.get_running_loop()
@@ -166,10 +225,13 @@ class Agent:
             if now - deadline > period_s:
                 deadline += period_s * int((now - deadline) / period_s)
             await asyncio.sleep(max(0.0, deadline - now))
-            if record:
-                self.tick_lateness_s.append(loop.time() - deadline)
             try:
                 work()
             except Exception:  # noqa: BLE001 - one bad tick must not stop the drone
                 log.exception("agent: %s failed", getattr(work, "__name__", work))
             deadline += period_s
+
+
+def _resolve(future: asyncio.Future, value: bool) -> None:
+    if not future.done():
+        future.set_result(value)

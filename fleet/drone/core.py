@@ -360,6 +360,19 @@ class DroneCore:
             if abs(self.position[2] - self._hold_point[2]) < 0.2:
                 self.stage = ShowStage.HOLD
 
+    def next_instant_gps_s(self) -> float | None:
+        """GPS time of the next instant the show names after the last tick (its start, a pause or continue
+        ramp's start, a landing's activation), or None: a loop ticking on a schedule can tick at it as well."""
+        if self.stage == ShowStage.WAITING:
+            instants = [self.params.start_time_gps_s() or -math.inf]
+        elif self.stage in _SHOW_STAGES:
+            instants = [self._show_start_s + ramp.start_s for ramp in self.show_clock.ramps]
+            if self._landing_at_s is not None and self._show_program is None:
+                instants.append(self._show_start_s + self._landing_at_s)
+        else:
+            return None
+        return min((t for t in instants if t > self.gps_time_s), default=None)
+
     def _show_ready(self) -> bool:
         return self.program is not None and self.params[P.SHOW_AUTH] == 1 and self.params.start_time_gps_s() is not None
 

@@ -13,8 +13,10 @@ north-east-down: the fleet origin is every drone's EKF origin (GPS_GLOBAL_ORIGIN
 from __future__ import annotations
 
 import asyncio
+import fcntl
 import logging
 import math
+import struct
 import time
 from collections.abc import Callable
 
@@ -52,6 +54,9 @@ COMMON_CAPABILITIES = (
     | mavlink2.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
 )  # fmt: skip
 """AUTOPILOT_VERSION capabilities that PX4 and ArduPilot both report."""
+SIOCGSTAMPNS = 0x8907
+"""Linux ioctl: when the kernel received the last datagram read from a socket (a timespec of the real-time clock)."""
+_TIMESPEC = struct.Struct("@qq")
 
 
 class Fence:
@@ -108,6 +113,7 @@ class StockVehicle(asyncio.DatagramProtocol):
         self.flight = Flight(self.autopilot)
         self.fence = Fence()
         self.transport: asyncio.DatagramTransport | None = None
+        self._fd = -1  # the socket's file descriptor, for its arrival time stamps
         self.port = 0
         self.alive = True
         self.armed = False
@@ -119,7 +125,7 @@ class StockVehicle(asyncio.DatagramProtocol):
         self.yaw_rad = 0.0
         self.unusable = 0
         self.setpoint_arrivals_unix_s: list[float] = []
-        """The UNIX time (s, the fleet's true clock) at which each SET_POSITION_TARGET_LOCAL_NED for this drone was read off its socket."""
+        """The UNIX time (s, the fleet's true clock) at which each SET_POSITION_TARGET_LOCAL_NED for this drone reached its socket."""
         self._grounded_since_s: float | None = None
         """Loop time it armed (or the model restarted the count after a landing): PREFLIGHT_DISARM_PARAM
         counts from it; None once it has flown."""
@@ -320,6 +326,20 @@ class StockVehicle(asyncio.DatagramProtocol):
     def connection_made(self, transport) -> None:
         self.transport = transport
         self.port = transport.get_extra_info("sockname")[1]
+        self._fd = transport.get_extra_info("socket").fileno()
+        self._kernel_arrival_unix_s()  # the first ask turns the socket's time stamps on
+
+    def _kernel_arrival_unix_s(self) -> float:
+        """UNIX time (s) at which the kernel received the datagram being handled, when it is handled as it is
+        read (no link faults delaying it): what a real autopilot, reading its port far more often than this
+        simulator's event loop gets to, would take as its arrival. Otherwise (or without the stamp) now."""
+        if not self.shaper.active:
+            try:
+                seconds, nanoseconds = _TIMESPEC.unpack(fcntl.ioctl(self._fd, SIOCGSTAMPNS, bytes(_TIMESPEC.size)))
+                return seconds + 1e-9 * nanoseconds
+            except OSError:  # no datagram stamped yet
+                pass
+        return time.time()
 
     def datagram_received(self, data: bytes, addr: Address) -> None:
         if self.alive:
@@ -493,8 +513,9 @@ class StockVehicle(asyncio.DatagramProtocol):
     def _on_position_target(self, m, addr: Address) -> None:
         if not self._for_me(m):
             return
-        self.setpoint_arrivals_unix_s.append(time.time())  # as the fleet's true clock (sitl.world) reads it; GPS time on saving
-        setpoint = read_setpoint(m, self.world.loop_time())
+        arrived_unix_s = self._kernel_arrival_unix_s()
+        self.setpoint_arrivals_unix_s.append(arrived_unix_s)  # the fleet's true clock (sitl.world); GPS time on saving
+        setpoint = read_setpoint(m, self.world.loop_time() - (time.time() - arrived_unix_s))
         if setpoint is None:
             self.unusable += 1
             return
