@@ -266,7 +266,7 @@ def wire_spacing_ms(arrivals_gps_s: np.ndarray) -> np.ndarray:
 
 def clock_changes(records: list[dict]) -> list[tuple[str, float]]:
     """("pause" or "continue", GPS s) of each show clock change the station commanded, from its flight-log records."""
-    start_gps_s = next(r["t_gps"] - r["t_show"] for r in records if r.get("t_show") is not None)
+    start_gps_s = round(next(r["t_gps"] - r["t_show"] for r in records if r.get("t_show") is not None), 3)  # whole ms
     changes = (_CLOCK_CHANGE.search(r.get("text", "")) for r in records if r["kind"] == "event")
     return [(m.group(1), start_gps_s + float(m.group(2))) for m in changes if m]
 

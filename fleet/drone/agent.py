@@ -176,9 +176,10 @@ class Agent:
 
     async def _tick_setpoints(self) -> None:
         """The core's tick at deadlines k * SETPOINT_PERIOD_S from the last named instant (the core's
-        ``next_instant_gps_s``: the grid is moved so that a tick falls on it, given the GPS time of the instant,
-        not of a wake-up a moment later); a late tick does not move the next deadline, ticks missed
-        altogether are skipped. A command that names a new instant wakes the loop to look again."""
+        ``next_instant_gps_s``: the grid is moved so that a tick falls on it, and that tick is given a GPS time
+        no earlier than the instant, even if the GNSS clock moved a little while it slept); a late tick does not
+        move the next deadline, ticks missed altogether are skipped. A command that names a new instant wakes
+        the loop to look again."""
         loop = asyncio.get_running_loop()
         endpoint, autopilot = self.endpoint, self.autopilot
         deadline = loop.time()

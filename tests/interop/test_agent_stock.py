@@ -22,7 +22,7 @@ import pytest
 pytest.importorskip("mavsdk")
 stock = pytest.importorskip("sitl.stock")
 
-from fleet.drone.agent import SETPOINT_RATE_HZ
+from fleet.drone.agent import SETPOINT_PERIOD_S, Agent
 from fleet.drone.autopilot import Activity
 from fleet.drone.mavsdk_autopilot import SETPOINT_STALL_S, MavsdkAutopilot
 from gcs.assets import assets_from_plan, show_plan_from
@@ -149,6 +149,43 @@ async def test_a_stalled_setpoint_loop_stops_offboard_so_the_px4_holds_instead_o
     assert vehicle.mode.name == "HOLD" and vehicle.setpoint.received_s < stalled_at + SETPOINT_STALL_S + 0.15
 
 
+async def test_the_setpoint_loop_ticks_at_each_named_instant_and_its_25_hz_grid_moves_onto_it():
+    with FleetThread("px4") as sim:
+        agent = Agent(sim.url, ("127.0.0.1", 0), ("127.0.0.1", 9))
+        try:
+            await agent.start()
+            endpoint, loop = agent.endpoint, asyncio.get_running_loop()
+            ticks: list[tuple[float, float | None]] = []  # (loop time, the GPS time the tick was given)
+            at_instant = lambda gps, instant: gps is not None and instant <= gps < instant + SETPOINT_PERIOD_S  # noqa: E731
+            endpoint.tick = lambda gps_time_s=None: ticks.append((loop.time(), gps_time_s))
+            named: list[float] = []
+            endpoint.next_instant_gps_s = lambda: min((t for t in named if t > agent.autopilot.gps_time_s()), default=None)
+            await wait_for(lambda: len(ticks) >= 3, 5.0)
+            # an instant named well ahead (as a pause is, 1 s), between two ticks of the grid
+            first = agent.autopilot.gps_time_s() + 0.5 + SETPOINT_PERIOD_S / 3
+            at_loop_s = {first: loop.time() + first - agent.autopilot.gps_time_s()}
+            named.append(first)
+            await wait_for(lambda: any(at_instant(gps, first) for _, gps in ticks), 5.0)
+            await wait_for(lambda: len(ticks) - next(i for i, (_, gps) in enumerate(ticks) if at_instant(gps, first)) > 20, 5.0)
+            # one named just after a tick, nearer than the next one: the command wakes the sleeping loop
+            second = agent.autopilot.gps_time_s() + SETPOINT_PERIOD_S / 4
+            at_loop_s[second] = loop.time() + second - agent.autopilot.gps_time_s()
+            named.append(second)
+            endpoint.on_instant_named()
+            await wait_for(lambda: any(at_instant(gps, second) for _, gps in ticks), 5.0)
+            await wait_for(lambda: len(ticks) - next(i for i, (_, gps) in enumerate(ticks) if at_instant(gps, second)) > 20, 5.0)
+        finally:
+            await agent.close()
+    times = np.array([t for t, _ in ticks])
+    at_instant = lambda gps, instant: gps is not None and instant <= gps < instant + SETPOINT_PERIOD_S  # noqa: E731
+    for instant in (first, second):
+        k = next(i for i, (_, gps) in enumerate(ticks) if at_instant(gps, instant))
+        # the grid goes on from the instant: the ticks after it fall whole periods after it (each woken a little late)
+        periods = (times[k : k + 21] - at_loop_s[instant]) / SETPOINT_PERIOD_S
+        assert abs(np.median(periods - np.round(periods))) < 0.1 and np.all(np.diff(np.round(periods)) >= 1), periods
+    assert second > first and len([1 for _, gps in ticks if gps is not None]) == 2  # each instant ticked once
+
+
 @pytest.mark.xdist_group("processes")
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
 def test_a_5_drone_rehearsal_with_one_agent_per_stock_autopilot_lands_every_drone_on_its_plan(autopilot, tmp_path):
@@ -216,6 +253,9 @@ async def test_a_cut_autopilot_link_is_reported_and_the_station_pauses_the_show_
     changes = clock_changes(records)
     assert [verb for verb, _ in changes] == ["pause", "continue"]
     others = np.delete(truth["setpoint_arrivals_gps_s"], 2, axis=0)  # drone 2's setpoints do not reach its autopilot
-    for verb, instant_gps_s in changes:  # on every other drone, the first setpoint on the changed clock within one period
+    # on every other drone the first setpoint on the changed clock arrives within half a period: its agent ticks at
+    # the instant (a few ms of wake-up, MAVSDK and socket on this machine; 1-10 ms measured), where a loop that
+    # ignored the instant would deliver it anywhere in 0-40 ms (8 delays all under 20 ms by chance: 1 in 256)
+    for verb, instant_gps_s in changes:
         delays_s = setpoint_delay_s(others, instant_gps_s)
-        assert np.all(delays_s <= 1.0 / SETPOINT_RATE_HZ + 0.002), (verb, delays_s)  # + the flight log's ms rounding
+        assert np.all(delays_s <= SETPOINT_PERIOD_S / 2), (verb, delays_s)
