@@ -30,6 +30,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from fleet.drone.mavsdk_autopilot import AGENT_SYSTEM_ID
+
 log = logging.getLogger("droneshow.rehearse")
 
 HOST = "127.0.0.1"
@@ -54,15 +56,15 @@ class AgentFaults:
     cut_link: dict[int, tuple[float, float]] = field(default_factory=dict)
 
 
-AGENT_SYSTEM_ID = 1
-"""The MAVLink system id of MAVSDK's heartbeats as a companion computer (component 195), the agent's towards its autopilot."""
 FAILSAFE_PARAMS: dict[str, dict[str, int | float]] = {
     "px4": {"COM_OF_LOSS_T": 1.0, "COM_OBL_RC_ACT": 4},
-    "ardupilot": {"GUID_TIMEOUT": 3.0, "FS_GCS_ENABLE": 5, "FS_GCS_TIMEOUT": 5.0, "SYSID_MYGCS": AGENT_SYSTEM_ID},
+    "ardupilot": {"GUID_TIMEOUT": 3.0, "FS_GCS_ENABLE": 5, "FS_GCS_TIMEOUT": 5.0, "SYSID_MYGCS": AGENT_SYSTEM_ID,
+                  "SYSID_ENFORCE": 1},
 }
 """What each agent writes to its simulated autopilot (``droneshow agent --param``), as docs/agent.md tells a
 crew: PX4 lands 1 s + COM_FAIL_ACT_T after its setpoints stop; ArduPilot drops the feed-forward after
-GUID_TIMEOUT and holds its last target, and lands 5 s after its agent's heartbeats stop (GCS failsafe)."""
+GUID_TIMEOUT and holds its last target, lands 5 s after its agent's heartbeats stop (GCS failsafe: the agent's
+system id is SYSID_MYGCS), and hears no other system than itself and the agent (SYSID_ENFORCE)."""
 
 
 @dataclass(frozen=True)

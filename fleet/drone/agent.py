@@ -22,7 +22,7 @@ import numpy as np
 
 from fleet.drone.autopilot import Activity
 from fleet.drone.endpoint import Address, DroneEndpoint
-from fleet.drone.mavsdk_autopilot import MavsdkAutopilot
+from fleet.drone.mavsdk_autopilot import AGENT_SYSTEM_ID, MavsdkAutopilot
 from fleet.drone.streams import StreamScheduler
 from fleet.drone.telemetry import statustext
 from fleet.mavlink.codec import mavlink2
@@ -113,13 +113,14 @@ class AgentEndpoint(DroneEndpoint):
 
 class Agent:
     """The agent for the autopilot at ``autopilot_url``, serving the station at ``gcs`` on ``listen``;
-    ``autopilot_params`` are written to the autopilot when it connects (e.g. its failsafe actions)."""
+    ``autopilot_params`` are written to the autopilot when it connects (e.g. its failsafe actions);
+    ``system_id`` is the agent's own towards the autopilot (``mavsdk_autopilot.AGENT_SYSTEM_ID``)."""
 
     def __init__(
         self, autopilot_url: str, listen: Address, gcs: Address, signing_key: bytes | None = None,
-        autopilot_params: dict[str, int | float] | None = None,
+        autopilot_params: dict[str, int | float] | None = None, system_id: int = AGENT_SYSTEM_ID,
     ) -> None:  # fmt: skip
-        self.autopilot = MavsdkAutopilot(autopilot_url)
+        self.autopilot = MavsdkAutopilot(autopilot_url, system_id)
         self.autopilot_params = autopilot_params or {}
         self.listen = listen
         self.gcs = gcs

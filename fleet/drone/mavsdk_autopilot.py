@@ -58,6 +58,12 @@ log = logging.getLogger(__name__)
 mavsdk_log = logging.getLogger("mavsdk")
 _LOG_LEVELS = {LogLevel.DEBUG: logging.DEBUG, LogLevel.INFO: logging.INFO, LogLevel.WARN: logging.WARNING, LogLevel.ERROR: logging.ERROR}
 
+AGENT_SYSTEM_ID = 254
+"""The agent's own MAVLink system id towards its autopilot (MAVSDK's, as a companion computer, component 195):
+none of droneshow's drones has it (their autopilots' ids are 1-250) nor do ground stations by default (255).
+ArduPilot counts the heartbeats of its SYSID_MYGCS (4.7: MAV_GCS_SYSID) for its GCS failsafe, so the crew sets
+that to this id; MAVSDK's own default, 1, is drone 1's autopilot, whose other components' heartbeats would then
+keep the failsafe from ever catching a dead agent."""
 CONNECT_TIMEOUT_S = 30.0
 """How long to wait for the autopilot's first heartbeat, its EKF origin and its GNSS time."""
 REQUEST_RETRIES = 3
@@ -100,10 +106,12 @@ def _enu_ned(v: np.ndarray) -> tuple[float, float, float]:
 
 
 class MavsdkAutopilot:
-    """The autopilot at ``url`` (a MAVSDK connection URL, e.g. ``serial:///dev/ttyAMA0:921600``); ``await start()`` first."""
+    """The autopilot at ``url`` (a MAVSDK connection URL, e.g. ``serial:///dev/ttyAMA0:921600``), reached as MAVLink
+    system ``own_system_id``; ``await start()`` first."""
 
-    def __init__(self, url: str) -> None:
+    def __init__(self, url: str, own_system_id: int = AGENT_SYSTEM_ID) -> None:
         self.url = url
+        self.own_system_id = own_system_id
         self.kind = AutopilotType.UNKNOWN
         self.system_id = 0
         self._mavsdk: Mavsdk | None = None
@@ -148,10 +156,13 @@ class MavsdkAutopilot:
 
     # ---- life cycle ----------------------------------------------------------------------------
     async def start(self, timeout_s: float = CONNECT_TIMEOUT_S) -> None:
-        """Connect, subscribe, and wait for the EKF origin and the GNSS time; TimeoutError after ``timeout_s``."""
+        """Connect, subscribe, and wait for the EKF origin and the GNSS time; TimeoutError after ``timeout_s``,
+        RuntimeError when the autopilot's system id is the agent's own."""
         self._loop = asyncio.get_running_loop()
         log_subscribe(_to_logging)
-        self._mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER))
+        configuration = Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER)
+        configuration.system_id = self.own_system_id
+        self._mavsdk = Mavsdk(configuration)
         connected = self._mavsdk.add_any_connection(self.url)  # opens the port or socket at once
         if connected != ConnectionResult.SUCCESS:
             raise ConnectionError(f"cannot open {self.url}: {connected.name}")
@@ -160,6 +171,8 @@ class MavsdkAutopilot:
             raise TimeoutError(f"no autopilot heartbeat on {self.url} within {timeout_s:.0f} s")
         self.kind = system.autopilot_type()
         self.system_id = system.get_system_id()
+        if self.system_id == self.own_system_id:
+            raise RuntimeError(f"the autopilot has system id {self.system_id}, the agent's own: give the agent another")
         self._telemetry, self._action = Telemetry(system), Action(system)
         self._offboard, self._rtk, self._param = Offboard(system), Rtk(system), Param(system)
         self._direct = MavlinkDirect(system)

@@ -18,6 +18,7 @@ import signal
 import sys
 from pathlib import Path
 
+from fleet.drone.mavsdk_autopilot import AGENT_SYSTEM_ID
 from planner.errors import InputError
 
 CLOSE_TIMEOUT_S = 3.0
@@ -33,6 +34,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--signing-key", type=Path, help="MAVLink 2 signing key file; unsigned commands are then ignored")
     parser.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                         help="write this autopilot parameter at start (repeatable; 4 is an integer, 4.0 a real), e.g. COM_OBL_RC_ACT=4")
+    parser.add_argument("--system-id", default=str(AGENT_SYSTEM_ID),
+                        help="this agent's MAVLink system id towards the autopilot, 1-255 and not the autopilot's own; ArduPilot's "
+                             "SYSID_MYGCS must be set to it for its GCS failsafe to watch the agent (default %(default)s)")
     parser.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
 
 
@@ -66,23 +70,25 @@ def run(args: argparse.Namespace) -> int:
     listen = parse_address("--listen", args.listen, allow_port_zero=True)
     gcs = parse_address("--gcs", args.gcs)
     params = parse_params(args.param)
+    if not args.system_id.isdigit() or not 1 <= int(args.system_id) <= 255:
+        raise InputError(f"--system-id: {args.system_id!r} is not a MAVLink system id (1-255)")
     key = None
     if args.signing_key is not None:
         from fleet.mavlink.signing import load_key
 
         key = load_key(args.signing_key)
     logging.basicConfig(level=args.log_level, stream=sys.stdout, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
-    return asyncio.run(_serve(args.autopilot, listen, gcs, key, params))
+    return asyncio.run(_serve(args.autopilot, listen, gcs, key, params, int(args.system_id)))
 
 
-async def _serve(url: str, listen: tuple[str, int], gcs: tuple[str, int], key: bytes | None, params: dict) -> int:
+async def _serve(url: str, listen: tuple[str, int], gcs: tuple[str, int], key: bytes | None, params: dict, system_id: int) -> int:
     from fleet.drone.agent import Agent
 
     loop = asyncio.get_running_loop()
     stop = asyncio.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(sig, stop.set)
-    agent = Agent(url, listen, gcs, key, params)
+    agent = Agent(url, listen, gcs, key, params, system_id)
     try:
         await agent.start()
     except ConnectionError as exc:

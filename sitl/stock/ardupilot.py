@@ -6,9 +6,10 @@ number (ACCEPTED, or FAILED when the mode cannot be entered), arming refused wit
 WPNAV_SPEED_UP to param7 m above home), SET_POSITION_TARGET_LOCAL_NED taken in GUIDED only and
 flown once airborne (velocity and acceleration zeroed after GUID_TIMEOUT without an update, the
 position kept), LOITER/BRAKE hold, LAND, RTL (up to RTL_ALT, over home at WPNAV_SPEED, loiter
-RTL_LOIT_TIME, land), auto-disarm (DISARM_DELAY), the circular/altitude fence (FENCE_*) and the GCS
+RTL_LOIT_TIME, land), auto-disarm (DISARM_DELAY), the circular/altitude fence (FENCE_*), the GCS
 failsafe (FS_GCS_ENABLE: no HEARTBEAT from SYSID_MYGCS for FS_GCS_TIMEOUT, which is how a companion
-computer's death is caught: a GUIDED position target is otherwise held for ever).
+computer's death is caught: a GUIDED position target is otherwise held for ever) and SYSID_ENFORCE
+(nothing heard from systems other than its own and SYSID_MYGCS).
 See docs/autopilots.md for what is and is not modelled.
 """
 
@@ -87,6 +88,7 @@ PARAMS = (
     StockParam("FS_GCS_TIMEOUT", P.REAL32, 5.0, 2.0, 120.0),
     StockParam("FS_OPTIONS", P.INT32, 0, 0, 63),
     StockParam("SYSID_MYGCS", P.INT16, 255, 1, 255),
+    StockParam("SYSID_ENFORCE", P.INT8, 0, 0, 1),
 )
 
 
@@ -121,8 +123,16 @@ class ArduCopterVehicle(StockVehicle):
         self._handlers["HEARTBEAT"] = self._on_heartbeat
 
     def _on_heartbeat(self, m: MAVLinkMessage, addr) -> None:
+        """GCS_MAVLINK::handle_heartbeat: a HEARTBEAT from system SYSID_MYGCS, any component, feeds the GCS failsafe."""
         if m.get_srcSystem() == self.params["SYSID_MYGCS"]:
             self.gcs_seen_s = self.world.loop_time()
+
+    def accepts(self, message: MAVLinkMessage) -> bool:
+        """GCS_MAVLINK::accept_packet: with SYSID_ENFORCE 1 only its own system (its components, e.g. a companion
+        computer with its system id), SYSID_MYGCS and radios (RADIO, RADIO_STATUS) are heard."""
+        sender = message.get_srcSystem()
+        return (self.params["SYSID_ENFORCE"] != 1 or sender in (self.system_id, self.params["SYSID_MYGCS"])
+                or message.get_type() in ("RADIO", "RADIO_STATUS"))  # fmt: skip
 
     # ---- what it reports ------------------------------------------------------------------------
     def heartbeat(self) -> MAVLinkMessage:

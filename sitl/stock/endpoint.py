@@ -124,6 +124,8 @@ class StockVehicle(asyncio.DatagramProtocol):
         """The latest SET_POSITION_TARGET_LOCAL_NED the model took (PX4: any; ArduPilot: in GUIDED)."""
         self.yaw_rad = 0.0
         self.unusable = 0
+        self.refused = 0
+        """Well-formed messages not heard because of their sender (``accepts``)."""
         self.setpoint_arrivals_unix_s: list[float] = []
         """The UNIX time (s, the fleet's true clock) at which each SET_POSITION_TARGET_LOCAL_NED for this drone reached its socket."""
         self._grounded_since_s: float | None = None
@@ -183,6 +185,10 @@ class StockVehicle(asyncio.DatagramProtocol):
 
     def on_disarmed(self) -> None:
         """The autopilot's own state after a disarm (e.g. its mode on the ground)."""
+
+    def accepts(self, message: MAVLinkMessage) -> bool:
+        """Autopilot model: whether a message from its sender is heard at all (default: from anyone)."""
+        return True
 
     DISARM_IN_AIR_RESULT: MavResult = MavResult.DENIED
 
@@ -352,6 +358,9 @@ class StockVehicle(asyncio.DatagramProtocol):
         if not self.alive:
             return
         for message in self.codec.parse_datagram(data):
+            if not self.accepts(message):
+                self.refused += 1
+                continue
             self._peers[addr] = time.monotonic()
             if len(self._peers) > MAX_PEERS:
                 del self._peers[min(self._peers, key=self._peers.get)]

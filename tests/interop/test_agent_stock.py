@@ -24,7 +24,7 @@ stock = pytest.importorskip("sitl.stock")
 
 from fleet.drone.agent import SETPOINT_PERIOD_S, Agent
 from fleet.drone.autopilot import Activity
-from fleet.drone.mavsdk_autopilot import SETPOINT_STALL_S, MavsdkAutopilot
+from fleet.drone.mavsdk_autopilot import AGENT_SYSTEM_ID, SETPOINT_STALL_S, MavsdkAutopilot
 from gcs.assets import assets_from_plan, show_plan_from
 from gcs.cli.rehearse import BUNDLED_CAPTURE, rehearse
 from gcs.rehearse_agents import AgentFaults, AgentOptions, clock_changes, setpoint_delay_s
@@ -149,6 +149,36 @@ async def test_a_stalled_setpoint_loop_stops_offboard_so_the_px4_holds_instead_o
     assert vehicle.mode.name == "HOLD" and vehicle.setpoint.received_s < stalled_at + SETPOINT_STALL_S + 0.15
 
 
+async def test_on_an_ardupilot_with_system_id_1_the_agents_own_id_feeds_its_gcs_failsafe_and_is_heard_under_sysid_enforce():
+    from pymavlink import mavutil
+
+    with FleetThread("ardupilot") as sim:
+        vehicle = sim.vehicle
+        assert vehicle.system_id == 1  # drone 1's autopilot: MAVSDK's own default system id as a companion computer
+        clashing = MavsdkAutopilot(sim.url, own_system_id=1)
+        try:
+            with pytest.raises(RuntimeError, match="system id 1, the agent's own"):
+                await clashing.start(timeout_s=20.0)
+        finally:
+            await clashing.close()
+        autopilot = MavsdkAutopilot(sim.url)
+        try:
+            await autopilot.start(timeout_s=20.0)
+            await autopilot.set_params({"SYSID_MYGCS": AGENT_SYSTEM_ID, "SYSID_ENFORCE": 1, "FS_GCS_ENABLE": 5})
+            assert vehicle.params["SYSID_ENFORCE"] == 1 and vehicle.gcs_seen_s is None  # 255 (its default) was never heard
+            await wait_for(lambda: vehicle.gcs_seen_s is not None, 5.0)  # the agent's heartbeats (1 Hz) now feed it
+            station = mavutil.mavlink_connection(f"udpout:127.0.0.1:{sim.fleet.endpoints[0][1]}", source_system=255, source_component=190)
+            try:  # a ground station at its usual id is not heard any more: its parameter write is dropped
+                station.mav.param_set_send(1, 1, b"FS_GCS_TIMEOUT", 30.0, mavutil.mavlink.MAV_PARAM_TYPE_REAL32)
+                await wait_for(lambda: vehicle.refused > 0, 5.0)
+            finally:
+                station.close()
+            assert vehicle.params["FS_GCS_TIMEOUT"] == 5.0
+            assert np.allclose(await autopilot.read_origin(), sim.fleet.origin, atol=1e-5)  # the agent's own requests are answered
+        finally:
+            await autopilot.close()
+
+
 async def test_the_setpoint_loop_ticks_at_each_named_instant_and_its_25_hz_grid_moves_onto_it():
     with FleetThread("px4") as sim:
         agent = Agent(sim.url, ("127.0.0.1", 0), ("127.0.0.1", 9))
@@ -241,8 +271,9 @@ async def test_an_agent_killed_mid_show_leaves_its_autopilot_to_land_by_its_loss
 
 
 @pytest.mark.slow
-async def test_a_cut_autopilot_link_is_reported_and_the_station_pauses_the_show_then_every_drone_lands(tmp_path):
-    report, records, truth = await rehearse_ring(tmp_path, AgentOptions("ardupilot", AgentFaults(cut_link={2: (2.0, 3.0)})))
+@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+async def test_a_cut_autopilot_link_is_reported_and_the_station_pauses_the_show_then_every_drone_lands(autopilot, tmp_path):
+    report, records, truth = await rehearse_ring(tmp_path, AgentOptions(autopilot, AgentFaults(cut_link={2: (2.0, 3.0)})))
     cut_at = next(e["t_unix"] for e in report["extra"]["agent_events"] if e["what"] == "link cut")
     reported_s = seconds_after(records, cut_at, lambda r: r["kind"] == "event" and "autopilot link lost" in r.get("text", ""))
     assert reported_s is not None and reported_s < 2.0
