@@ -468,6 +468,7 @@ class MavsdkAutopilot:
             if self.kind == AutopilotType.ARDUPILOT:
                 await self._request(self._offboard.start)  # GUIDED
                 await self._request(self._action.arm)
+                await self._request(self._action.set_takeoff_altitude, TAKEOFF_ALTITUDE_M)  # now, not when its climb is due
             else:
                 await self._request(self._action.arm)
                 await self._request(self._offboard.start)
@@ -477,7 +478,6 @@ class MavsdkAutopilot:
 
     async def _take_off(self) -> None:
         try:
-            await self._request(self._action.set_takeoff_altitude, TAKEOFF_ALTITUDE_M)
             await self._request(self._action.takeoff)
         except Exception as exc:  # noqa: BLE001
             self._launch_refused(exc)
