@@ -16,7 +16,9 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import math
 from collections import deque
+from collections.abc import Callable
 
 import numpy as np
 
@@ -26,6 +28,7 @@ from fleet.drone.mavsdk_autopilot import AGENT_SYSTEM_ID, MavsdkAutopilot
 from fleet.drone.streams import StreamScheduler
 from fleet.drone.telemetry import statustext
 from fleet.mavlink.codec import mavlink2
+from fleet.mavlink.commands import MavResult
 from fleet.stage import ShowStage
 
 log = logging.getLogger(__name__)
@@ -55,9 +58,14 @@ class AgentEndpoint(DroneEndpoint):
     telemetry (the simulator's physics reports it to its drones; here nothing else would).
     """
 
-    def __init__(self, autopilot: MavsdkAutopilot, number: int, gcs: Address, signing_key: bytes | None = None) -> None:
+    def __init__(
+        self, autopilot: MavsdkAutopilot, number: int, gcs: Address, signing_key: bytes | None = None,
+        on_instant_named: Callable[[], None] = lambda: None,
+    ) -> None:  # fmt: skip
         loop = asyncio.get_running_loop()
         super().__init__(autopilot, number, gcs, StreamScheduler(1, loop.time(), seed=number), 0, signing_key)
+        self.on_instant_named = on_instant_named
+        """Called after each command that may name a new instant (``next_instant_gps_s``: a pause, a landing)."""
         self._stage_before_loss: ShowStage | None = None
         self._coming_down = False  # landing, returning or falling at the last tick
         self.link_losses = 0
@@ -88,18 +96,15 @@ class AgentEndpoint(DroneEndpoint):
             self.on_touchdown()
         self._coming_down = activity in _COMING_DOWN
 
-    def request_pause(self, resume: bool, at_s: float) -> tuple[int, int]:
+    def request_pause(self, resume: bool, at_s: float) -> tuple[MavResult, int]:
         result = super().request_pause(resume, at_s)
         self.on_instant_named()
         return result
 
-    def request_landing(self, show_id: int, at_s: float) -> tuple[int, int]:
+    def request_landing(self, show_id: int, at_s: float) -> tuple[MavResult, int]:
         result = super().request_landing(show_id, at_s)
         self.on_instant_named()
         return result
-
-    def on_instant_named(self) -> None:
-        """A command may have named a new instant (``next_instant_gps_s``): the agent's loop replaces this to look again."""
 
     def _prepare_autopilot(self) -> None:
         """Arm the autopilot ARM_LEAD_S before the start; disarm it on the ground when the core is not armed."""
@@ -142,8 +147,7 @@ class Agent:
         await self.autopilot.set_params(self.autopilot_params)
         loop = asyncio.get_running_loop()
         number = (self.autopilot.system_id - 1) % 250  # the station sees the autopilot's system id
-        self.endpoint = AgentEndpoint(self.autopilot, number, self.gcs, self.signing_key)
-        self.endpoint.on_instant_named = self._wake_setpoint_loop
+        self.endpoint = AgentEndpoint(self.autopilot, number, self.gcs, self.signing_key, self._wake_setpoint_loop)
         self._transport, _ = await loop.create_datagram_endpoint(lambda: self.endpoint, local_addr=self.listen)
         self._tasks = [
             asyncio.create_task(self._tick_setpoints(), name="agent-setpoints"),
@@ -184,23 +188,26 @@ class Agent:
         loop = asyncio.get_running_loop()
         endpoint, autopilot = self.endpoint, self.autopilot
         deadline = loop.time()
+        ticked_instant_gps_s = -math.inf  # the last named instant ticked (once, even if that tick failed)
         while True:
             now = loop.time()
             if now - deadline > SETPOINT_PERIOD_S:
                 deadline += SETPOINT_PERIOD_S * int((now - deadline) / SETPOINT_PERIOD_S)
-            instant_gps_s = endpoint.next_instant_gps_s()
-            instant_s = None if instant_gps_s is None else now + instant_gps_s - autopilot.gps_time_s()
-            on_instant = instant_s is not None and instant_s < deadline
-            if on_instant:
-                deadline = instant_s
-            if not await self._sleep_until(deadline):
+            wake_s, instant_gps_s = deadline, endpoint.next_instant_gps_s()
+            if instant_gps_s is not None and instant_gps_s > ticked_instant_gps_s:
+                wake_s = min(deadline, now + instant_gps_s - autopilot.gps_time_s())
+            if wake_s == deadline:
+                instant_gps_s = None
+            if not await self._sleep_until(wake_s):
                 continue  # woken by a newly named instant
-            self.tick_lateness_s.append(loop.time() - deadline)
+            self.tick_lateness_s.append(loop.time() - wake_s)
+            if instant_gps_s is not None:
+                ticked_instant_gps_s = instant_gps_s
             try:
-                endpoint.tick(max(autopilot.gps_time_s(), instant_gps_s) if on_instant else None)
+                endpoint.tick(None if instant_gps_s is None else max(autopilot.gps_time_s(), instant_gps_s))
             except Exception:  # noqa: BLE001 - one bad tick must not stop the drone
                 log.exception("agent: setpoint tick failed")
-            deadline += SETPOINT_PERIOD_S
+            deadline = wake_s + SETPOINT_PERIOD_S
 
     async def _sleep_until(self, deadline_s: float) -> bool:
         """Sleep until loop time ``deadline_s``: True, or False when ``_wake_setpoint_loop`` woke it before."""

@@ -364,7 +364,8 @@ class DroneCore:
         """GPS time of the next instant the show names after the last tick (its start, a pause or continue
         ramp's start, a landing's activation), or None: a loop ticking on a schedule can tick at it as well."""
         if self.stage == ShowStage.WAITING:
-            instants = [self.params.start_time_gps_s() or -math.inf]
+            start_s = self.params.start_time_gps_s()
+            instants = [] if start_s is None else [start_s]
         elif self.stage in _SHOW_STAGES:
             instants = [self._show_start_s + ramp.start_s for ramp in self.show_clock.ramps]
             if self._landing_at_s is not None and self._show_program is None:
