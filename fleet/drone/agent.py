@@ -38,10 +38,6 @@ SETPOINT_PERIOD_S = 1.0 / SETPOINT_RATE_HZ
 ARM_LEAD_S = 2.0
 """The autopilot is armed this long before the GPS start time (``MavsdkAutopilot.arm_for_start``): enough for
 its arming and mode commands to be acknowledged, well inside PX4's COM_DISARM_PRFLT and ArduPilot's DISARM_DELAY."""
-TELEMETRY_TICK_S = 0.02
-"""How often the telemetry to the station is polled: its streams run at 4 Hz or less, and each message is built
-(its time stamps read) when it leaves, so 20 ms costs no accuracy; half the wake-ups of 10 ms (the loop's largest
-share of an agent's CPU in a 5-drone profile)."""
 _ALIVE = np.ones(1, dtype=bool)
 _FLYING_STAGES = (ShowStage.TAKEOFF, ShowStage.SHOW, ShowStage.LANDING, ShowStage.HOLD)
 _COMING_DOWN = (Activity.LANDING, Activity.RETURNING, Activity.FALLING)
@@ -149,10 +145,7 @@ class Agent:
         number = (self.autopilot.system_id - 1) % 250  # the station sees the autopilot's system id
         self.endpoint = AgentEndpoint(self.autopilot, number, self.gcs, self.signing_key, self._wake_setpoint_loop)
         self._transport, _ = await loop.create_datagram_endpoint(lambda: self.endpoint, local_addr=self.listen)
-        self._tasks = [
-            asyncio.create_task(self._tick_setpoints(), name="agent-setpoints"),
-            asyncio.create_task(self._every(TELEMETRY_TICK_S, self._send_due_telemetry), name="agent-telemetry"),
-        ]
+        self._tasks = [asyncio.create_task(self._tick_setpoints(), name="agent-setpoints")]
 
     def spacing_line(self) -> str:
         """One line on the setpoints sent: how many, percentiles of their spacing (ms), and of how late the setpoint
@@ -184,7 +177,9 @@ class Agent:
         ``next_instant_gps_s``: the grid is moved so that a tick falls on it, and that tick is given a GPS time
         no earlier than the instant, even if the GNSS clock moved a little while it slept); a late tick does not
         move the next deadline, ticks missed altogether are skipped. A command that names a new instant wakes
-        the loop to look again."""
+        the loop to look again. The telemetry due to the station leaves after each tick's setpoint: its streams run
+        at 4 Hz or less and each message is built (its time stamps read) as it leaves, so 40 ms costs no accuracy,
+        and one wake-up serves both (the loop's wake-ups were the largest share of an agent's CPU)."""
         loop = asyncio.get_running_loop()
         endpoint, autopilot = self.endpoint, self.autopilot
         deadline = loop.time()
@@ -207,6 +202,10 @@ class Agent:
                 endpoint.tick(None if instant_gps_s is None else max(autopilot.gps_time_s(), instant_gps_s))
             except Exception:  # noqa: BLE001 - one bad tick must not stop the drone
                 log.exception("agent: setpoint tick failed")
+            try:  # after the setpoint has left
+                self._send_due_telemetry()
+            except Exception:  # noqa: BLE001
+                log.exception("agent: telemetry failed")
             deadline = wake_s + SETPOINT_PERIOD_S
 
     async def _sleep_until(self, deadline_s: float) -> bool:
@@ -223,22 +222,6 @@ class Agent:
     def _wake_setpoint_loop(self) -> None:
         if self._wake is not None:
             _resolve(self._wake, False)
-
-    async def _every(self, period_s: float, work) -> None:
-        """``work()`` at deadlines start + k * period_s: a late tick does not move the next deadline;
-        ticks missed altogether are skipped (never run back to back)."""
-        loop = asyncio.get_running_loop()
-        deadline = loop.time()
-        while True:
-            now = loop.time()
-            if now - deadline > period_s:
-                deadline += period_s * int((now - deadline) / period_s)
-            await asyncio.sleep(max(0.0, deadline - now))
-            try:
-                work()
-            except Exception:  # noqa: BLE001 - one bad tick must not stop the drone
-                log.exception("agent: %s failed", getattr(work, "__name__", work))
-            deadline += period_s
 
 
 def _resolve(future: asyncio.Future, value: bool) -> None:
