@@ -89,6 +89,11 @@ TAKEOFF_CLIMB_M = 0.02
 """ArduPilot's setpoint counts as climbing once this far above the show's first setpoint of the flight (not
 above the GNSS's idea of the ground, nor by a velocity that a fitted trajectory may show at rest): a drone
 lifted early, whose row has not started, would be set down again by its land detector."""
+TAKEOFF_LOOKAHEAD_S = 0.04
+"""ArduPilot's NAV_TAKEOFF goes at the instant its setpoint is predicted (from its velocity and acceleration) to climb
+past TAKEOFF_CLIMB_M within this long, one setpoint period, rather than at the first tick after it: the rows of a
+takeoff start at any instant (the demo's every 0.5 s), the ticks every 40 ms, and that up-to-a-period wait, different
+from row to row, was most of ArduPilot's start spread."""
 LAUNCH_MAX_HEIGHT_M = 3.0
 """A setpoint on the ground launches only when it is at most this high above the ground: a launch that
 comes late (e.g. after a refused arming) must not fly straight up into a show already under way."""
@@ -436,9 +441,11 @@ class MavsdkAutopilot:
         if self._takeoff_due:  # ArduPilot takes off when its setpoint first climbs (its row may start later)
             if self._takeoff_base_z is None:
                 self._takeoff_base_z = float(position[2])
-            if position[2] - self._takeoff_base_z > TAKEOFF_CLIMB_M:
+            gap_m = float(position[2]) - self._takeoff_base_z - TAKEOFF_CLIMB_M
+            due_in_s = _time_to_rise(gap_m, float(velocity[2]), float(acceleration[2]))
+            if due_in_s is not None and due_in_s <= TAKEOFF_LOOKAHEAD_S:
                 self._takeoff_due = False
-                self._loop.create_task(self._take_off())
+                self._loop.create_task(self._take_off(due_in_s))
 
     def _hold_launch_yaw(self) -> None:
         yaw_deg = float(self._telemetry.attitude_euler().yaw_deg)  # the latest ATTITUDE MAVSDK holds, no request
@@ -476,7 +483,8 @@ class MavsdkAutopilot:
         except Exception as exc:  # noqa: BLE001 - any refusal ends the launch the same way
             self._launch_refused(exc)
 
-    async def _take_off(self) -> None:
+    async def _take_off(self, after_s: float) -> None:
+        await asyncio.sleep(after_s)
         try:
             await self._request(self._action.takeoff)
         except Exception as exc:  # noqa: BLE001
@@ -550,6 +558,20 @@ def _to_logging(level: LogLevel, message: str, file: str | None, line: int) -> b
     """MAVSDK's own log lines go to the ``mavsdk`` logger instead of its coloured stdout."""
     mavsdk_log.log(_LOG_LEVELS.get(level, logging.INFO), "%s", message)
     return True
+
+
+def _time_to_rise(gap_m: float, velocity_mps: float, acceleration_mps2: float) -> float | None:
+    """Seconds until a height ``gap_m`` below (negative) a threshold, moving at ``velocity_mps`` and
+    ``acceleration_mps2`` (up positive), reaches it: 0 when above it already, None when it never does."""
+    if gap_m >= 0:
+        return 0.0
+    if abs(acceleration_mps2) < 1e-9:
+        return -gap_m / velocity_mps if velocity_mps > 0 else None
+    discriminant = velocity_mps**2 - 2 * acceleration_mps2 * gap_m
+    if discriminant < 0:
+        return None
+    roots = ((-velocity_mps + sign * math.sqrt(discriminant)) / acceleration_mps2 for sign in (1, -1))
+    return min((t for t in roots if t > 0), default=None)
 
 
 def _distance_m(a: tuple[float, float, float], b: tuple[float, float, float]) -> float:
