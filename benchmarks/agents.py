@@ -7,9 +7,10 @@ fleet (droneshow's own firmware, the baseline), the same on ``config/faults/loss
 20-80 ms latency: the station's LOST alerts counted, all false), then PX4 and ArduPilot with one ``droneshow agent``
 process per drone (``gcs.rehearse_agents``). Printed: drones landed, start spread, max deviation from the plan,
 smallest flown separation, the spacing of the setpoints as the simulated autopilots read them off their sockets
-(every 40 ms planned; the median of the drones' p50, the highest p99 and max, and the highest p99 of the distance
-from 40 ms), how late the agents' setpoint loops woke for their ticks (the median of their p50, the highest p99
-and max: the loop's own lateness, against which the wire spacing shows what MAVSDK, the link and the simulator's
+(every 40 ms planned; the median of the drones' p50, the highest p99 and max, the highest p99 of the distance
+from 40 ms and the highest share of back-to-back setpoints, under 5 ms apart: MAVSDK's resend and a late tick),
+how late the agents' setpoint loops woke for their ticks (the median of their p50, the highest p99 and max: the
+loop's own lateness, against which the wire spacing shows what MAVSDK, the link and the simulator's
 reading add) and the agents' CPU (share of one core per agent from ready to stop, mean and max).
 
 Faults (``--fault-drones`` each): an agent killed 8 s into its SHOW stage (the autopilot's own loss action must
@@ -66,13 +67,15 @@ async def fly(n: int, agents: AgentOptions | None, workdir: Path, name: str, fau
 
 
 def wire_figures(run: dict) -> dict | None:
-    """The setpoint spacing on the wire (ms) over the drones: median p50, highest p99 and max, highest p99 of |spacing - 40|."""
+    """The setpoint spacing on the wire (ms) over the drones: median p50, highest p99 and max, highest p99 of |spacing - 40|,
+    the highest share (%) of back-to-back setpoints (``gcs.rehearse_agents.BACK_TO_BACK_MS``)."""
     arrivals = run["truth"].get("setpoint_arrivals_gps_s")
     if arrivals is None:
         return None
     per_drone = wire_spacing_ms(arrivals)
     return {"p50": float(np.nanmedian(per_drone[:, 0])), "p99": float(np.nanmax(per_drone[:, 1])),
-            "max": float(np.nanmax(per_drone[:, 2])), "jitter_p99": float(np.nanmax(per_drone[:, 3]))}  # fmt: skip
+            "max": float(np.nanmax(per_drone[:, 2])), "jitter_p99": float(np.nanmax(per_drone[:, 3])),
+            "back_to_back_pct": float(np.nanmax(per_drone[:, 4]))}  # fmt: skip
 
 
 def lost_alerts(run: dict) -> int:
@@ -83,12 +86,12 @@ def flight_row(label: str, run: dict) -> str:
     r = run["report"]
     extra = r.get("extra", {})
     wire = wire_figures(run)
-    wire_text = " / ".join(f"{wire[q]:5.1f}" for q in ("p50", "p99", "max", "jitter_p99")) if wire else "-"
+    wire_text = " / ".join(f"{wire[q]:5.1f}" for q in ("p50", "p99", "max", "jitter_p99", "back_to_back_pct")) if wire else "-"
     late = extra.get("tick_lateness_ms")
     late_text = " / ".join(f"{late[q]:5.1f}" for q in ("p50", "p99", "max")) if late else "-"
     cpu = f"{100 * extra['agent_cpu_fraction_mean']:4.1f} / {100 * extra['agent_cpu_fraction_max']:4.1f} %" if "agent_cpu_fraction_max" in extra else "-"
     return (f"{label:<30} {r['landed']:>3}/{r['drones']:<3} {r['start_spread_ms']:>8.1f} {r['max_deviation_m']:>8.2f} "
-            f"{r['min_separation_m']:>8.2f} {lost_alerts(run):>5}   {wire_text:<31} {late_text:<21} {cpu}")  # fmt: skip
+            f"{r['min_separation_m']:>8.2f} {lost_alerts(run):>5}   {wire_text:<39} {late_text:<21} {cpu}")  # fmt: skip
 
 
 
@@ -145,7 +148,7 @@ async def main() -> None:
         print(f"\nDemo show, {args.drones} drones each (truth-measured; LOST alerts; setpoint spacing on the wire, ms; "
               "the agents' setpoint-loop tick lateness, ms; agent CPU mean / max of one core)")
         print(f"{'fleet':<30} {'landed':>7} {'spread ms':>9} {'max dev m':>9} {'min sep m':>9} {'LOST':>5}   "
-              f"{'wire p50 / p99 / max / |-40| p99':<31} {'tick late p50/p99/max':<21} agent CPU")  # fmt: skip
+              f"{'wire p50 / p99 / max / |-40| p99 / <5 %':<39} {'tick late p50/p99/max':<21} agent CPU")  # fmt: skip
         for label, run in flights.items():
             print(flight_row(label, run))
             out[label] = {k: v for k, v in run["report"].items() if k != "extra"} | {

@@ -250,19 +250,26 @@ class AgentProcesses:
         }
 
 
+BACK_TO_BACK_MS = 5.0
+"""Setpoints closer than this on the wire are back to back: MAVSDK's own copy of the last one (it resends it 50 ms
+after the previous setpoint) followed at once by the agent's late tick."""
+
+
 def wire_spacing_ms(arrivals_gps_s: np.ndarray) -> np.ndarray:
-    """(n, 4) per drone: p50, p99 and max of the spacing (ms) of its setpoints' arrivals within a stream, and the
-    p99 of their distance from ``1000 / SETPOINT_RATE_HZ`` ms (NaN for a drone without two); ``arrivals_gps_s`` (n, k), NaN-padded."""
+    """(n, 5) per drone: p50, p99 and max of the spacing (ms) of its setpoints' arrivals within a stream, the p99 of
+    their distance from ``1000 / SETPOINT_RATE_HZ`` ms, and the share (%) of spacings under BACK_TO_BACK_MS (NaN for a
+    drone without two); ``arrivals_gps_s`` (n, k), NaN-padded."""
     from fleet.drone.agent import SETPOINT_RATE_HZ
 
     period_ms = 1000.0 / SETPOINT_RATE_HZ
-    out = np.full((arrivals_gps_s.shape[0], 4), np.nan)
+    out = np.full((arrivals_gps_s.shape[0], 5), np.nan)
     for row, arrivals in zip(out, arrivals_gps_s):
         spacing_ms = 1000.0 * np.diff(arrivals[np.isfinite(arrivals)])
         spacing_ms = spacing_ms[spacing_ms < 1000.0 * STREAM_GAP_S]
         if spacing_ms.size:
             row[:3] = np.percentile(spacing_ms, (50, 99, 100))
             row[3] = np.percentile(np.abs(spacing_ms - period_ms), 99)
+            row[4] = 100.0 * np.mean(spacing_ms < BACK_TO_BACK_MS)
     return out
 
 
