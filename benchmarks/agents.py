@@ -6,7 +6,7 @@ Flights (the demo show, ``--drones`` each, truth-measured by ``droneshow rehears
 fleet (droneshow's own firmware, the baseline), the same on ``config/faults/lossy-wifi.yaml`` (20 % loss each way,
 20-80 ms latency: the station's LOST alerts counted, all false), then PX4 and ArduPilot with one ``droneshow agent``
 process per drone (``gcs.rehearse_agents``). Printed: drones landed, start spread, max deviation from the plan,
-smallest flown separation, the spacing of the setpoints as the simulated autopilots read them off their sockets
+smallest flown separation, the spacing of the setpoints as they reached the simulated autopilots' sockets (kernel stamps)
 (every 40 ms planned; the median of the drones' p50, the highest p99 and max, the highest p99 of the distance
 from 40 ms and the highest share of back-to-back setpoints, under 5 ms apart: MAVSDK's resend and a late tick),
 how late the agents' setpoint loops woke for their ticks (the median of their p50, the highest p99 and max: the
