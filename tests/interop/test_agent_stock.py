@@ -164,8 +164,9 @@ async def test_on_an_ardupilot_with_system_id_1_the_agents_own_id_feeds_its_gcs_
         autopilot = MavsdkAutopilot(sim.url)
         try:
             await autopilot.start(timeout_s=20.0)
+            assert vehicle.gcs_seen_s is None  # SYSID_MYGCS is still 255: the agent's heartbeats do not count
             await autopilot.set_params({"SYSID_MYGCS": AGENT_SYSTEM_ID, "SYSID_ENFORCE": 1, "FS_GCS_ENABLE": 5})
-            assert vehicle.params["SYSID_ENFORCE"] == 1 and vehicle.gcs_seen_s is None  # 255 (its default) was never heard
+            assert vehicle.params["SYSID_ENFORCE"] == 1
             await wait_for(lambda: vehicle.gcs_seen_s is not None, 5.0)  # the agent's heartbeats (1 Hz) now feed it
             station = mavutil.mavlink_connection(f"udpout:127.0.0.1:{sim.fleet.endpoints[0][1]}", source_system=255, source_component=190)
             try:  # a ground station at its usual id is not heard any more: its parameter write is dropped
