@@ -188,9 +188,15 @@ async def test_the_setpoint_loop_ticks_at_each_named_instant_and_its_25_hz_grid_
             endpoint, loop = agent.endpoint, asyncio.get_running_loop()
             ticks: list[tuple[float, float | None]] = []  # (loop time, the GPS time the tick was given)
             at_instant = lambda gps, instant: gps is not None and instant <= gps < instant + SETPOINT_PERIOD_S  # noqa: E731
-            endpoint.tick = lambda gps_time_s=None: ticks.append((loop.time(), gps_time_s))
+            ticked_gps_s = [agent.autopilot.gps_time_s()]  # as the core: the GPS time of the last tick
+
+            def tick(gps_time_s=None) -> None:
+                ticks.append((loop.time(), gps_time_s))
+                ticked_gps_s[0] = agent.autopilot.gps_time_s() if gps_time_s is None else gps_time_s
+
+            endpoint.tick = tick
             named: list[float] = []
-            endpoint.next_instant_gps_s = lambda: min((t for t in named if t > agent.autopilot.gps_time_s()), default=None)
+            endpoint.next_instant_gps_s = lambda: min((t for t in named if t > ticked_gps_s[0]), default=None)
             await wait_for(lambda: len(ticks) >= 3, 5.0)
             # an instant named well ahead (as a pause is, 1 s), between two ticks of the grid
             first = agent.autopilot.gps_time_s() + 0.5 + SETPOINT_PERIOD_S / 3
