@@ -36,7 +36,7 @@ def stored_plan():
         return with_landings(plan, plan_stored_landings(plan, GRID_S, pool))
 
 
-async def test_land_mid_transition_flies_the_stored_landing_from_a_grid_point_within_6_s(stored_plan, monkeypatch):
+async def test_land_mid_transition_flies_the_stored_landing_from_a_grid_point_within_7_s(stored_plan, monkeypatch):
     plan = stored_plan
     assets = assets_from_plan(plan)
 
