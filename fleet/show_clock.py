@@ -25,6 +25,8 @@ import numpy as np
 
 PAUSE_RAMP_S = 4.0
 """Length of every pause or continue ramp (s); see the module docstring for why 4 s."""
+PAUSE_SHOW_TIME_S = PAUSE_RAMP_S / 2
+"""Show time a pause ramp from rate 1 covers until the show rests (the half cosine's mean rate is 1/2)."""
 
 
 @dataclass(frozen=True)

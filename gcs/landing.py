@@ -148,7 +148,8 @@ async def land_show(workflow, drones: list[DroneId]) -> LandingOutcome:
         while workflow.show_clock.target_rate != 0.0 and not pausing.done():  # pause_show's retries bound it
             await asyncio.sleep(0.01)
     if workflow.fleet_landing is not None:
-        await pausing if pausing is not None else None
+        if pausing is not None:
+            await pausing
         workflow.fleet_landing.send()
         return outcome
     clock = workflow.show_clock

@@ -16,7 +16,7 @@ import numpy as np
 
 from fleet.mavlink.codec import AUTOPILOT_COMPONENT_ID
 from fleet.mavlink.commands import MavCmd, MavResult, pause_continue
-from fleet.show_clock import PAUSE_RAMP_S
+from fleet.show_clock import PAUSE_SHOW_TIME_S
 from fleet.stage import ShowStage
 from fleet.state import LINK_LOST_S, DroneId
 from gcs.commands import CommandClient
@@ -111,7 +111,7 @@ class ShowPause:
 
     def _rest_on_grid(self, at_gps_ms: int) -> int:
         """The first pause instant (GPS ms) at or after ``at_gps_ms`` from which the show comes to rest on a
-        point of its landing grid (the rest is PAUSE_RAMP_S / 2 of show time after the pause begins at rate 1),
+        point of its landing grid (the rest is PAUSE_SHOW_TIME_S of show time after the pause begins at rate 1),
         so that a landing from it is the stored one; ``at_gps_ms`` itself if the show has no stored landings,
         does not run at rate 1 then (a continue's ramp) or is past the grid."""
         landings, start_gps_s = self.assets.landings, self.result.start_gps_s
@@ -121,10 +121,10 @@ class ShowPause:
         if self.show_clock.rate(at_s) != (1.0, 0.0):
             return at_gps_ms
         show_time_s = float(self.show_clock.show_time(at_s))
-        rest_s = landings.rest_time_from(show_time_s + PAUSE_RAMP_S / 2)
+        rest_s = landings.rest_time_from(show_time_s + PAUSE_SHOW_TIME_S)
         if rest_s is None:
             return at_gps_ms
-        return round((start_gps_s + at_s + rest_s - PAUSE_RAMP_S / 2 - show_time_s) * 1000)
+        return round((start_gps_s + at_s + rest_s - PAUSE_SHOW_TIME_S - show_time_s) * 1000)
 
     def _say_unchanged(self, resume: bool) -> None:
         self.say(f"{'continue' if resume else 'pause'}: the show is {'not paused' if resume else 'already paused'}")
