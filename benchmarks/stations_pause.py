@@ -3,6 +3,7 @@ mid-transition, and (``--land-at``) its ``land`` later on.
 
     nice -n 10 python benchmarks/stations_pause.py [--drones 500 | --showdir DIR] [--hold-at 9.0] [--pause-s 8]
                                                    [--land-at 30] [--baseline 5eaaff9 | --baseline none]
+                                                   [--keep DIR]
 
 Plans the demo show for N drones once, then flies it twice with ``droneshow rehearse SHOWDIR --stations 2``
 (two simulated networks of N/2 drones, two ``droneshow fly`` stations, mosquitto): once with this
@@ -19,7 +20,8 @@ prints the smallest distance between airborne drones from that command to the gr
 drones landed on their own takeoff spot (within 0.3 m). Compare with ``--baseline`` a commit whose
 stations planned the landing of their own share only. ``--showdir`` flies a ``droneshow plan-show`` SHOWDIR
 (with its stored landings: the pauses then rest on the landing grid, and the landing is the stored one)
-instead of planning the demo; ``--baseline none`` flies this code only.
+instead of planning the demo; ``--baseline none`` flies this code only. ``--keep DIR`` keeps each run's
+rehearsal output (``rehearse.log``), report and truth there.
 """
 
 from __future__ import annotations
@@ -72,8 +74,8 @@ async def rehearse(show_dir: Path, out: Path, hold_at_s: float, pause_s: float, 
                 if match := START.search(line):
                     start_gps_s = float(match["start"])
             reader = asyncio.create_task(_collect(process, lines))
-            lines = [("hold", hold_at_s - 1.0), ("continue", hold_at_s - 1.0 + pause_s)]
-            for verb, at_s in lines + ([("land", land_at_s)] if land_at_s is not None else []):
+            actions = [("hold", hold_at_s - 1.0), ("continue", hold_at_s - 1.0 + pause_s)]
+            for verb, at_s in actions + ([("land", land_at_s)] if land_at_s is not None else []):
                 if start_gps_s is None:
                     break  # the show did not start: the run is reported as it ended
                 await _sleep_until_gps(start_gps_s + at_s)  # the operator's moment, on the drones' GPS clock
@@ -86,8 +88,10 @@ async def rehearse(show_dir: Path, out: Path, hold_at_s: float, pause_s: float, 
         if process.returncode is None:
             process.kill()
             await process.wait()
-    if start_gps_s is None:
-        print("".join(line for line in lines[-12:]), end="", flush=True)
+    (out / "rehearse.log").write_text("".join(lines))
+    if start_gps_s is None or process.returncode:
+        print(f"rehearse exited {process.returncode}; its last lines ({out / 'rehearse.log'} has all):", flush=True)
+        print("".join(lines[-12:]), end="", flush=True)
     report = json.loads((out / "r.json").read_text()) if (out / "r.json").exists() else {}
     truth = dict(np.load(out / "t.npz")) if (out / "t.npz").exists() else None
     return {"report": report, "truth": truth, "returncode": process.returncode, "started": start_gps_s is not None,
@@ -156,12 +160,15 @@ def main() -> None:
     parser.add_argument("--land-at", type=float, help="show time (s, elapsed since the start) station A lands the show")
     parser.add_argument("--baseline", default=BASELINE, help="the commit whose stations fly the comparison run (none: no comparison)")
     parser.add_argument("--showdir", type=Path, help="a plan-show SHOWDIR to fly (default: the demo planned for --drones)")
+    parser.add_argument("--keep", type=Path, help="keep each run's output, report and truth in this directory")
     args = parser.parse_args()
     from gcs.assets import show_plan_from
     from planner.show import plan_show, save_show
 
     with tempfile.TemporaryDirectory(prefix="stations-pause-") as tmp:
         root = Path(tmp)
+        runs_dir = args.keep or root
+        runs_dir.mkdir(parents=True, exist_ok=True)
         began = time.perf_counter()
         if args.showdir is not None:
             plan, show_dir = show_plan_from(args.showdir), args.showdir
@@ -181,8 +188,8 @@ def main() -> None:
         try:
             rows = []
             for label, baseline in runs:
-                out = root / label.split()[0]
-                out.mkdir()
+                out = runs_dir / label.split()[0]
+                out.mkdir(exist_ok=True)
                 run = asyncio.run(rehearse(show_dir, out, hold_at_s, args.pause_s, baseline, args.land_at))
                 rows.append((label, figures(run, plan)))
                 print(f"  {label}: done", flush=True)
