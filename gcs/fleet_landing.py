@@ -52,6 +52,9 @@ log = logging.getLogger("droneshow.landing")
 
 LAND = "land"
 READY = "landing-ready"
+RELAYED_PAUSE_WAIT_S = 1.0
+"""How long a station that gets a ``land`` before the pause it rests on has reached its clock waits for that
+pause at least (it waits until the pause begins, if that is later), before pausing its share on its own."""
 READY_TIMEOUT_S = 30.0
 """How long after a round's first ready the stations wait for the others' (planning and delivering a share
 of 250 files over a lossy link takes well under it; a station that is down never answers)."""
@@ -112,7 +115,10 @@ class FleetLanding:
 
     async def _land(self, command: FleetCommand, show_time_s: float) -> None:
         workflow = self.workflow
-        if workflow.show_clock.target_rate != 0.0:  # the pause missed this station: its drones rest elsewhere
+        # the pause this land rests on was relayed before it, and reaches the clock at the monitor's next pass
+        pause_gps_s = command.at_gps_ms / 1000 - PAUSE_RAMP_S
+        wait_s = max(pause_gps_s - workflow.fleet_gps_now_s(workflow.monitored), RELAYED_PAUSE_WAIT_S)
+        if not await workflow.wait_for_rate(0.0, wait_s):  # the pause missed this station: its drones rest elsewhere
             log.warning("[show] landing: this station's share is not paused: pausing it now; its drones will refuse "
                         "a landing planned from show time %.2f s and stay paused", show_time_s)
             await workflow.pause_show(workflow.monitored, workflow.last_sample, resume=False, by_operator=True)

@@ -104,10 +104,16 @@ class ShowPause:
         else:
             self.show_held = not resume
             self.share_pause(resume, at_gps_ms, by_operator)
-            with contextlib.suppress(TimeoutError):
-                async with asyncio.timeout(PAUSE_LEAD_S):
-                    while self.show_clock.target_rate != float(resume):
-                        await self._clock_changed.wait()
+            await self.wait_for_rate(float(resume), PAUSE_LEAD_S)
+
+    async def wait_for_rate(self, rate: float, timeout_s: float) -> bool:
+        """Whether the show clock's target rate is ``rate`` (0: paused) within ``timeout_s``; a pause or continue
+        relayed by a station (:meth:`fleet_pause`) reaches the clock at the monitor loop's next pass."""
+        with contextlib.suppress(TimeoutError):
+            async with asyncio.timeout(max(timeout_s, 0.0)):
+                while self.show_clock.target_rate != rate:
+                    await self._clock_changed.wait()
+        return self.show_clock.target_rate == rate
 
     def _rest_on_grid(self, at_gps_ms: int) -> int:
         """The first pause instant (GPS ms) at or after ``at_gps_ms`` from which the show comes to rest on a

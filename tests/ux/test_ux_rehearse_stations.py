@@ -175,6 +175,7 @@ async def test_land_at_station_a_mid_transition_lands_both_shares_on_one_plan_ke
     assert {m["station"] for m in landings} == {"A", "B"}  # each station flies its share of one landing
     assert sum(int(m["flying"]) for m in landings) == 20 and len({m["method"] for m in landings}) == 1
     assert "the whole show lands from show time" in text
+    assert "share is not paused" not in text  # station B waits for the relayed pause, not pausing at its own instant
     report = json.loads((tmp_path / "r.json").read_text())
     assert report["drones"] == report["landed"] == 20 and report["failures"] == [], report
     assert report["max_deviation_m"] < 1.0, report  # from the landing's instant, each drone against the landing plan
