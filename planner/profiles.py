@@ -8,6 +8,8 @@ whole move covers ``v_peak * T_a``; the cruise, if any, fills the rest at ``v``.
 
 from __future__ import annotations
 
+from typing import Callable
+
 import numpy as np
 
 
@@ -104,3 +106,45 @@ def sample_rest_to_rest(distance_m, t_s, vmax: float, amax: float, jmax: float |
     v = np.where(accelerating, v_up, np.where(braking, v_down, v_peak))
     a = np.where(accelerating, a_up, np.where(braking, -a_down, 0.0))
     return s, v, a
+
+
+STRETCH_ROUNDS = 8  # at most this many stretches of a shared profile to bring the sampled limits in
+
+
+def shared_profile(positions_of: Callable[[np.ndarray], np.ndarray], reach_m: float, limits, dt: float) -> np.ndarray:
+    """(steps, n, 3) ``positions_of(s)`` sampled every dt on one rest-to-rest S-curve s(t) from 0 to 1.
+
+    positions_of maps (k,) values of s to (k, n, 3) positions. s(t) is the time-optimal profile of
+    reach_m metres (the longest drone path, a first guess) divided by reach_m, stretched in time
+    until the sampled speed, acceleration and jerk of every drone (finite differences, as
+    planner.verify takes them) are within ``limits``. The last sample is at s = 1.
+    """
+    if reach_m <= 0:
+        return positions_of(np.zeros(1))
+    stretch = 1.0
+    for _ in range(STRETCH_ROUNDS):
+        total = float(rest_to_rest_time(reach_m, limits.vmax_mps, limits.amax_mps2, limits.jmax_mps3)) * stretch
+        t = np.arange(int(np.ceil(total / dt - 1e-9)) + 1) * dt
+        along, _, _ = sample_rest_to_rest([reach_m], np.minimum(t / stretch, total / stretch),
+                                          limits.vmax_mps, limits.amax_mps2, limits.jmax_mps3)
+        s = np.minimum(along[0] / reach_m, 1.0)
+        s[-1] = 1.0
+        positions = positions_of(s)
+        over = limit_excess(positions, dt, limits)
+        if over <= 1.0:
+            return positions
+        stretch *= over * 1.002
+    raise ValueError("shared_profile: the sampled limits did not converge")  # not reached: excess falls as stretch^-1..3
+
+
+def limit_excess(positions: np.ndarray, dt: float, limits) -> float:
+    """The time stretch that would bring the worst sampled speed, acceleration or jerk within the limits (<= 1: within)."""
+    padded = np.concatenate([positions[:1], positions[:1], positions, positions[-1:], positions[-1:]])
+    excess = 0.0
+    derivative = padded
+    for order, limit in ((1, limits.vmax_mps), (2, limits.amax_mps2), (3, limits.jmax_mps3)):
+        derivative = np.diff(derivative, axis=0) / dt
+        if limit is not None:
+            peak = float(np.linalg.norm(derivative, axis=2).max(initial=0.0))
+            excess = max(excess, (peak / limit) ** (1.0 / order))
+    return excess

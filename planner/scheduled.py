@@ -49,7 +49,11 @@ from planner.phased import PhasedError, phased_plan
 from planner.plan import Plan
 from planner.profiles import rest_to_rest_time
 from planner.schedule_search import Scheduled, chain_search
+from planner.synchronised_legs import NoBendError, bend_offsets, synchronised_legs
 from planner.verify import verify_plan
+
+
+SYNCHRONISED_EXPONENT = 2.0  # synchronised legs take the capped assignment of least sum L^2 (CAPT's: no pair gains by a swap)
 
 
 class NoValidPlanError(InputError):
@@ -127,7 +131,18 @@ def plan_scheduled(start: np.ndarray, end: np.ndarray, config, assignment: np.nd
     except NoValidPlanError as exc:
         if assignment is not None:
             raise
-        plan = _phased(start, end, config, exc, began)
+        try:
+            plan = _synchronised(start, end, config, began)
+        except NoBendError as bend:
+            plan = _phased(start, end, config, exc, f"synchronised legs: {bend}", began)
+    else:
+        late = plan.duration_s > (1 + scheduled_params(config.scheduled).late_above) * plan.stats["bound_s"]
+        if assignment is None and late:  # queued straight legs over the target: all moving at once may be sooner
+            try:
+                synchronised = _synchronised(start, end, config, began)
+            except NoBendError:
+                synchronised = plan
+            plan = min(plan, synchronised, key=lambda p: p.duration_s)
     report = verify_plan(
         plan.positions, plan.dt, start, end, config.limits, path_ratio=False, bottleneck_m=plan.stats["bottleneck_m"]
     )
@@ -137,16 +152,40 @@ def plan_scheduled(start: np.ndarray, end: np.ndarray, config, assignment: np.nd
     return plan
 
 
-def _phased(start, end, config, straight_failure: NoValidPlanError, began: float) -> Plan:
+def _synchronised(start, end, config, began: float) -> Plan:
+    """planner.synchronised_legs' plan (every drone on one shared profile, legs bent apart), verified; NoBendError if none."""
+    params = scheduled_params(config.scheduled)
+    clearance = config.limits.min_separation_m + params.separation_margin_m
+    assignment, bottleneck_m = capped_assignment(start, end, SYNCHRONISED_EXPONENT)
+    goal = end[assignment]
+    offset = bend_offsets(start, goal, clearance)
+    positions = synchronised_legs(start, goal, offset, planning_limits(config), float(config.dt_s))
+    report = verify_tracks(positions, float(config.dt_s), start, end, config.limits)
+    if not report.ok:
+        raise NoBendError(f"the bent legs fail verification: {report.violations[0]}")
+    limits = config.limits
+    stats = {
+        "iterations": 0,
+        "exchanges": 0,
+        "wall_time_s": time.perf_counter() - began,
+        "bound_s": float(rest_to_rest_time(bottleneck_m, limits.vmax_mps, limits.amax_mps2, limits.jmax_mps3)),
+        "bottleneck_m": bottleneck_m,
+        "bent_legs": int(np.count_nonzero(np.linalg.norm(offset, axis=1) > 0)),
+        "max_bend_m": float(np.linalg.norm(offset, axis=1).max(initial=0.0)),
+    }
+    return Plan(positions=positions, dt=float(config.dt_s), assignment=assignment.astype(np.int64), stats=stats)
+
+
+def _phased(start, end, config, straight_failure: NoValidPlanError, synchronised_failure: str, began: float) -> Plan:
     """planner.phased's body motion then scheduled-lines, or NoValidPlanError naming why every attempt failed."""
     try:
         plan = phased_plan(start, end, planning_limits(config), float(config.dt_s),
                            lambda moved, target: build_scheduled_plan(moved, target, config), NoValidPlanError)
     except PhasedError as exc:
         raise NoValidPlanError(
-            f"scheduled-lines: no valid plan within the search budget (straight legs, then {len(exc.reasons)} body "
-            f"motions): straight legs: {str(straight_failure).split('no valid plan: ', 1)[-1]}; "
-            + "; ".join(exc.reasons)
+            f"scheduled-lines: no valid plan within the search budget (straight legs, synchronised legs, then "
+            f"{len(exc.reasons)} body motions): straight legs: {str(straight_failure).split('no valid plan: ', 1)[-1]}; "
+            f"{synchronised_failure}; " + "; ".join(exc.reasons)
         ) from None
     plan.stats["wall_time_s"] = time.perf_counter() - began
     plan.stats["bottleneck_m"] = straight_failure.bottleneck_m

@@ -20,7 +20,7 @@ from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from planner.limits import Limits
-from planner.profiles import rest_to_rest_time, sample_rest_to_rest
+from planner.profiles import shared_profile
 
 REGISTRATION_SAMPLE = 600  # drones used to score a candidate turn (a seeded subset above this)
 REGISTRATION_STEP_DEG = 3.0  # spacing of the candidate angles about each axis
@@ -31,7 +31,6 @@ LOCAL_SPREADS_DEG = (8.0, 3.0, 1.0)  # local search around each refined candidat
 LOCAL_TURNS = 150  # candidates per local search step
 REFINE_ROUNDS = 10  # Kabsch fits on nearest neighbours per refined candidate
 PATH_SAMPLES = 65  # points of s on which the longest path is measured
-STRETCH_ROUNDS = 8  # at most this many stretches of s(t) to bring the sampled limits in
 
 
 def _kabsch(source: np.ndarray, target: np.ndarray) -> np.ndarray:
@@ -106,14 +105,7 @@ def similarity_motion(start: np.ndarray, centre_to: np.ndarray, rotation: np.nda
     reach_m = _longest_path_m(relative, shift, axis, theta, scale)
     if reach_m <= 0:
         return start[None].copy()
-    stretch = 1.0
-    for _ in range(STRETCH_ROUNDS):
-        positions = _sampled(relative, centre, shift, axis, theta, scale, reach_m, stretch, limits, dt)
-        over = _limit_excess(positions, dt, limits)
-        if over <= 1.0:
-            return positions
-        stretch *= over * 1.002
-    raise ValueError("similarity_motion: the sampled limits did not converge")  # not reached: excess falls as stretch^-1..3
+    return shared_profile(lambda s: _at(relative, centre, shift, axis, theta, scale, s), reach_m, limits, dt)
 
 
 def _longest_path_m(relative, shift, axis, theta, scale) -> float:
@@ -124,27 +116,10 @@ def _longest_path_m(relative, shift, axis, theta, scale) -> float:
     return float(np.linalg.norm(np.diff(points, axis=0), axis=2).sum(axis=0).max(initial=0.0))
 
 
-def _sampled(relative, centre, shift, axis, theta, scale, reach_m, stretch, limits: Limits, dt) -> np.ndarray:
-    total = float(rest_to_rest_time(reach_m, limits.vmax_mps, limits.amax_mps2, limits.jmax_mps3)) * stretch
-    t = np.arange(int(np.ceil(total / dt - 1e-9)) + 1) * dt
-    along, _, _ = sample_rest_to_rest([reach_m], np.minimum(t / stretch, total / stretch),
-                                      limits.vmax_mps, limits.amax_mps2, limits.jmax_mps3)
-    s = np.minimum(along[0] / reach_m, 1.0)
-    s[-1] = 1.0
+def _at(relative, centre, shift, axis, theta, scale, s: np.ndarray) -> np.ndarray:
+    """(len(s), n, 3) the moved formation at each s."""
     turns = Rotation.from_rotvec(np.outer(s * theta, axis)).as_matrix()  # (steps, 3, 3)
     sigma = 1.0 + (scale - 1.0) * s
     moved = np.einsum("tij,nj->tni", turns, relative) * sigma[:, None, None]
     return moved + (centre + s[:, None] * shift)[:, None, :]
 
-
-def _limit_excess(positions: np.ndarray, dt: float, limits: Limits) -> float:
-    """The time stretch that would bring the worst sampled speed, acceleration or jerk within the limits (<= 1: within)."""
-    padded = np.concatenate([positions[:1], positions[:1], positions, positions[-1:], positions[-1:]])
-    excess = 0.0
-    derivative = padded
-    for order, limit in ((1, limits.vmax_mps), (2, limits.amax_mps2), (3, limits.jmax_mps3)):
-        derivative = np.diff(derivative, axis=0) / dt
-        if limit is not None:
-            peak = float(np.linalg.norm(derivative, axis=2).max(initial=0.0))
-            excess = max(excess, (peak / limit) ** (1.0 / order))
-    return excess

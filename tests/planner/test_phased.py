@@ -10,7 +10,8 @@ from scipy.spatial.transform import Rotation
 from planner.config import PlannerConfig
 from planner.formations import cube_lattice
 from planner.limits import Limits
-from planner.scheduled import NoValidPlanError, build_scheduled_plan, plan_scheduled
+from planner.phased import phased_plan
+from planner.scheduled import NoValidPlanError, build_scheduled_plan, plan_scheduled, planning_limits
 from planner.similarity_motion import registered_rotation, similarity_motion
 
 CONFIG = PlannerConfig()
@@ -48,15 +49,15 @@ def brute_force_violations(positions, dt, start, end, limits) -> list[str]:
     return found
 
 
-def test_a_dense_lattice_turned_by_37_degrees_gets_a_valid_plan():
+def test_a_dense_lattice_turned_by_37_degrees_gets_a_body_turn():
     start, end = turned_lattice(64, 37.0, (3.0, 2.0, 41.0))
     with pytest.raises(NoValidPlanError):  # straight legs with departure delays cannot keep 2.5 m here
         build_scheduled_plan(start, end, CONFIG)
-    plan = plan_scheduled(start, end, CONFIG)
+    plan = phased_plan(start, end, planning_limits(CONFIG), CONFIG.dt_s,
+                       lambda moved, target: build_scheduled_plan(moved, target, CONFIG), NoValidPlanError)
     assert brute_force_violations(plan.positions, plan.dt, start, end, LIMITS) == []
     # the 4 x 4 x 4 lattice is symmetric under quarter turns: 37 degrees one way is 53 the other
     assert min(abs(plan.stats["body_turn_deg"] - 37.0), abs(plan.stats["body_turn_deg"] - 53.0)) < 0.5
-    assert plan.stats["verify_report"].ok
 
 
 def test_registered_rotation_recovers_a_turn_about_a_tilted_axis():
@@ -91,5 +92,5 @@ def test_no_plan_within_the_budget_is_one_line_naming_every_attempt():
         plan_scheduled(start, end, CONFIG)
     message = str(caught.value)
     assert "\n" not in message
-    assert "search budget" in message and "straight legs: drone" in message
+    assert "search budget" in message and "straight legs: drone" in message and "synchronised legs: " in message
     assert message.count("expanded x") == 4  # 1.25, 1.6, 2.2, 3.2 (no turn to try alone)

@@ -1,0 +1,141 @@
+"""Synchronised legs: every drone on one shared time profile, bent off its straight leg where a pair would meet.
+
+Drone i flies p_i(s) = a_i + s (b_i - a_i) + beta(s) h_i, s from 0 to 1 on one jerk-limited
+S-curve s(t) shared by every drone, with beta(s) = 4 s (1 - s) (0 at both ends, 1 half way): a
+straight leg (h_i = 0) or a parabola through the point h_i off its middle. Flown in step, two
+drones meet only where their relative position, (a_i - a_j) + s (d_i - d_j) + beta(s) (h_i - h_j),
+a polynomial of degree 2 in s, comes near zero. With the assignment that minimises the sum of
+squared legs (CAPT), no pair gains by swapping targets, so (a_i - a_j) . (b_i - b_j) >= 0 and two
+drones of formations spaced D keep at least D / sqrt(2) apart on straight legs (CAPT's bound).
+Dense formations (2.6-3 m against a 2.5 m separation) need more: ``bend_offsets`` pushes the
+middles of the pairs that come too close apart, a few centimetres at a time (a relaxation over
+every such pair at once), the drones with the most spare length before the longest leg taking
+most of the push, until no pair comes within the clearance at any s.
+
+There are no departure delays, so nothing waits: the duration is the longest path's S-curve,
+stretched until every drone's sampled speed, acceleration and jerk are within the limits.
+Dense formations that block every departure order of straight legs (each drone sits on another's
+leg and has its target on a third's) fly this way, all moving at once.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from planner.limits import Limits
+from planner.profiles import shared_profile
+
+GRID = 65  # points of s on which pairs are measured (odd: s = 1/2 is one of them)
+MARGIN_M = 0.06  # the relaxation pushes pairs to this far over the clearance ...
+ACCEPT_M = 0.01  # ... and stops once every pair keeps this far over it
+ROUNDS = 400  # relaxation rounds at most
+STEP_M = 0.25  # largest change of one drone's offset per round
+MAX_OFFSET_FRACTION = 0.5  # no offset beyond this fraction of the longest leg
+NEAR_EVERY = 8  # candidate pairs are found again every this many rounds
+NEAR_SLACK_M = 1.0  # ... among pairs this much beyond the clearance at some s
+
+
+class NoBendError(Exception):
+    """The relaxation left pairs within the clearance; the message says how many and how close."""
+
+
+def bump(s: np.ndarray) -> np.ndarray:
+    """beta(s) = 4 s (1 - s): the weight of the offset along the leg."""
+    return 4.0 * s * (1.0 - s)
+
+
+def _positions(start: np.ndarray, delta: np.ndarray, offset: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """(len(s), n, 3) the drones at each s."""
+    return start[None] + s[:, None, None] * delta[None] + bump(s)[:, None, None] * offset[None]
+
+
+def _near_pairs(start, delta, offset, radius_m: float) -> np.ndarray:
+    """(P, 2) pairs i < j within radius_m of each other at some s of the grid (plus the motion between grid points)."""
+    s = np.linspace(0.0, 1.0, GRID)
+    points = _positions(start, delta, offset, s)
+    step_m = float(np.linalg.norm(np.diff(points, axis=0), axis=2).max(initial=0.0))
+    found = [cKDTree(p).query_pairs(radius_m + step_m, output_type="ndarray") for p in points]
+    pairs = np.unique(np.concatenate(found), axis=0) if found else np.zeros((0, 2), dtype=np.int64)
+    return pairs.reshape(-1, 2)
+
+
+def _closest(start, delta, offset, pairs: np.ndarray, s: np.ndarray):
+    """(distance (P,), the s of it (P,), unit vector from j to i there (P, 3)) of each pair's closest approach on s."""
+    i, j = pairs[:, 0], pairs[:, 1]
+    rel = ((start[i] - start[j])[:, None] + s[None, :, None] * (delta[i] - delta[j])[:, None]
+           + bump(s)[None, :, None] * (offset[i] - offset[j])[:, None])
+    norm = np.linalg.norm(rel, axis=2)
+    k = np.argmin(norm, axis=1)
+    rows = np.arange(len(pairs))
+    distance = norm[rows, k]
+    direction = rel[rows, k] / np.maximum(distance, 1e-9)[:, None]
+    return distance, s[k], direction
+
+
+def bend_offsets(start: np.ndarray, goal: np.ndarray, clearance_m: float) -> np.ndarray:
+    """(n, 3) offsets h so that drones flown in step from start to goal (n, 3) keep clearance_m apart; NoBendError if none found.
+
+    Each round, every pair that comes closer than clearance_m + MARGIN_M at some s on the grid is
+    pushed apart along its relative position there, by its shortfall over beta(s); a drone's pushes
+    are averaged, and shared between the two drones of a pair in proportion to their spare length
+    (the longest leg minus their own), so that the longest legs stay straight.
+    """
+    n = len(start)
+    delta = goal - start
+    length = np.linalg.norm(delta, axis=1)
+    longest = float(length.max(initial=0.0))
+    spare = np.maximum(longest - length, 0.05 * longest) + 1e-9
+    offset = np.zeros((n, 3))
+    s = np.linspace(0.0, 1.0, GRID)
+    aim = clearance_m + MARGIN_M
+    pairs = np.zeros((0, 2), dtype=np.int64)
+    distance = np.zeros(0)
+    for round_ in range(ROUNDS):
+        if round_ % NEAR_EVERY == 0:
+            pairs = _near_pairs(start, delta, offset, aim + NEAR_SLACK_M)
+        if not len(pairs):
+            return offset
+        distance, at, direction = _closest(start, delta, offset, pairs, s)
+        if distance.min() >= clearance_m + ACCEPT_M:
+            if round_ % NEAR_EVERY == 0:
+                return offset
+            pairs = _near_pairs(start, delta, offset, aim + NEAR_SLACK_M)  # confirm against a fresh candidate set
+            distance, at, direction = _closest(start, delta, offset, pairs, s)
+            if distance.min() >= clearance_m + ACCEPT_M:
+                return offset
+        short = distance < aim
+        i, j = pairs[short, 0], pairs[short, 1]
+        push = ((aim - distance[short]) / np.maximum(bump(at[short]), 0.05))[:, None] * direction[short]
+        share_i = (spare[i] / (spare[i] + spare[j]))[:, None]
+        total = np.zeros((n, 3))
+        count = np.zeros(n)
+        np.add.at(total, i, push * share_i)
+        np.add.at(total, j, -push * (1.0 - share_i))
+        np.add.at(count, i, 1.0)
+        np.add.at(count, j, 1.0)
+        moved = np.flatnonzero(count)
+        change = total[moved] / count[moved, None]
+        size = np.linalg.norm(change, axis=1)
+        change *= np.minimum(1.0, STEP_M / np.maximum(size, 1e-12))[:, None]
+        offset[moved] += change
+        reach = np.linalg.norm(offset, axis=1)
+        cap = MAX_OFFSET_FRACTION * longest
+        offset *= np.minimum(1.0, cap / np.maximum(reach, 1e-12))[:, None]
+    distance, _, _ = _closest(start, delta, offset, pairs, s)
+    raise NoBendError(f"{int((distance < clearance_m).sum())} pair(s) still within {clearance_m:.2f} m, "
+                      f"down to {distance.min(initial=clearance_m):.2f} m, after {ROUNDS} rounds")
+
+
+def synchronised_legs(start: np.ndarray, goal: np.ndarray, offset: np.ndarray, limits: Limits, dt: float) -> np.ndarray:
+    """(steps, n, 3) metres: every drone from start to goal (n, 3) bent by offset (n, 3), on one shared S-curve within ``limits``.
+
+    The last row is exactly ``goal``.
+    """
+    delta = goal - start
+    s = np.linspace(0.0, 1.0, GRID)
+    points = _positions(start, delta, offset, s)
+    reach_m = float(np.linalg.norm(np.diff(points, axis=0), axis=2).sum(axis=0).max(initial=0.0))
+    positions = shared_profile(lambda along: _positions(start, delta, offset, along), reach_m, limits, dt)
+    positions[-1] = goal
+    return positions

@@ -1,0 +1,55 @@
+"""Synchronised legs: every drone on one shared profile, legs bent apart where a pair would meet; checked by brute force."""
+
+import numpy as np
+import pytest
+from scipy.spatial.distance import cdist, pdist
+from scipy.spatial.transform import Rotation
+
+from planner.assignment import bottleneck_matching
+from planner.capped_assignment import capped_assignment
+from planner.config import PlannerConfig
+from planner.formations import cube_lattice
+from planner.limits import Limits
+from planner.profiles import rest_to_rest_time
+from planner.scheduled import NoValidPlanError, build_scheduled_plan, plan_scheduled
+from planner.synchronised_legs import NoBendError, bend_offsets, bump
+from test_phased import brute_force_violations, turned_lattice
+
+CONFIG = PlannerConfig()
+LIMITS = Limits()
+
+
+def bound_s(start, end) -> float:
+    """The duration bound: the bottleneck leg flown rest to rest, from the bottleneck matching alone."""
+    longest = bottleneck_matching(cdist(start, end))[1]
+    return float(rest_to_rest_time(longest, LIMITS.vmax_mps, LIMITS.amax_mps2, LIMITS.jmax_mps3))
+
+
+def test_a_dense_lattice_into_a_denser_turned_one_flies_in_step_within_the_target():
+    start, end = turned_lattice(64, 37.0, (3.0, 2.0, 41.0))
+    with pytest.raises(NoValidPlanError):  # straight legs with departure delays cannot keep 2.5 m here
+        build_scheduled_plan(start, end, CONFIG)
+    plan = plan_scheduled(start, end, CONFIG)
+    assert brute_force_violations(plan.positions, plan.dt, start, end, LIMITS) == []
+    assert plan.stats["bent_legs"] > 0
+    assert plan.duration_s <= 1.15 * bound_s(start, end)  # the body turn took 1.22x here
+
+
+def test_bent_legs_keep_every_pair_apart_at_every_point_of_the_shared_profile():
+    start = cube_lattice(125, 2.7, center=(0, 0, 40))
+    turn = Rotation.from_euler("xz", [20, 30], degrees=True).as_matrix()
+    goal = (start - start.mean(axis=0)) @ turn.T * (2.62 / 2.7) + [1.0, 2.0, 41.0]
+    goal = goal[capped_assignment(start, goal, 2.0)[0]]
+    s = np.linspace(0, 1, 2001)
+    straight = np.array([pdist(start + k * (goal - start)).min() for k in s])
+    assert straight.min() < 2.5  # in step on straight legs, some pair meets
+    offset = bend_offsets(start, goal, 2.52)
+    bent = start[None] + s[:, None, None] * (goal - start)[None] + bump(s)[:, None, None] * offset[None]
+    assert min(pdist(row).min() for row in bent) >= 2.52
+
+
+def test_targets_closer_than_the_separation_cannot_be_bent_apart():
+    start = np.array([[0.0, 0.0, 10.0], [10.0, 0.0, 10.0]])
+    goal = np.array([[0.0, 20.0, 10.0], [2.0, 20.0, 10.0]])
+    with pytest.raises(NoBendError, match="still within"):
+        bend_offsets(start, goal, 2.52)
