@@ -49,7 +49,7 @@ from planner.phased import PhasedError, phased_plan
 from planner.plan import Plan
 from planner.profiles import rest_to_rest_time
 from planner.schedule_search import Scheduled, chain_search
-from planner.synchronised_legs import NoBendError, bend_offsets, synchronised_legs
+from planner.synchronised_legs import NoBendError, bent_legs
 from planner.verify import verify_plan
 
 
@@ -158,8 +158,7 @@ def _synchronised(start, end, config, began: float) -> Plan:
     clearance = config.limits.min_separation_m + params.separation_margin_m
     assignment, bottleneck_m = capped_assignment(start, end, SYNCHRONISED_EXPONENT)
     goal = end[assignment]
-    offset = bend_offsets(start, goal, clearance)
-    positions = synchronised_legs(start, goal, offset, planning_limits(config), float(config.dt_s))
+    positions, offset = bent_legs(start, goal, clearance, planning_limits(config), float(config.dt_s))
     report = verify_tracks(positions, float(config.dt_s), start, end, config.limits)
     if not report.ok:
         raise NoBendError(f"the bent legs fail verification: {report.violations[0]}")

@@ -24,14 +24,14 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from planner.limits import Limits
-from planner.profiles import shared_profile
+from planner.profiles import rest_to_rest_time, sample_rest_to_rest, shared_profile
 
 GRID = 65  # points of s on which pairs are measured (odd: s = 1/2 is one of them)
 MARGIN_M = 0.06  # the relaxation pushes pairs to this far over the clearance ...
 ACCEPT_M = 0.01  # ... and stops once every pair keeps this far over it
-ROUNDS = 400  # relaxation rounds at most
+ROUNDS = 120  # relaxation rounds per try at most (those that succeeded took 25-85 on seed set A)
+SPEED_ROOMS = (1.0, 1.05, 1.15, 1.5)  # the tries: how much faster than the longest straight leg a bent leg may be
 STEP_M = 0.25  # largest change of one drone's offset per round
-MAX_OFFSET_FRACTION = 0.5  # no offset beyond this fraction of the longest leg
 NEAR_EVERY = 8  # candidate pairs are found again every this many rounds
 NEAR_SLACK_M = 1.0  # ... among pairs this much beyond the clearance at some s
 
@@ -73,13 +73,15 @@ def _closest(start, delta, offset, pairs: np.ndarray, s: np.ndarray):
     return distance, s[k], direction
 
 
-def bend_offsets(start: np.ndarray, goal: np.ndarray, clearance_m: float) -> np.ndarray:
+def bend_offsets(start: np.ndarray, goal: np.ndarray, clearance_m: float, limits: Limits, speed_room: float) -> np.ndarray:
     """(n, 3) offsets h so that drones flown in step from start to goal (n, 3) keep clearance_m apart; NoBendError if none found.
 
     Each round, every pair that comes closer than clearance_m + MARGIN_M at some s on the grid is
     pushed apart along its relative position there, by its shortfall over beta(s); a drone's pushes
     are averaged, and shared between the two drones of a pair in proportion to their spare length
-    (the longest leg minus their own), so that the longest legs stay straight.
+    (the longest leg minus their own). Then each offset is shortened, if need be, so that the drone
+    is never faster than ``speed_room`` times the longest straight leg (``_speed_room``), which bounds what bends add to
+    the duration.
     """
     n = len(start)
     delta = goal - start
@@ -88,6 +90,7 @@ def bend_offsets(start: np.ndarray, goal: np.ndarray, clearance_m: float) -> np.
     spare = np.maximum(longest - length, 0.05 * longest) + 1e-9
     offset = np.zeros((n, 3))
     s = np.linspace(0.0, 1.0, GRID)
+    pace = _pace(longest, limits, s)
     aim = clearance_m + MARGIN_M
     pairs = np.zeros((0, 2), dtype=np.int64)
     distance = np.zeros(0)
@@ -119,12 +122,45 @@ def bend_offsets(start: np.ndarray, goal: np.ndarray, clearance_m: float) -> np.
         size = np.linalg.norm(change, axis=1)
         change *= np.minimum(1.0, STEP_M / np.maximum(size, 1e-12))[:, None]
         offset[moved] += change
-        reach = np.linalg.norm(offset, axis=1)
-        cap = MAX_OFFSET_FRACTION * longest
-        offset *= np.minimum(1.0, cap / np.maximum(reach, 1e-12))[:, None]
+        offset[moved] *= _speed_room(delta[moved], offset[moved], speed_room * longest, s, pace)[:, None]
     distance, _, _ = _closest(start, delta, offset, pairs, s)
     raise NoBendError(f"{int((distance < clearance_m).sum())} pair(s) still within {clearance_m:.2f} m, "
                       f"down to {distance.min(initial=clearance_m):.2f} m, after {ROUNDS} rounds")
+
+
+def _pace(longest_m: float, limits: Limits, s: np.ndarray) -> np.ndarray:
+    """(len(s),) ds/dt of the shared S-curve at each s, over its peak (the longest straight leg's profile)."""
+    if longest_m <= 0:
+        return np.ones_like(s)
+    total = float(rest_to_rest_time(longest_m, limits.vmax_mps, limits.amax_mps2, limits.jmax_mps3))
+    along, speed, _ = sample_rest_to_rest([longest_m], np.linspace(0.0, total, 4 * GRID), limits.vmax_mps,
+                                          limits.amax_mps2, limits.jmax_mps3)
+    return np.interp(s, along[0] / longest_m, speed[0] / speed[0].max())
+
+
+def _speed_room(delta: np.ndarray, offset: np.ndarray, fastest_m: float, s: np.ndarray, pace: np.ndarray) -> np.ndarray:
+    """(m,) the largest c in [0, 1] with |delta + c beta'(s) offset| pace(s) <= fastest_m at every s: the drone, bent by
+    c offset, is never faster on the shared profile than a straight leg of fastest_m metres."""
+    slope = (4.0 - 8.0 * s)[None, :]  # beta'(s)
+    w2 = (pace**2)[None, :]
+    a = slope**2 * (offset**2).sum(axis=1)[:, None] * w2
+    b = 2.0 * slope * (delta * offset).sum(axis=1)[:, None] * w2
+    c = (delta**2).sum(axis=1)[:, None] * w2 - fastest_m**2  # <= 0: the straight leg is within
+    root = np.divide(-b + np.sqrt(np.maximum(b * b - 4.0 * a * c, 0.0)), 2.0 * a, out=np.ones_like(a), where=a > 1e-12)
+    return np.clip(root.min(axis=1), 0.0, 1.0)
+
+
+def bent_legs(start: np.ndarray, goal: np.ndarray, clearance_m: float, limits: Limits, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """((steps, n, 3) positions, (n, 3) offsets) of the first of SPEED_ROOMS whose relaxation keeps clearance_m; NoBendError if none."""
+    reasons = []
+    for room in SPEED_ROOMS:
+        try:
+            offset = bend_offsets(start, goal, clearance_m, limits, room)
+        except NoBendError as exc:
+            reasons.append(f"x{room:g}: {exc}")
+            continue
+        return synchronised_legs(start, goal, offset, limits, dt), offset
+    raise NoBendError(f"no bend within {len(SPEED_ROOMS)} speed allowances ({'; '.join(reasons)})")
 
 
 def synchronised_legs(start: np.ndarray, goal: np.ndarray, offset: np.ndarray, limits: Limits, dt: float) -> np.ndarray:

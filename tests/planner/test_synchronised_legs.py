@@ -43,7 +43,7 @@ def test_bent_legs_keep_every_pair_apart_at_every_point_of_the_shared_profile():
     s = np.linspace(0, 1, 2001)
     straight = np.array([pdist(start + k * (goal - start)).min() for k in s])
     assert straight.min() < 2.5  # in step on straight legs, some pair meets
-    offset = bend_offsets(start, goal, 2.52)
+    offset = bend_offsets(start, goal, 2.52, LIMITS, 1.05)
     bent = start[None] + s[:, None, None] * (goal - start)[None] + bump(s)[:, None, None] * offset[None]
     assert min(pdist(row).min() for row in bent) >= 2.52
 
@@ -52,4 +52,4 @@ def test_targets_closer_than_the_separation_cannot_be_bent_apart():
     start = np.array([[0.0, 0.0, 10.0], [10.0, 0.0, 10.0]])
     goal = np.array([[0.0, 20.0, 10.0], [2.0, 20.0, 10.0]])
     with pytest.raises(NoBendError, match="still within"):
-        bend_offsets(start, goal, 2.52)
+        bend_offsets(start, goal, 2.52, LIMITS, 1.05)
