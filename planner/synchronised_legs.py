@@ -29,15 +29,22 @@ from planner.profiles import rest_to_rest_time, sample_rest_to_rest, shared_prof
 GRID = 65  # points of s on which pairs are measured (odd: s = 1/2 is one of them)
 MARGIN_M = 0.06  # the relaxation pushes pairs to this far over the clearance ...
 ACCEPT_M = 0.01  # ... and stops once every pair keeps this far over it
-ROUNDS = 120  # relaxation rounds per try at most (those that succeeded took 25-85 on seed set A)
-SPEED_ROOMS = (1.0, 1.05, 1.15, 1.5)  # the tries: how much faster than the longest straight leg a bent leg may be
+ROUNDS = 60  # relaxation rounds per try at most
+SPEED_ROOMS = (1.0, 1.03, 1.06, 1.1, 1.15, 1.25, 1.5)  # the tries: how much faster than the longest straight leg a bent leg may be
 STEP_M = 0.25  # largest change of one drone's offset per round
 NEAR_EVERY = 8  # candidate pairs are found again every this many rounds
 NEAR_SLACK_M = 1.0  # ... among pairs this much beyond the clearance at some s
 
 
 class NoBendError(Exception):
-    """The relaxation left pairs within the clearance; the message says how many and how close."""
+    """The relaxation left pairs within the clearance; the message says how many and how close.
+
+    ``offset``: the offsets it got to (a start for a try with more speed allowance), if any.
+    """
+
+    def __init__(self, message: str, offset: np.ndarray | None = None):
+        super().__init__(message)
+        self.offset = offset
 
 
 def bump(s: np.ndarray) -> np.ndarray:
@@ -73,7 +80,8 @@ def _closest(start, delta, offset, pairs: np.ndarray, s: np.ndarray):
     return distance, s[k], direction
 
 
-def bend_offsets(start: np.ndarray, goal: np.ndarray, clearance_m: float, limits: Limits, speed_room: float) -> np.ndarray:
+def bend_offsets(start: np.ndarray, goal: np.ndarray, clearance_m: float, limits: Limits, speed_room: float,
+                 offset: np.ndarray | None = None) -> np.ndarray:
     """(n, 3) offsets h so that drones flown in step from start to goal (n, 3) keep clearance_m apart; NoBendError if none found.
 
     Each round, every pair that comes closer than clearance_m + MARGIN_M at some s on the grid is
@@ -81,14 +89,13 @@ def bend_offsets(start: np.ndarray, goal: np.ndarray, clearance_m: float, limits
     are averaged, and shared between the two drones of a pair in proportion to their spare length
     (the longest leg minus their own). Then each offset is shortened, if need be, so that the drone
     is never faster than ``speed_room`` times the longest straight leg (``_speed_room``), which bounds what bends add to
-    the duration.
+    the duration. ``offset`` (n, 3), optional: where the relaxation starts (straight legs by default).
     """
     n = len(start)
     delta = goal - start
     length = np.linalg.norm(delta, axis=1)
     longest = float(length.max(initial=0.0))
-    spare = np.maximum(longest - length, 0.05 * longest) + 1e-9
-    offset = np.zeros((n, 3))
+    offset = np.zeros((n, 3)) if offset is None else offset.copy()
     s = np.linspace(0.0, 1.0, GRID)
     pace = _pace(longest, limits, s)
     aim = clearance_m + MARGIN_M
@@ -110,6 +117,8 @@ def bend_offsets(start: np.ndarray, goal: np.ndarray, clearance_m: float, limits
         short = distance < aim
         i, j = pairs[short, 0], pairs[short, 1]
         push = ((aim - distance[short]) / np.maximum(bump(at[short]), 0.05))[:, None] * direction[short]
+        speed = np.linalg.norm(delta[None] + (4.0 - 8.0 * s)[:, None, None] * offset[None], axis=2) * pace[:, None]
+        spare = np.maximum(speed_room * longest - speed.max(axis=0), 0.02 * longest)
         share_i = (spare[i] / (spare[i] + spare[j]))[:, None]
         total = np.zeros((n, 3))
         count = np.zeros(n)
@@ -125,7 +134,7 @@ def bend_offsets(start: np.ndarray, goal: np.ndarray, clearance_m: float, limits
         offset[moved] *= _speed_room(delta[moved], offset[moved], speed_room * longest, s, pace)[:, None]
     distance, _, _ = _closest(start, delta, offset, pairs, s)
     raise NoBendError(f"{int((distance < clearance_m).sum())} pair(s) still within {clearance_m:.2f} m, "
-                      f"down to {distance.min(initial=clearance_m):.2f} m, after {ROUNDS} rounds")
+                      f"down to {distance.min(initial=clearance_m):.2f} m, after {ROUNDS} rounds", offset)
 
 
 def _pace(longest_m: float, limits: Limits, s: np.ndarray) -> np.ndarray:
@@ -153,11 +162,13 @@ def _speed_room(delta: np.ndarray, offset: np.ndarray, fastest_m: float, s: np.n
 def bent_legs(start: np.ndarray, goal: np.ndarray, clearance_m: float, limits: Limits, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """((steps, n, 3) positions, (n, 3) offsets) of the first of SPEED_ROOMS whose relaxation keeps clearance_m; NoBendError if none."""
     reasons = []
-    for room in SPEED_ROOMS:
+    offset = None
+    for room in SPEED_ROOMS:  # each try starts where the last one stopped
         try:
-            offset = bend_offsets(start, goal, clearance_m, limits, room)
+            offset = bend_offsets(start, goal, clearance_m, limits, room, offset)
         except NoBendError as exc:
             reasons.append(f"x{room:g}: {exc}")
+            offset = exc.offset
             continue
         return synchronised_legs(start, goal, offset, limits, dt), offset
     raise NoBendError(f"no bend within {len(SPEED_ROOMS)} speed allowances ({'; '.join(reasons)})")
