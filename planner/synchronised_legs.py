@@ -62,9 +62,10 @@ def _near_pairs(start, delta, offset, radius_m: float) -> np.ndarray:
     s = np.linspace(0.0, 1.0, GRID)
     points = _positions(start, delta, offset, s)
     step_m = float(np.linalg.norm(np.diff(points, axis=0), axis=2).max(initial=0.0))
-    found = [cKDTree(p).query_pairs(radius_m + step_m, output_type="ndarray") for p in points]
-    pairs = np.unique(np.concatenate(found), axis=0) if found else np.zeros((0, 2), dtype=np.int64)
-    return pairs.reshape(-1, 2)
+    n = points.shape[1]
+    keys = np.unique(np.concatenate([cKDTree(p).query_pairs(radius_m + step_m, output_type="ndarray") @ [n, 1]
+                                     for p in points]))
+    return np.column_stack([keys // n, keys % n]).astype(np.int64)
 
 
 def _closest(start, delta, offset, pairs: np.ndarray, s: np.ndarray):
@@ -72,10 +73,9 @@ def _closest(start, delta, offset, pairs: np.ndarray, s: np.ndarray):
     i, j = pairs[:, 0], pairs[:, 1]
     rel = ((start[i] - start[j])[:, None] + s[None, :, None] * (delta[i] - delta[j])[:, None]
            + bump(s)[None, :, None] * (offset[i] - offset[j])[:, None])
-    norm = np.linalg.norm(rel, axis=2)
-    k = np.argmin(norm, axis=1)
+    k = np.argmin(np.einsum("pki,pki->pk", rel, rel), axis=1)
     rows = np.arange(len(pairs))
-    distance = norm[rows, k]
+    distance = np.linalg.norm(rel[rows, k], axis=1)
     direction = rel[rows, k] / np.maximum(distance, 1e-9)[:, None]
     return distance, s[k], direction
 
