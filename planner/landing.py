@@ -123,7 +123,7 @@ def _land_airborne(formation: np.ndarray, ground: np.ndarray, dt: float, config:
 def _return_home(formation: np.ndarray, air: np.ndarray, config: PlannerConfig):
     """The free-assignment scheduled-lines return from ``formation`` to ``air`` (a planner.plan.Plan). Straight
     legs are not verified on their own (verify_landing checks the whole landing, this leg included: 0.2-0.6 s
-    saved at 500 drones); where they find no schedule, plan_scheduled tries its body motions first."""
+    saved at 500 drones); where they find no schedule, plan_scheduled tries synchronised legs, then its body motions."""
     try:
         return build_scheduled_plan(formation, air, config, None)
     except NoValidPlanError:
