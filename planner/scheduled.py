@@ -13,9 +13,12 @@
    searched while the plan is more than ``late_above`` over the bound, then ``search_drones``
    (a reschedule searches only the departures an exchange can reach: departure_schedule.Reuse).
 5. If no schedule is found (a turned dense lattice, a dense formation into another that blocks
-   itself), move the start formation as one body first (planner.phased: turned onto the end,
-   shifted onto its centroid, expanded; no two drones ever come closer) and schedule from there,
-   within the search budget of planner.phased.ATTEMPTS.
+   itself), fly every drone at once on one shared profile, on the capped assignment of least
+   sum L^2, the legs bent apart where pairs would meet (planner.synchronised_legs); the same is
+   tried when the straight plan is more than ``late_above`` over the bound, and the shorter plan
+   kept. If that finds no plan, move the start formation as one body first (planner.phased:
+   turned onto the end, shifted onto its centroid, expanded; no two drones ever come closer) and
+   schedule from there, within the search budget of planner.phased.ATTEMPTS.
 6. Verify the sampled plan (planner.verify) and return it, or raise NoValidPlanError naming
    the drones, where they are and which limit fails (one line, every attempt of the budget).
 

@@ -1,20 +1,21 @@
 """Synchronised legs: every drone on one shared time profile, bent off its straight leg where a pair would meet.
 
-Drone i flies p_i(s) = a_i + s (b_i - a_i) + beta(s) h_i, s from 0 to 1 on one jerk-limited
-S-curve s(t) shared by every drone, with beta(s) = 4 s (1 - s) (0 at both ends, 1 half way): a
-straight leg (h_i = 0) or a parabola through the point h_i off its middle. Flown in step, two
-drones meet only where their relative position, (a_i - a_j) + s (d_i - d_j) + beta(s) (h_i - h_j),
-a polynomial of degree 2 in s, comes near zero. With the assignment that minimises the sum of
-squared legs (CAPT), no pair gains by swapping targets, so (a_i - a_j) . (b_i - b_j) >= 0 and two
-drones of formations spaced D keep at least D / sqrt(2) apart on straight legs (CAPT's bound).
-Dense formations (2.6-3 m against a 2.5 m separation) need more: ``bend_offsets`` pushes the
-middles of the pairs that come too close apart, a few centimetres at a time (a relaxation over
-every such pair at once), the drones with the most spare length before the longest leg taking
-most of the push, until no pair comes within the clearance at any s.
+Drone i flies p_i(s) = a_i + s d_i + beta(s) h_i (d_i = b_i - a_i, from its start a_i to its goal b_i),
+s from 0 to 1 on one jerk-limited S-curve s(t) shared by every drone, with beta(s) = 4 s (1 - s)
+(0 at both ends, 1 half way): a straight leg (h_i = 0) or a parabola through the point h_i off its
+middle. Flown in step, two drones meet only where their relative position
+(a_i - a_j) + s (d_i - d_j) + beta(s) (h_i - h_j), a polynomial of degree 2 in s, comes near zero;
+it is measured on GRID values of s (the 25 Hz plan is then verified by planner.verify). With the
+assignment that minimises the sum of squared legs (CAPT), no pair gains by swapping targets, so
+(a_i - a_j) . (b_i - b_j) >= 0 and drones of formations spaced D keep at least D / sqrt(2) apart
+on straight legs (CAPT's bound). Dense formations (2.6-3 m against a 2.5 m separation) need more:
+``bend_offsets`` pushes the middles of the pairs that come too close apart, at most STEP_M per
+round (a relaxation over every such pair at once), each drone taking a share that grows with the
+speed allowance it has left, until no pair comes within the clearance at any s of the grid.
 
 There are no departure delays, so nothing waits: the duration is the longest path's S-curve,
 stretched until every drone's sampled speed, acceleration and jerk are within the limits.
-Dense formations that block every departure order of straight legs (each drone sits on another's
+Dense formations that block every departure order of straight legs (a drone sits on another's
 leg and has its target on a third's) fly this way, all moving at once.
 """
 
@@ -85,11 +86,11 @@ def bend_offsets(start: np.ndarray, goal: np.ndarray, clearance_m: float, limits
     """(n, 3) offsets h so that drones flown in step from start to goal (n, 3) keep clearance_m apart; NoBendError if none found.
 
     Each round, every pair that comes closer than clearance_m + MARGIN_M at some s on the grid is
-    pushed apart along its relative position there, by its shortfall over beta(s); a drone's pushes
-    are averaged, and shared between the two drones of a pair in proportion to their spare length
-    (the longest leg minus their own). Then each offset is shortened, if need be, so that the drone
-    is never faster than ``speed_room`` times the longest straight leg (``_speed_room``), which bounds what bends add to
-    the duration. ``offset`` (n, 3), optional: where the relaxation starts (straight legs by default).
+    pushed apart along its relative position there, by its shortfall over beta(s); a push is shared
+    between the two drones in proportion to the speed allowance each has left, and a drone's pushes
+    are averaged. Then each offset is shortened, if need be, so that the drone is never faster on
+    the shared profile than ``speed_room`` times the longest straight leg (``_speed_room``), which
+    bounds what bends add to the duration. ``offset`` (n, 3), optional: where the relaxation starts (straight legs by default).
     """
     n = len(start)
     delta = goal - start
