@@ -186,6 +186,8 @@ def main(argv=None) -> int:
     parser.add_argument("--pairs", default=None, help="pairs per size, comma-separated (default: 30 at 500, 10 at 2,000, "
                                                       "3 at 5,000, 2 at 10,000, 1 at 16,000)")
     parser.add_argument("--first", type=int, default=0, help="skip this many pairs of the seed set")
+    parser.add_argument("--only", default=None, help="comma-separated pair numbers within the seed set (e.g. a family "
+                                                     "of hard pairs): these instead of --first and --pairs")
     parser.add_argument("--baselines", default="CAPT,paper", help="comma-separated, '' for none")
     parser.add_argument("--paper-pairs", type=int, default=None,
                         help="run the paper's APF on only the first this many pairs of each size (its plans take longest)")
@@ -209,7 +211,8 @@ def main(argv=None) -> int:
         folder = args.keep or Path(scratch)
         folder.mkdir(parents=True, exist_ok=True)
         for n, count in zip(sizes, counts):
-            for k in range(args.first, args.first + count):
+            picked = [int(k) for k in args.only.split(",")] if args.only else range(args.first, args.first + count)
+            for rank, k in enumerate(picked):
                 seed = SEED_SETS[args.seeds] + k
                 pair = formation_pair(n, seed)
                 tag = f"{n}_{args.seeds}{k}"
@@ -219,7 +222,7 @@ def main(argv=None) -> int:
                 bound_s, min_sum_m = references(pair.start, pair.end)
                 for method in methods:
                     if method == "paper" and (n > PAPER_MAX_DRONES or (args.paper_pairs is not None
-                                                                       and k - args.first >= args.paper_pairs)):
+                                                                       and rank >= args.paper_pairs)):
                         continue
                     plan_npz = folder / f"{tag}_{method}.npz"
                     run = plan_pair(method, start_csv, end_csv, plan_npz)

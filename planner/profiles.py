@@ -8,7 +8,7 @@ whole move covers ``v_peak * T_a``; the cruise, if any, fills the rest at ``v``.
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 

@@ -55,7 +55,6 @@ from planner.schedule_search import Scheduled, chain_search
 from planner.synchronised_legs import NoBendError, bent_legs
 from planner.verify import verify_plan
 
-
 SYNCHRONISED_EXPONENT = 2.0  # synchronised legs take the capped assignment of least sum L^2 (CAPT's: no pair gains by a swap)
 
 

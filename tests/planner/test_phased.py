@@ -11,7 +11,12 @@ from planner.config import PlannerConfig
 from planner.formations import cube_lattice
 from planner.limits import Limits
 from planner.phased import phased_plan
-from planner.scheduled import NoValidPlanError, build_scheduled_plan, plan_scheduled, planning_limits
+from planner.scheduled import (
+    NoValidPlanError,
+    build_scheduled_plan,
+    plan_scheduled,
+    planning_limits,
+)
 from planner.similarity_motion import registered_rotation, similarity_motion
 
 CONFIG = PlannerConfig()

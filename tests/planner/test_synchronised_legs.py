@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 from scipy.spatial.distance import cdist, pdist
 from scipy.spatial.transform import Rotation
+from test_phased import brute_force_violations, turned_lattice
 
 from planner.assignment import bottleneck_matching
 from planner.capped_assignment import capped_assignment
@@ -13,7 +14,6 @@ from planner.limits import Limits
 from planner.profiles import rest_to_rest_time
 from planner.scheduled import NoValidPlanError, build_scheduled_plan, plan_scheduled
 from planner.synchronised_legs import NoBendError, bend_offsets, bump
-from test_phased import brute_force_violations, turned_lattice
 
 CONFIG = PlannerConfig()
 LIMITS = Limits()
