@@ -53,6 +53,11 @@ def bump(s: np.ndarray) -> np.ndarray:
     return 4.0 * s * (1.0 - s)
 
 
+def _bump_slope(s: np.ndarray) -> np.ndarray:
+    """beta'(s) = 4 - 8 s."""
+    return 4.0 - 8.0 * s
+
+
 def _positions(start: np.ndarray, delta: np.ndarray, offset: np.ndarray, s: np.ndarray) -> np.ndarray:
     """(len(s), n, 3) the drones at each s."""
     return start[None] + s[:, None, None] * delta[None] + bump(s)[:, None, None] * offset[None]
@@ -90,7 +95,8 @@ def bend_offsets(start: np.ndarray, goal: np.ndarray, clearance_m: float, limits
     between the two drones in proportion to the speed allowance each has left, and a drone's pushes
     are averaged. Then each offset is shortened, if need be, so that the drone is never faster on
     the shared profile than ``speed_room`` times the longest straight leg (``_speed_room``), which
-    bounds what bends add to the duration. ``offset`` (n, 3), optional: where the relaxation starts (straight legs by default).
+    bounds what bends add to the duration. ``offset`` (n, 3), optional: where the relaxation starts
+    (straight legs by default).
     """
     n = len(start)
     delta = goal - start
@@ -118,7 +124,7 @@ def bend_offsets(start: np.ndarray, goal: np.ndarray, clearance_m: float, limits
         short = distance < aim
         i, j = pairs[short, 0], pairs[short, 1]
         push = ((aim - distance[short]) / np.maximum(bump(at[short]), 0.05))[:, None] * direction[short]
-        speed = np.linalg.norm(delta[None] + (4.0 - 8.0 * s)[:, None, None] * offset[None], axis=2) * pace[:, None]
+        speed = np.linalg.norm(delta[None] + _bump_slope(s)[:, None, None] * offset[None], axis=2) * pace[:, None]
         spare = np.maximum(speed_room * longest - speed.max(axis=0), 0.02 * longest)
         share_i = (spare[i] / (spare[i] + spare[j]))[:, None]
         total = np.zeros((n, 3))
@@ -151,7 +157,7 @@ def _pace(longest_m: float, limits: Limits, s: np.ndarray) -> np.ndarray:
 def _speed_room(delta: np.ndarray, offset: np.ndarray, fastest_m: float, s: np.ndarray, pace: np.ndarray) -> np.ndarray:
     """(m,) the largest c in [0, 1] with |delta + c beta'(s) offset| pace(s) <= fastest_m at every s: the drone, bent by
     c offset, is never faster on the shared profile than a straight leg of fastest_m metres."""
-    slope = (4.0 - 8.0 * s)[None, :]  # beta'(s)
+    slope = _bump_slope(s)[None, :]
     w2 = (pace**2)[None, :]
     a = slope**2 * (offset**2).sum(axis=1)[:, None] * w2
     b = 2.0 * slope * (delta * offset).sum(axis=1)[:, None] * w2
