@@ -1,5 +1,8 @@
 """Synchronised legs: every drone on one shared profile, legs bent apart where a pair would meet; checked by brute force."""
 
+from dataclasses import replace
+from pathlib import Path
+
 import numpy as np
 import pytest
 from scipy.spatial.distance import cdist, pdist
@@ -16,6 +19,7 @@ from planner.scheduled import NoValidPlanError, build_scheduled_plan, plan_sched
 from planner.synchronised_legs import NoBendError, bend_offsets, bump
 
 CONFIG = PlannerConfig()
+DATA = Path(__file__).parent / "data"
 LIMITS = Limits()
 
 
@@ -53,3 +57,16 @@ def test_targets_closer_than_the_separation_cannot_be_bent_apart():
     goal = np.array([[0.0, 20.0, 10.0], [2.0, 20.0, 10.0]])
     with pytest.raises(NoBendError, match="still within"):
         bend_offsets(start, goal, 2.52, LIMITS, 1.05)
+
+
+def test_a_queued_straight_plan_over_the_target_gives_way_to_shorter_synchronised_legs():
+    # benchmarks/formation_pairs.py formation_pair(100, 57): a 2.66 m lattice into a 2.91 m one 38 m away
+    rows = np.loadtxt(DATA / "lattices_100_seed57.csv", delimiter=",", skiprows=1)
+    start, end = rows[:, :3], rows[:, 3:]
+    quick = replace(CONFIG, scheduled={"search_drones_late": 0, "search_drones": 0})  # no chain search: faster
+    straight = build_scheduled_plan(start, end, quick)
+    assert straight.duration_s > 1.15 * bound_s(start, end)  # the straight legs queue
+    plan = plan_scheduled(start, end, quick)
+    assert brute_force_violations(plan.positions, plan.dt, start, end, LIMITS) == []
+    assert plan.stats["bent_legs"] > 0
+    assert plan.duration_s < straight.duration_s
