@@ -5,8 +5,9 @@
 2. From it planner.landing plans a landing (each drone on its own spot), in a worker thread so that
    the monitor goes on; the verifier checks it while the files are delivered.
 3. Each flying drone gets its part as a show file written by MAVFTP to LANDING_FILE_PATH (accepted
-   while armed, CRC32 checked) and ACTIVATE_LANDING naming the landing's show id and one instant, at
-   or after the drones are at rest, from which they all fly it.
+   while armed, CRC32 checked), unless it holds it already (a stored landing, in the landing bundle
+   uploaded with the show: gcs.landing_bundles), and, once the pause is acknowledged, ACTIVATE_LANDING
+   naming the landing's show id and one instant, at or after the drones are at rest, from which they all fly it.
 4. A drone that did not verify the file stays paused where it is; so does every drone whose landing
    comes within the separation of one that stays. Once the others are down, those that stayed are
    landed the same way from where they are (the spots below them are then free).
@@ -16,6 +17,7 @@ Drones that are not flying the show (never took off, or down already) stay where
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import time
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
@@ -31,6 +33,7 @@ from fleet.state import DroneId
 from gcs.commands import CommandClient
 from gcs.landing_files import StoredLanding, StoredLandings, landing_files
 from gcs.retry import Backoff
+from gcs.show_pause import PAUSE_LEAD_S
 from gcs.upload import upload_fleet
 from planner.config import load_planner_config
 from planner.errors import InputError
@@ -76,6 +79,8 @@ class LandingRound:
     duration_s: float
     stored: bool = False
     """Planned, verified and encoded before the flight (gcs.landing_files), not when commanded."""
+    bundled: int = 0
+    """Drones that flew it from the landing bundle uploaded with the show (gcs.landing_bundles): no file sent then."""
 
 
 @dataclass(frozen=True)
@@ -145,8 +150,11 @@ async def land_show(workflow, drones: list[DroneId]) -> LandingOutcome:
     pausing = None
     if workflow.show_clock.target_rate != 0.0:
         pausing = asyncio.create_task(workflow.pause_show(drones, workflow.last_sample, resume=False, by_operator=True))
-        while workflow.show_clock.target_rate != 0.0 and not pausing.done():  # pause_show's retries bound it
-            await asyncio.sleep(0.01)
+        while workflow.show_clock.target_rate != 0.0 and not pausing.done():
+            # woken when the clock takes a pause; bounded as pause_show's own wait for it (several stations)
+            with contextlib.suppress(TimeoutError):
+                async with asyncio.timeout(PAUSE_LEAD_S):
+                    await workflow._clock_changed.wait()
     if workflow.fleet_landing is not None:
         if pausing is not None:
             await pausing
@@ -201,7 +209,8 @@ async def land_share(
                 f"planned landing ({landing_round.method}): {len(landing_round.flying)} drones fly it from "
                 f"{landing_round.activated_at_s:.1f} s after the command (planned in {landing_round.planned_s:.1f} s, "
                 f"files by {landing_round.fitted_s:.1f} s, delivered and verified by {landing_round.delivered_s:.1f} s), "
-                f"{len(to_land)} stay paused{'; stored before the flight' if landing_round.stored else ''}"
+                f"{len(to_land)} stay paused"
+                f"{f'; stored before the flight, {landing_round.bundled} from their bundles' if landing_round.stored else ''}"
             )
             if not staying:
                 break
@@ -231,9 +240,12 @@ async def _land_round(
     returns the round, this station's drones that stay paused, and the show slots that stay (every station's)."""
     assets, slots = workflow.assets, workflow.result.mapping.slots
     columns = np.array([show.first_slot + slots[d] for d in drones], dtype=np.int64)
-    if stored is not None:  # verified and encoded before the flight: its tracks are read while the files go out
-        checked = asyncio.create_task(asyncio.to_thread(stored.landing, show.dt))
-        show_id, files = stored.show_id, [stored.files[c] for c in columns.tolist()]
+    landing = None
+    if stored is not None:  # verified and encoded before the flight: drones holding it in their bundle need no file
+        show_id = stored.show_id
+        sending = [(d, stored.files[c]) for d, c in zip(drones, columns.tolist()) if d not in workflow.bundled]
+        # its tracks (for who stays, and the monitor) are read while files go out; with none to send, after the activation
+        checked = asyncio.create_task(asyncio.to_thread(stored.landing, show.dt)) if sending else None
         planned_s = fitted_s = time.monotonic() - commanded_s
     else:
         config = load_planner_config(None)
@@ -242,19 +254,25 @@ async def _land_round(
         planned_s = time.monotonic() - commanded_s
         show_id, files = await asyncio.to_thread(landing_files, landing, show.takeoff, assets.origin, assets.heading_deg,
                                                  columns) if drones else (0, [])
+        sending = list(zip(drones, files))
         fitted_s = time.monotonic() - commanded_s
-    upload = await upload_fleet(workflow.link, dict(zip(drones, files)), workflow.options.upload, path=LANDING_FILE_PATH)
-    landing = await checked  # LandingError (or a damaged stored file): nothing is activated, every drone stays paused
+    upload = await upload_fleet(workflow.link, dict(sending), workflow.options.upload, path=LANDING_FILE_PATH)
+    if checked is not None:
+        landing = await checked  # LandingError (or a damaged stored file): nothing is activated, every drone stays paused
     delivered_s = time.monotonic() - commanded_s
     for drone, reason in upload.failures.items():
         workflow.say(f"drone {drone} slot {slots[drone]}: landing file not delivered ({reason}): it stays paused")
+    await workflow.pause_acknowledged()  # a drone takes the activation once paused
     undelivered, ready_s = await agree(round_no, {show.first_slot + slots[d] for d in upload.failures})
-    moving = np.flatnonzero(np.linalg.norm(landing.positions[0] - landing.positions[-1], axis=1) > MOVING_M)
-    staying = staying_slots(landing.positions, moving, np.intersect1d(sorted(undelivered), moving), landing_separation_m())
+    if undelivered and landing is None:
+        landing = await asyncio.to_thread(stored.landing, show.dt)
+    staying = set() if not undelivered else _staying(landing.positions, undelivered)
     flying = [d for d, column in zip(drones, columns) if column not in staying]
-    now_s, now_elapsed_s = time.monotonic(), workflow.fleet_gps_now_s(drones) - workflow.result.start_gps_s
     at_s = float32_not_before(max(rest_elapsed_s, ready_s))
     refused = await _activate(workflow, flying, show_id, at_s)
+    if landing is None:
+        landing = await asyncio.to_thread(stored.landing, show.dt)
+    now_s, now_elapsed_s = time.monotonic(), workflow.fleet_gps_now_s(drones) - workflow.result.start_gps_s
     stay = [d for d, column in zip(drones, columns) if column in staying] + refused
     share = show.first_slot + np.arange(len(assets.files))
     _monitor_from(workflow, landing.positions[:, share], formation[share], [slots[d] for d in stay], at_s, at_s - now_elapsed_s)
@@ -263,8 +281,14 @@ async def _land_round(
     workflow.result.landings.append(FlownLanding(landing.positions[:, share], landing.dt, at_s,
                                                  [slots[d] for d in flying if d not in refused]))
     landing_round = LandingRound(landing.method, [d for d in flying if d not in refused], stay, planned_s, fitted_s,
-                                 delivered_s, activated_at_s, landing.duration_s, stored is not None)
+                                 delivered_s, activated_at_s, landing.duration_s, stored is not None, len(drones) - len(sending))
     return landing_round, stay, staying | {show.first_slot + slots[d] for d in refused}
+
+
+def _staying(positions: np.ndarray, undelivered: set[int]) -> set[int]:
+    """The show slots that stay paused in a landing of tracks ``positions`` (steps, n, 3) when ``undelivered`` lack it."""
+    moving = np.flatnonzero(np.linalg.norm(positions[0] - positions[-1], axis=1) > MOVING_M)
+    return staying_slots(positions, moving, np.intersect1d(sorted(undelivered), moving), landing_separation_m())
 
 
 def float32_not_before(value: float) -> float:

@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from fleet import showfile
+from fleet.landing_bundle import encode_bundle
 from planner.config import PlannerConfig, load_planner_config
 from planner.errors import InputError
 from planner.landing import Landing, plan_landing
@@ -88,6 +89,11 @@ class StoredLandings:
         if self._landings[j] is None:
             self._landings[j] = _read_landing(self.directory / LANDINGS_DIR / f"landing_{j:04d}.npz", self.meta[j])
         return self._landings[j]
+
+    def bundle(self, slot: int) -> bytes:
+        """Show slot ``slot``'s landing bundle (``fleet.landing_bundle``): its file of every stored landing."""
+        landings = [self.landing_of(j) for j in range(len(self.meta))]
+        return encode_bundle(self.show_id, {landing.show_id: landing.files[slot] for landing in landings})
 
     def save(self, directory: Path) -> None:
         """Write them into SHOWDIR ``directory`` (landings/, the module docstring)."""

@@ -1,7 +1,7 @@
 """Taking over a fleet already flying a show, after the station was killed or restarted (``droneshow reattach``).
 
 Nothing is uploaded and nothing is armed: the drones are learnt from their telemetry, their show
-files' CRCs, the start time and their show clock (a pause in progress, ``SHOW_CLK_*``) are read back,
+files' (and landing bundles') CRCs, the start time and their show clock (a pause in progress, ``SHOW_CLK_*``) are read back,
 they are mapped to slots (configured ids, else the show file each holds, else where each slot should
 be now), and the show is monitored to the end with the workflow's own monitor and operator commands.
 """
@@ -61,6 +61,7 @@ async def reattach(flow: ShowWorkflow) -> WorkflowResult:
              f"{', paused' if flow.show_held else ''}): {len(flying)} drones in the show")
     flow.result.go = True
     flow.result.flying = flying
+    await flow.recheck_bundles(mapping, flying, rewrite=False)  # a stored landing then sends those holding theirs no file
     if flying:
         await flow.monitor(flying, mapping, start_gps_s)
     return flow.result

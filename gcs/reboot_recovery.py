@@ -31,8 +31,8 @@ class RebootRecovery:
                 self.booted_at_upload_s[drone] = booted_s
 
     async def recheck_rebooted(self, drones: list[DroneId], mapping: SlotMapping, start_gps_s: float) -> list[DroneId]:
-        """After a reboot before the start: check each drone's show file (CalcFileCRC32; uploaded again if
-        it differs), set its show parameters and the show's start time again; returns the drones that took all."""
+        """After a reboot before the start: check each drone's show file and landing bundle (CalcFileCRC32;
+        uploaded again if it differs), set its show parameters and the show's start time again; returns the drones that took all."""
         self.phase = "recheck"
         self.say(f"{len(drones)} drones rebooted since the upload: checking their show files, setting their parameters again")
         for drone in drones:  # what failed on them before the reboot (a parameter, the start time) is set again now
@@ -48,6 +48,7 @@ class RebootRecovery:
             for drone, reason in upload.failures.items():
                 self.result.fail(drone, reason)
             intact += upload.verified
+        await self.recheck_bundles(mapping, intact)
         ready = await self.set_show_params(await self.loaded_after_reboot(intact, files))
         outcome = await self.write_start_time(ready, start_gps_s)
         for drone, reason in outcome.failures.items():
@@ -65,13 +66,14 @@ class RebootRecovery:
             self.result.fail(drone, f"show CRC {self.link.fleet[drone].show_crc:08x} after the reboot")
         return loaded
 
-    async def _file_crc(self, drone: DroneId) -> int | None:
-        """The drone's CalcFileCRC32 of its show file, or None when it cannot say."""
+    async def _file_crc(self, drone: DroneId, path: str | None = None) -> int | None:
+        """The drone's CalcFileCRC32 of ``path`` (default: its show file), or None when it cannot say."""
+        path = path or self.show_file_path
         try:
             async with FtpClient(self.link, drone, self.options.upload.backoff) as ftp:
-                return await ftp.crc32(self.show_file_path)
+                return await ftp.crc32(path)
         except FtpError as exc:
-            log.warning("[%s] drone %s: no show file CRC: %s", self.phase, drone, exc)
+            log.warning("[%s] drone %s: no CRC of %s: %s", self.phase, drone, path, exc)
             return None
 
     def _rebooted(self, drones: list[DroneId]) -> set[DroneId]:

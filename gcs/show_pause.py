@@ -132,6 +132,11 @@ class ShowPause:
             return at_gps_ms
         return round((start_gps_s + at_s + rest_s - PAUSE_SHOW_TIME_S - show_time_s) * 1000)
 
+    async def pause_acknowledged(self) -> None:
+        """Until the last pause or continue's acknowledged sending is over: every drone applied it, or its retries ran out."""
+        if self._pause_retries is not None:
+            await asyncio.wait([self._pause_retries])
+
     def _say_unchanged(self, resume: bool) -> None:
         self.say(f"{'continue' if resume else 'pause'}: the show is {'not paused' if resume else 'already paused'}")
 

@@ -27,6 +27,7 @@ from fleet.show_clock import ShowClock
 from fleet.state import DroneId
 from gcs.commands import CommandClient
 from gcs.landing import FlownLanding, LandingOutcome, land_show
+from gcs.landing_bundles import LandingBundles
 from gcs.landing_files import StoredLandings
 from gcs.mapping import SlotMapping, map_by_id, map_by_position
 from gcs.monitor import DroneFault, MonitorLimits, MonitorSample, ShowMonitor, ToShowFrame
@@ -156,7 +157,7 @@ class WorkflowResult:
         self.failures[key] = f"{self.failures[key]}; {reason}" if key in self.failures else reason
 
 
-class ShowWorkflow(ShowPause, OperatorCommands, RebootRecovery, ShowOutcome):
+class ShowWorkflow(ShowPause, OperatorCommands, RebootRecovery, ShowOutcome, LandingBundles):
     """Runs one show over ``link``. ``operator`` delivers operator commands as text lines:
     ``abort``, ``hold``, ``continue``, ``land SLOT``, ``return``. ``to_show_frame`` converts WGS84 to the show frame;
     ``unix_to_gps`` converts UNIX seconds to GPS seconds. ``agree_start`` (several stations) turns this
@@ -196,6 +197,8 @@ class ShowWorkflow(ShowPause, OperatorCommands, RebootRecovery, ShowOutcome):
         self.booted_at_upload_s: dict[DroneId, float] = {}
         """Each verified drone's boot instant (station monotonic s) when its upload was verified: a later
         change means it rebooted, losing its start time and authorisation."""
+        self.bundled: set[DroneId] = set()
+        """The drones holding their landing bundle, verified by CRC32 (gcs.landing_bundles): a stored landing sends them no file."""
         self.landing: LandingOutcome | None = None
         """The planned landing (gcs.landing), once commanded: the show does not continue after it."""
         self.landing_delay_s = 0.0
@@ -288,6 +291,7 @@ class ShowWorkflow(ShowPause, OperatorCommands, RebootRecovery, ShowOutcome):
             self.result.fail(drone, reason)
         self.say(f"{len(result.verified)} verified by CRC32 in {result.elapsed_s:.2f} s, {len(result.failures)} failed")
         self.result.upload = result
+        await self.upload_bundles(mapping, result.verified)
         self._note_boot_instants(result.verified)
         return result
 

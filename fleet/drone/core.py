@@ -16,6 +16,7 @@ from fleet.drone.autopilot import Activity, Autopilot, FixType
 from fleet.drone.param_table import ParamTable
 from fleet.drone.show_loader import LoadedShow, ShowLoadError, load_show_program
 from fleet.drone.show_program import ShowProgram
+from fleet.landing_bundle import BundleError, LandingBundle
 from fleet.mavlink import params as P
 from fleet.mavlink.commands import MavResult
 from fleet.show_clock import ShowClock
@@ -67,6 +68,9 @@ class DroneCore:
         self._landing_at_s: float | None = None  # elapsed show time at which the landing is flown
         self._landing_late_ms = 0  # how late (ms) that activation was applied
         self._show_program: ShowProgram | None = None  # the show's program while the landing is flown
+        self.bundle: LandingBundle | None = None  # the landing bundle, checked as a whole, its landings not decoded
+        self.bundle_refusals = 0  # landing bundles, and landings named in one, refused as damaged (never flown)
+        self._damaged_landings: set[int] = set()  # show ids of the bundle's landings refused already
 
     @property
     def airborne(self) -> bool:
@@ -226,24 +230,62 @@ class DroneCore:
             return
         self.landing = program, header.show_id
 
+    def load_landing_bundle(self, data: bytes) -> None:
+        """Keep the landing bundle (``fleet.landing_bundle``, checked as a whole; its landings are decoded
+        only when ACTIVATE_LANDING names one), or refuse it (counted); ignored once a landing is activated."""
+        if self._landing_at_s is not None:
+            log.warning("drone %d %s: landing bundle written while landing, ignored", self.number, self.stage.name)
+            return
+        self._damaged_landings.clear()
+        try:
+            self.bundle = LandingBundle.decode(data)
+        except BundleError as exc:
+            self.bundle = None
+            self.bundle_refusals += 1
+            log.warning("drone %d %s: landing bundle refused: %s", self.number, self.stage.name, exc)
+
+    def _landing_named(self, show_id: int) -> tuple[ShowProgram, int] | None:
+        """The landing of ``show_id``: the landing file written at landing time, else the bundle's (of the show
+        loaded), decoded now; None without one, or when the bundle's is damaged (refused, counted once)."""
+        if self.landing is not None and self.landing[1] == show_id:
+            return self.landing
+        bundle = self.bundle
+        if bundle is None or self.loaded is None or bundle.show_id != self.loaded.show_id or show_id in self._damaged_landings:
+            return None
+        data = bundle.file(show_id)
+        if data is None:
+            return None
+        try:
+            program, header = load_show_program(data, self.autopilot.show_transform)
+            if header.show_id != show_id:
+                raise ShowLoadError(f"its file is of show {header.show_id:#010x}")
+        except ShowLoadError as exc:
+            self._damaged_landings.add(show_id)
+            self.bundle_refusals += 1
+            log.warning("drone %d %s: landing %#010x of the bundle refused: %s", self.number, self.stage.name, show_id, exc)
+            return None
+        return program, show_id
+
     def request_landing(self, show_id: int, at_s: float) -> tuple[MavResult, int]:
-        """ACTIVATE_LANDING: fly the landing file of ``show_id`` from elapsed time ``at_s`` (past: at once),
-        where the show is paused at rest on the landing's first point. Returns the result and how late it
-        applies (ms). TEMPORARILY_REJECTED without that file; DENIED when not flying the show or not paused
-        at its start by then; a repeat is ACCEPTED."""
+        """ACTIVATE_LANDING: fly the landing of ``show_id`` (the landing file, else the bundle's) from elapsed
+        time ``at_s`` (past: at once), where the show is paused at rest on the landing's first point. Returns
+        the result and how late it applies (ms). TEMPORARILY_REJECTED without that landing (or with a damaged
+        one); DENIED when not flying the show or not paused at its start by then; a repeat is ACCEPTED."""
         if self._landing_at_s is not None:  # a repeat says again how late the first one was applied
             same = self.landing is not None and self.landing[1] == show_id
             return (MavResult.ACCEPTED, self._landing_late_ms) if same else (MavResult.DENIED, 0)
         if not self._flying_show():
             return MavResult.DENIED, 0
-        if self.landing is None or self.landing[1] != show_id:
+        landing = self._landing_named(show_id)
+        if landing is None:
             return MavResult.TEMPORARILY_REJECTED, 0
         now_s = self.autopilot.gps_time_s() - self._show_start_s
         start_s = max(at_s, now_s) if math.isfinite(at_s) else now_s
         held_at = self.program.setpoint(float(self.show_clock.show_time(start_s)))[0]
         at_rest = self.show_clock.paused(start_s) and self.show_clock.rate(start_s)[0] < LANDING_REST_RATE
-        if not at_rest or np.linalg.norm(held_at - self.landing[0].first_point) > LANDING_START_TOLERANCE_M:
+        if not at_rest or np.linalg.norm(held_at - landing[0].first_point) > LANDING_START_TOLERANCE_M:
             return MavResult.DENIED, 0
+        self.landing = landing
         self._landing_at_s = start_s
         self._landing_late_ms = max(0, round(1000 * (now_s - at_s))) if math.isfinite(at_s) else 0
         return MavResult.ACCEPTED, self._landing_late_ms
@@ -295,14 +337,15 @@ class DroneCore:
                 self.params.put(name, value)
 
     def reboot(self) -> None:
-        """Restart: disarmed, stage IDLE, volatile parameters cleared; the show file and the persistent
-        parameters stay. In the air the motors stop: it falls."""
+        """Restart: disarmed, stage IDLE, volatile parameters cleared (and the landing bundle forgotten: the
+        endpoint loads both stored files again); the show file and the persistent parameters stay. In the air
+        the motors stop: it falls."""
         self.disarm()
         if not self.motor_failed:
             self.stage = ShowStage.IDLE
         self._hold_point = None
         self._show_start_s = 0.0
-        self.landing = self._landing_at_s = None
+        self.landing = self._landing_at_s = self.bundle = None
         self.params.reboot()
 
     # ---- flight -------------------------------------------------------------------------------

@@ -24,7 +24,7 @@ from fleet.drone.streams import StreamScheduler
 from fleet.mavlink import params as P
 from fleet.mavlink.codec import AUTOPILOT_COMPONENT_ID, MAVLinkMessage, MavCodec, RejectReason, mavlink2
 from fleet.mavlink.commands import (
-    ARM_FORCE_MAGIC, LANDING_FILE_PATH, CommandRequest, MavCmd, MavResult, activation_of, command_ack,
+    ARM_FORCE_MAGIC, LANDING_BUNDLE_PATH, LANDING_FILE_PATH, CommandRequest, MavCmd, MavResult, activation_of, command_ack,
 )
 from fleet.mavlink.rtcm import RtcmReassembler, RtcmStreamParser
 from fleet.mavlink.signing import KEY_LEN, enable_signing, is_signed, timestamp_now
@@ -105,15 +105,16 @@ class DroneEndpoint(DroneCore, asyncio.DatagramProtocol):
     def reboot(self, silent_for_s: float = 0.0) -> None:
         """The core's reboot (``DroneCore.reboot``), and the link's: sessions, peers and rates forgotten.
 
-        It boots from the stored show file (a half-written one is refused: SHOW_CRC 0).
+        It boots from the stored show file (a half-written one is refused: SHOW_CRC 0) and landing bundle.
         ``time_boot_ms`` restarts from 0 ``silent_for_s`` from now; the key and signing timestamps persist.
         """
         super().reboot()
         self._boot_s = self.now() + silent_for_s
         self.ftp.reset_sessions()
-        stored = self.ftp.files.get(SHOW_PATH)
-        if stored is not None:
-            self.load_show(bytes(stored))
+        for path, load in ((SHOW_PATH, self.load_show), (LANDING_BUNDLE_PATH, self.load_landing_bundle)):
+            stored = self.ftp.files.get(path)
+            if stored is not None:
+                load(bytes(stored))
         self.rtcm_reassembler = RtcmReassembler()
         self._peers.clear()
         self._targets_expiry_s = 0.0
@@ -376,6 +377,8 @@ class DroneEndpoint(DroneCore, asyncio.DatagramProtocol):
             self.load_show(data)
         elif path == LANDING_FILE_PATH:
             self.load_landing(data)
+        elif path == LANDING_BUNDLE_PATH:
+            self.load_landing_bundle(data)
 
     def _on_rtcm(self, m, addr: Address) -> None:
         data = self.rtcm_reassembler.push_message(m)

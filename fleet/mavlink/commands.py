@@ -155,6 +155,9 @@ def pause_continue(target_system: int, target_component: int, resume: bool, at_s
 
 LANDING_FILE_PATH = "/show/landing.bin"
 """Where the station writes a drone's landing trajectory (a show file) while it flies; ACTIVATE_LANDING flies it."""
+LANDING_BUNDLE_PATH = "/show/landings.bin"
+"""Where the station writes, with the show, every stored landing of the drone's slot (``fleet.landing_bundle``):
+ACTIVATE_LANDING naming one of them flies it without a landing file."""
 
 
 def activate_landing_params(show_id: int, at_s: float) -> tuple[float, float, float]:
