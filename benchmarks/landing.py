@@ -3,7 +3,7 @@ one, from the simulator's truth.
 
     python -m benchmarks.landing [--drones 500] [--instants 10 | --show-times T ...] [--links clean lossy-wifi]
                                  [--seed 1] [--modes stored live vertical] [--showdir DIR] [--grid-s 0.5]
-                                 [--grid-near-instants]
+                                 [--grid-near-instants] [--save DIR]
     python -m benchmarks.landing --plan-only [--drones 500] [--instants 10]
     python -m benchmarks.landing --grid-only [--drones 100 500 1000] [--grid-s 0.5]
 
@@ -19,11 +19,12 @@ process's stdin, a pipe). From the truth record:
 - command to first descent: the first truth sample at which a drone is 0.2 m lower than where it was
   when the first drone began the landing (stage LANDING: the activation instant) for a planned landing,
   or than where it was at the command (vertical).
-"stored" is `land` on a show with stored landings (the pause rests on a grid point, the stored files are
-uploaded during the ramp), "live" `land` on the same show without them (planned, fitted and encoded when
-commanded), "vertical" `land SLOT` for every slot, NAV_LAND to each drone, flown in the same run.
-``--grid-near-instants`` stores only the grid points that a land at
-the instants can rest on (the same landing path at landing time, for a fraction of the planning).
+"stored" is `land` on a show with stored landings (the pause rests on a grid point; each drone got its
+landing bundle with the show, so only the activation goes out then), "live" `land` on the same show
+without them (planned, fitted and encoded when commanded), "vertical" `land SLOT` for every slot, NAV_LAND
+to each drone, flown in the same run. ``--grid-near-instants`` stores only the grid points that a land at
+the instants can rest on (the same landing path at landing time, for a fraction of the planning);
+``--save DIR`` writes the show and the landings stored here as a SHOWDIR, for ``--showdir DIR`` later.
 ``--plan-only`` times planner.landing alone; ``--grid-only`` times the stored landings' planning (what
 plan-show adds), on a local pool of one process per core.
 """
@@ -51,7 +52,7 @@ from gcs.landing_files import plan_stored_landings
 from planner.config import load_planner_config
 from planner.landing import formation_at, plan_landing
 from planner.landing_grid import DEFAULT_GRID_S
-from planner.show import plan_show
+from planner.show import plan_show, save_show
 
 REPO = Path(__file__).resolve().parents[1]
 DESCENT_M = 0.2
@@ -154,6 +155,7 @@ def main() -> None:
     parser.add_argument("--grid-near-instants", action="store_true",
                         help="store only the grid points a land at the instants can rest on (2.5-5 s later): "
                              "the same landing path, without planning the whole grid")
+    parser.add_argument("--save", type=Path, metavar="DIR", help="write the show and its stored landings as a SHOWDIR")
     parser.add_argument("--plan-only", action="store_true")
     parser.add_argument("--grid-only", action="store_true")
     args = parser.parse_args()
@@ -186,6 +188,9 @@ def main() -> None:
             within = [(tau + 2.5, tau + 5.0) for tau in instants] if args.grid_near_instants else None
             plan = with_landings(plan, plan_stored_landings(plan, args.grid_s, pool, within=within))
         print(f"stored landings: {len(plan.landings.meta)} planned in {time.perf_counter() - began:.1f} s", flush=True)
+        if args.save is not None:
+            save_show(args.save, plan)
+            plan.landings.save(args.save)
     stored_assets = assets_from_plan(plan) if "stored" in args.modes else None
     live_assets = assets_from_plan(live)
     read_end, stdin_w = os.pipe()
