@@ -1,15 +1,23 @@
-"""Stored landings: the landing grid, its SHOWDIR round trip, and the pause that rests on a grid point."""
+"""Stored landings: the landing grid, its SHOWDIR round trip, the pause that rests on a grid point, and the
+landing bundles the upload writes (read back by pymavlink's mavftp) and a recheck finds replaced."""
 
 from __future__ import annotations
 
+import asyncio
 from concurrent.futures import ThreadPoolExecutor
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from pymavlink import mavutil
+from pymavlink.mavftp import MAVFTP
 
+from fleet.landing_bundle import LandingBundle, encode_bundle
+from fleet.mavlink.commands import LANDING_BUNDLE_PATH
+from fleet.mavlink.ftp import mavftp_crc32
+from fleet.mavlink.link import MavlinkLink
 from fleet.show_clock import PAUSE_RAMP_S, ShowClock
-from gcs.assets import show_plan_from
+from gcs.assets import assets_from_plan, show_plan_from, with_landings
 from gcs.landing_files import REST_TOLERANCE_S, StoredLandings, plan_stored_landings
 from gcs.show_pause import ShowPause
 from planner.config import load_planner_config
@@ -21,6 +29,8 @@ from planner.landing_grid import (
     validate_landings,
 )
 from planner.show import ShowPlan, save_show, show_id_of
+from showkit import forwarding_rtk, workflow
+from sitl.fleet import SimFleet
 
 DT = 0.04
 
@@ -131,3 +141,53 @@ def test_a_pause_during_a_continue_ramp_or_of_a_show_without_landings_is_not_mov
     station.show_clock.change_rate(1.0, 0.0)
     station.show_clock.change_rate(2.0, 1.0)  # ramping back to rate 1 until 6 s
     assert ShowPause._rest_on_grid(station, 1_003_013) == 1_003_013
+
+
+def read_back_with_pymavlink(port: int, path: str) -> bytes:
+    """``path`` on the drone at 127.0.0.1:``port``, read by pymavlink's mavftp (an independent MAVFTP peer)."""
+    master = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=254, source_component=190)
+    try:
+        master.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+        assert master.wait_heartbeat(timeout=10) is not None
+        got: list[bytes] = []
+        ftp = MAVFTP(master, target_system=master.target_system, target_component=1)
+        ftp.cmd_get([path], callback=lambda handle: got.append(handle.read()) if handle is not None else None)
+        ftp.process_ftp_reply("OpenFileRO", timeout=10)
+        assert got, f"pymavlink read nothing of {path}"
+        return got[0]
+    finally:
+        master.close()
+
+
+async def test_each_drone_gets_its_landing_bundle_and_a_replaced_one_is_found_and_written_again():
+    plan = hover_show(3)
+    with ThreadPoolExecutor(2) as pool:
+        plan = with_landings(plan, plan_stored_landings(plan, 1.0, pool))
+    assets = assets_from_plan(plan)
+    landing_ids = {m["show_id"] for m in plan.landings.meta}
+    async with MavlinkLink(bind=("127.0.0.1", 0)) as link:
+        async with SimFleet(3, gcs=link.local_address, takeoff=assets.takeoff, origin=assets.origin) as sim, forwarding_rtk(link):
+            flow = workflow(link, assets, 3)
+            mapping = await asyncio.wait_for(flow.discover(), 30)
+            await asyncio.wait_for(flow.upload(mapping), 30)
+            drones = sorted(mapping.slots, key=mapping.slots.get)
+            assert flow.bundled == set(drones)
+            vehicle_of = {port: vehicle for (_, port), vehicle in zip(sim.endpoints, sim.vehicles)}
+            for drone in drones:
+                vehicle = vehicle_of[drone.port]
+                expected = plan.landings.bundle(mapping.slots[drone])
+                assert bytes(vehicle.ftp.files[LANDING_BUNDLE_PATH]) == expected
+                assert vehicle.bundle is not None and set(vehicle.bundle.index) == landing_ids and vehicle.landing is None
+            # an independent peer reads the bundle back whole: its MAVFTP CRC32 is the station's, and it decodes
+            victim = drones[1]
+            read = await asyncio.to_thread(read_back_with_pymavlink, victim.port, LANDING_BUNDLE_PATH)
+            assert mavftp_crc32(read) == mavftp_crc32(plan.landings.bundle(1))
+            assert set(LandingBundle.decode(read).index) == landing_ids
+            # the victim's bundle replaced (an older show's): a recheck finds it, and writes it again when asked to
+            older = encode_bundle(plan.show_id, {1: b"not this show's landing"})
+            vehicle_of[victim.port].ftp.files[LANDING_BUNDLE_PATH] = bytearray(older)
+            await asyncio.wait_for(flow.recheck_bundles(mapping, drones, rewrite=False), 30)
+            assert flow.bundled == set(drones) - {victim}
+            await asyncio.wait_for(flow.recheck_bundles(mapping, drones), 30)
+            assert flow.bundled == set(drones)
+            assert bytes(vehicle_of[victim.port].ftp.files[LANDING_BUNDLE_PATH]) == plan.landings.bundle(1)
