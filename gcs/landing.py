@@ -171,7 +171,7 @@ async def land_show(workflow, drones: list[DroneId]) -> LandingOutcome:
     formation[down] = assets.takeoff[down]  # not flying the show: on the ground, where they stay
 
     async def alone(_round: int, undelivered: set[int]) -> tuple[set[int], float]:
-        return undelivered, workflow.fleet_gps_now_s(drones) - workflow.result.start_gps_s + LANDING_LEAD_S
+        return undelivered, _elapsed_s(workflow, drones) + LANDING_LEAD_S
 
     stored = show.stored_at(rest_show_s)
     if pausing is not None and stored is None:
@@ -269,15 +269,15 @@ async def _land_round(
     staying = set() if not undelivered else _staying(landing.positions, undelivered)
     flying = [d for d, column in zip(drones, columns) if column not in staying]
     at_s = float32_not_before(max(rest_elapsed_s, ready_s))
+    activated_at_s = time.monotonic() - commanded_s + max(0.0, at_s - _elapsed_s(workflow, drones))
     refused = await _activate(workflow, flying, show_id, at_s)
     if landing is None:
         landing = await asyncio.to_thread(stored.landing, show.dt)
-    now_s, now_elapsed_s = time.monotonic(), workflow.fleet_gps_now_s(drones) - workflow.result.start_gps_s
     stay = [d for d, column in zip(drones, columns) if column in staying] + refused
     share = show.first_slot + np.arange(len(assets.files))
-    _monitor_from(workflow, landing.positions[:, share], formation[share], [slots[d] for d in stay], at_s, at_s - now_elapsed_s)
+    _monitor_from(workflow, landing.positions[:, share], formation[share], [slots[d] for d in stay], at_s,
+                  at_s - _elapsed_s(workflow, drones))
     workflow.landing_delay_s = max(workflow.landing_delay_s, at_s + landing.duration_s - assets.duration_s)
-    activated_at_s = now_s - commanded_s + max(0.0, at_s - now_elapsed_s)
     workflow.result.landings.append(FlownLanding(landing.positions[:, share], landing.dt, at_s,
                                                  [slots[d] for d in flying if d not in refused]))
     landing_round = LandingRound(landing.method, [d for d in flying if d not in refused], stay, planned_s, fitted_s,
@@ -289,6 +289,11 @@ def _staying(positions: np.ndarray, undelivered: set[int]) -> set[int]:
     """The show slots that stay paused in a landing of tracks ``positions`` (steps, n, 3) when ``undelivered`` lack it."""
     moving = np.flatnonzero(np.linalg.norm(positions[0] - positions[-1], axis=1) > MOVING_M)
     return staying_slots(positions, moving, np.intersect1d(sorted(undelivered), moving), landing_separation_m())
+
+
+def _elapsed_s(workflow, drones: list[DroneId]) -> float:
+    """Fleet GNSS time now, in s since the show's GPS start."""
+    return workflow.fleet_gps_now_s(drones) - workflow.result.start_gps_s
 
 
 def float32_not_before(value: float) -> float:
