@@ -17,7 +17,6 @@ Drones that are not flying the show (never took off, or down already) stay where
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import time
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
@@ -150,11 +149,8 @@ async def land_show(workflow, drones: list[DroneId]) -> LandingOutcome:
     pausing = None
     if workflow.show_clock.target_rate != 0.0:
         pausing = asyncio.create_task(workflow.pause_show(drones, workflow.last_sample, resume=False, by_operator=True))
-        while workflow.show_clock.target_rate != 0.0 and not pausing.done():
-            # woken when the clock takes a pause; bounded as pause_show's own wait for it (several stations)
-            with contextlib.suppress(TimeoutError):
-                async with asyncio.timeout(PAUSE_LEAD_S):
-                    await workflow._clock_changed.wait()
+        while workflow.show_clock.target_rate != 0.0 and not pausing.done():  # pause_show's retries bound it
+            await workflow.wait_for_rate(0.0, PAUSE_LEAD_S)  # woken when the clock takes the pause
     if workflow.fleet_landing is not None:
         if pausing is not None:
             await pausing
