@@ -50,6 +50,17 @@ async def rehearsing(tmp_path: Path, show: Path, *options: str, stdin=asyncio.su
         yield process
 
 
+async def land_at_station_a(process, seen: list[str], landing: re.Pattern) -> list[re.Match]:
+    """Type ``land`` at station A once its monitor says show time 8 s, and read the rehearsal to its end;
+    returns both stations' lines matching ``landing``."""
+    await read_until(process, MONITOR, seen, where=lambda m: m["station"] == "A" and float(m["t"]) >= 8.0)
+    process.stdin.write(b"land\n")
+    await process.stdin.drain()
+    landings = await read_until(process, landing, seen, count=2)
+    seen.append((await process.communicate())[0].decode(errors="replace"))
+    return landings
+
+
 def hold_spread_steps_and_separation_while_paused(truth_path: Path) -> tuple[int, float, float]:
     """From a rehearsal's merged truth: how many steps apart the drones' first HOLD steps are (every
     drone must hold), the smallest distance between airborne drones while any is held, and how long (s)."""
@@ -165,11 +176,7 @@ async def test_land_at_station_a_mid_transition_lands_both_shares_on_one_plan_ke
                           stdin=asyncio.subprocess.PIPE) as process:
         async with asyncio.timeout(300):
             # mid-way to the sphere, both shares climbing and crossing: station A's operator lands the show
-            await read_until(process, MONITOR, seen, where=lambda m: m["station"] == "A" and float(m["t"]) >= 8.0)
-            process.stdin.write(b"land\n")
-            await process.stdin.drain()
-            landings = await read_until(process, LANDING, seen, count=2)
-            seen.append((await process.communicate())[0].decode(errors="replace"))
+            landings = await land_at_station_a(process, seen, LANDING)
     text = "".join(seen)
     assert process.returncode == 0, text[-4000:]
     assert {m["station"] for m in landings} == {"A", "B"}  # each station flies its share of one landing

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from fleet.stage import ShowStage
-from test_ux_rehearse_stations import MONITOR, read_until, rehearsing
+from test_ux_rehearse_stations import land_at_station_a, read_until, rehearsing
 
 BUNDLED = re.compile(r"^(?P<station>[AB]) \| .*planned landing \((?P<method>\w+)\): (?P<flying>\d+) drones fly it"
                      r".*stored before the flight, (?P<bundled>\d+) from their bundles")
@@ -38,11 +38,7 @@ async def test_two_stations_write_their_shares_bundles_and_land_both_from_them_w
     async with rehearsing(tmp_path, showdir, stdin=asyncio.subprocess.PIPE) as process:
         async with asyncio.timeout(300):
             written = await read_until(process, WRITTEN, seen, count=2)
-            await read_until(process, MONITOR, seen, where=lambda m: m["station"] == "A" and float(m["t"]) >= 8.0)
-            process.stdin.write(b"land\n")
-            await process.stdin.drain()
-            rounds = await read_until(process, BUNDLED, seen, count=2)
-            seen.append((await process.communicate())[0].decode(errors="replace"))
+            rounds = await land_at_station_a(process, seen, BUNDLED)
     text = "".join(seen)
     assert process.returncode == 0, text[-4000:]
     assert {m["station"] for m in written} == {"A", "B"}
