@@ -15,7 +15,7 @@
 5. If no schedule is found (a turned dense lattice, a dense formation into another that blocks
    itself), fly every drone at once on one shared profile, on the capped assignment of least
    sum L^2, the legs bent apart where pairs would meet (planner.synchronised_legs); the same is
-   tried when the straight plan is more than ``late_above`` over the bound, and the shorter plan
+   tried when the straight plan is more than ``bend_above`` over the bound, and the shorter plan
    kept. If that finds no plan, move the start formation as one body first (planner.phased:
    turned onto the end, shifted onto its centroid, expanded; no two drones ever come closer) and
    schedule from there, within the search budget of planner.phased.ATTEMPTS.
@@ -24,7 +24,7 @@
 
 Options (``config.scheduled``, all optional; see docs/planner.md): exponent, limit_margin,
 separation_margin_m, delay_step_s, max_delay_factor, capped, delays, ordering_rules, jerk_limited,
-exchange_slack, repair_rounds, repair_above, in_step, search_drones, late_above, search_drones_late.
+exchange_slack, repair_rounds, repair_above, in_step, search_drones, late_above, search_drones_late, bend_above.
 """
 
 from __future__ import annotations
@@ -89,6 +89,7 @@ class ScheduledParams:
     search_drones: int = 300  # drone departures the chain search may search in all, after the repair rounds
     late_above: float = 0.15  # a plan longer than (1 + this) x the bound misses the target: it gets search_drones_late
     search_drones_late: int = 2000  # the chain search's budget while the plan is over late_above (both 0: no search)
+    bend_above: float = 0.05  # a straight plan longer than (1 + this) x the bound is also tried on synchronised legs
 
 
 def scheduled_params(raw: dict | None, where: str = "planner config") -> ScheduledParams:
@@ -138,8 +139,8 @@ def plan_scheduled(start: np.ndarray, end: np.ndarray, config, assignment: np.nd
         except NoBendError as bend:
             plan = _phased(start, end, config, exc, f"synchronised legs: {bend}", began)
     else:
-        late = plan.duration_s > (1 + scheduled_params(config.scheduled).late_above) * plan.stats["bound_s"]
-        if assignment is None and late:  # queued straight legs over the target: all moving at once may be sooner
+        slow = plan.duration_s > (1 + scheduled_params(config.scheduled).bend_above) * plan.stats["bound_s"]
+        if assignment is None and slow:  # queued straight legs: all moving at once may be sooner
             try:
                 synchronised = _synchronised(start, end, config, began)
             except NoBendError:
