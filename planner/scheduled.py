@@ -139,10 +139,10 @@ def plan_scheduled(start: np.ndarray, end: np.ndarray, config, assignment: np.nd
         except NoBendError as bend:
             plan = _phased(start, end, config, exc, f"synchronised legs: {bend}", began)
     else:
-        slow = plan.duration_s > (1 + scheduled_params(config.scheduled).bend_above) * plan.stats["bound_s"]
-        if assignment is None and slow:  # queued straight legs: all moving at once may be sooner
-            try:
-                synchronised = _synchronised(start, end, config, began)
+        bound_s = plan.stats["bound_s"]
+        if assignment is None and plan.duration_s > (1 + scheduled_params(config.scheduled).bend_above) * bound_s:
+            try:  # all moving at once may be sooner
+                synchronised = _synchronised(start, end, config, began, up_to=plan.duration_s / max(bound_s, 1e-9))
             except NoBendError:
                 synchronised = plan
             plan = min(plan, synchronised, key=lambda p: p.duration_s)
@@ -155,13 +155,16 @@ def plan_scheduled(start: np.ndarray, end: np.ndarray, config, assignment: np.nd
     return plan
 
 
-def _synchronised(start, end, config, began: float) -> Plan:
-    """planner.synchronised_legs' plan (every drone on one shared profile, legs bent apart), verified; NoBendError if none."""
+def _synchronised(start, end, config, began: float, up_to: float = math.inf) -> Plan:
+    """planner.synchronised_legs' plan (every drone on one shared profile, legs bent apart), verified; NoBendError if none.
+
+    ``up_to``: the straight plan's duration over the bound, if any (planner.synchronised_legs.bent_legs).
+    """
     params = scheduled_params(config.scheduled)
     clearance = config.limits.min_separation_m + params.separation_margin_m
     assignment, bottleneck_m = capped_assignment(start, end, SYNCHRONISED_EXPONENT)
     goal = end[assignment]
-    positions, offset = bent_legs(start, goal, clearance, planning_limits(config), float(config.dt_s))
+    positions, offset = bent_legs(start, goal, clearance, planning_limits(config), float(config.dt_s), up_to)
     report = verify_tracks(positions, float(config.dt_s), start, end, config.limits)
     if not report.ok:
         raise NoBendError(f"the bent legs fail verification: {report.violations[0]}")

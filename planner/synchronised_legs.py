@@ -21,6 +21,8 @@ leg and has its target on a third's) fly this way, all moving at once.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -166,11 +168,18 @@ def _speed_room(delta: np.ndarray, offset: np.ndarray, fastest_m: float, s: np.n
     return np.clip(root.min(axis=1), 0.0, 1.0)
 
 
-def bent_legs(start: np.ndarray, goal: np.ndarray, clearance_m: float, limits: Limits, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """((steps, n, 3) positions, (n, 3) offsets) of the first of SPEED_ROOMS whose relaxation keeps clearance_m; NoBendError if none."""
+def bent_legs(start: np.ndarray, goal: np.ndarray, clearance_m: float, limits: Limits, dt: float,
+              up_to: float = math.inf) -> tuple[np.ndarray, np.ndarray]:
+    """((steps, n, 3) positions, (n, 3) offsets) of the first of SPEED_ROOMS whose relaxation keeps clearance_m; NoBendError if none.
+
+    ``up_to``: the allowances tried end with the first one at least this (a straight plan's
+    duration over the bound, to be beaten: a bent plan has come out at least the allowance before
+    the one that converged, over the bound).
+    """
+    rooms = [room for k, room in enumerate(SPEED_ROOMS) if k == 0 or SPEED_ROOMS[k - 1] < up_to]
     reasons = []
     offset = None
-    for room in SPEED_ROOMS:  # each try starts where the last one stopped
+    for room in rooms:  # each try starts where the last one stopped
         try:
             offset = bend_offsets(start, goal, clearance_m, limits, room, offset)
         except NoBendError as exc:
@@ -178,7 +187,7 @@ def bent_legs(start: np.ndarray, goal: np.ndarray, clearance_m: float, limits: L
             offset = exc.offset
             continue
         return synchronised_legs(start, goal, offset, limits, dt), offset
-    raise NoBendError(f"no bend within {len(SPEED_ROOMS)} speed allowances ({'; '.join(reasons)})")
+    raise NoBendError(f"no bend within {len(rooms)} speed allowances ({'; '.join(reasons)})")
 
 
 def synchronised_legs(start: np.ndarray, goal: np.ndarray, offset: np.ndarray, limits: Limits, dt: float) -> np.ndarray:
