@@ -34,7 +34,7 @@ scheduled:
   search_drones: 300         # then the chain search (target exchanges) may reschedule this many drone departures in all
   late_above: 0.15           # a plan longer than (1 + this) x the bound misses the target ...
   search_drones_late: 2000   # ... and the search may reschedule this many until it is within it (both 0: no search)
-  bend_above: 0.05           # a straight plan longer than (1 + this) x the bound also tries synchronised legs (shorter kept)
+  bend_above: 0.03           # a straight plan longer than (1 + this) x the bound also tries synchronised legs (shorter kept)
   capped: true               # ingredients, switchable for the ablation
   delays: true
   ordering_rules: true

@@ -89,7 +89,7 @@ class ScheduledParams:
     search_drones: int = 300  # drone departures the chain search may search in all, after the repair rounds
     late_above: float = 0.15  # a plan longer than (1 + this) x the bound misses the target: it gets search_drones_late
     search_drones_late: int = 2000  # the chain search's budget while the plan is over late_above (both 0: no search)
-    bend_above: float = 0.05  # a straight plan longer than (1 + this) x the bound is also tried on synchronised legs
+    bend_above: float = 0.03  # a straight plan longer than (1 + this) x the bound is also tried on synchronised legs
 
 
 def scheduled_params(raw: dict | None, where: str = "planner config") -> ScheduledParams:
