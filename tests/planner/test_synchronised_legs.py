@@ -12,11 +12,11 @@ from test_phased import brute_force_violations, turned_lattice
 from planner.assignment import bottleneck_matching
 from planner.capped_assignment import capped_assignment
 from planner.config import PlannerConfig
-from planner.formations import cube_lattice
+from planner.formations import cube_lattice, sphere
 from planner.limits import Limits
 from planner.profiles import rest_to_rest_time
 from planner.scheduled import NoValidPlanError, build_scheduled_plan, plan_scheduled
-from planner.synchronised_legs import NoBendError, bend_offsets, bump
+from planner.synchronised_legs import NoBendError, bend_offsets, bent_legs, bump
 
 CONFIG = PlannerConfig()
 DATA = Path(__file__).parent / "data"
@@ -70,3 +70,26 @@ def test_a_queued_straight_plan_over_the_target_gives_way_to_shorter_synchronise
     assert brute_force_violations(plan.positions, plan.dt, start, end, LIMITS) == []
     assert plan.stats["bent_legs"] > 0
     assert plan.duration_s < straight.duration_s
+
+
+def test_a_straight_plan_within_the_target_but_over_bend_above_gives_way_to_shorter_synchronised_legs():
+    start, end = cube_lattice(100, 3.0, center=(0, 0, 40)), sphere(100, 2.9, center=(5, 0, 45))  # the fixed case "sphere"
+    straight = plan_scheduled(start, end, replace(CONFIG, scheduled={"bend_above": 0.15}))
+    assert "bent_legs" not in straight.stats
+    assert 1.03 * bound_s(start, end) < straight.duration_s <= 1.15 * bound_s(start, end)
+    plan = plan_scheduled(start, end, CONFIG)  # bend_above 0.03
+    assert brute_force_violations(plan.positions, plan.dt, start, end, LIMITS) == []
+    assert plan.stats["bent_legs"] > 0
+    assert plan.duration_s < straight.duration_s
+
+
+def test_bent_legs_try_the_speed_allowances_only_up_to_the_first_at_least_up_to():
+    rows = np.loadtxt(DATA / "lattices_100_seed57.csv", delimiter=",", skiprows=1)  # bends need more than 1.06 here
+    start, end = rows[:, :3], rows[:, 3:]
+    goal = end[capped_assignment(start, end, 2.0)[0]]
+    with pytest.raises(NoBendError, match=r"within 1 speed allowances \(x1: "):
+        bent_legs(start, goal, 2.52, LIMITS, 0.04, up_to=1.0)
+    with pytest.raises(NoBendError, match=r"within 3 speed allowances \(x1: .*; x1.03: .*; x1.06: "):
+        bent_legs(start, goal, 2.52, LIMITS, 0.04, up_to=1.04)
+    positions, offset = bent_legs(start, goal, 2.52, LIMITS, 0.04)  # every allowance
+    assert brute_force_violations(positions, 0.04, start, goal, LIMITS) == []
