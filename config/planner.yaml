@@ -35,6 +35,7 @@ scheduled:
   late_above: 0.15           # a plan longer than (1 + this) x the bound misses the target ...
   search_drones_late: 2000   # ... and the search may reschedule this many until it is within it (both 0: no search)
   bend_above: 0.03           # a straight plan longer than (1 + this) x the bound also tries synchronised legs (shorter kept)
+  bend_above_drones: 1000    # ... with more drones, only one over late_above does (at 2,000: +11-15 s of CPU, none shorter)
   capped: true               # ingredients, switchable for the ablation
   delays: true
   ordering_rules: true

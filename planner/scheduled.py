@@ -24,7 +24,7 @@
 
 Options (``config.scheduled``, all optional; see docs/planner.md): exponent, limit_margin,
 separation_margin_m, delay_step_s, max_delay_factor, capped, delays, ordering_rules, jerk_limited,
-exchange_slack, repair_rounds, repair_above, in_step, search_drones, late_above, search_drones_late, bend_above.
+exchange_slack, repair_rounds, repair_above, in_step, search_drones, late_above, search_drones_late, bend_above, bend_above_drones.
 """
 
 from __future__ import annotations
@@ -90,6 +90,7 @@ class ScheduledParams:
     late_above: float = 0.15  # a plan longer than (1 + this) x the bound misses the target: it gets search_drones_late
     search_drones_late: int = 2000  # the chain search's budget while the plan is over late_above (both 0: no search)
     bend_above: float = 0.03  # a straight plan longer than (1 + this) x the bound is also tried on synchronised legs
+    bend_above_drones: int = 1000  # with more drones, only one over late_above is (at 2,000: +11-15 s CPU, none shorter)
 
 
 def scheduled_params(raw: dict | None, where: str = "planner config") -> ScheduledParams:
@@ -139,8 +140,9 @@ def plan_scheduled(start: np.ndarray, end: np.ndarray, config, assignment: np.nd
         except NoBendError as bend:
             plan = _phased(start, end, config, exc, f"synchronised legs: {bend}", began)
     else:
-        bound_s = plan.stats["bound_s"]
-        if assignment is None and plan.duration_s > (1 + scheduled_params(config.scheduled).bend_above) * bound_s:
+        bound_s, params = plan.stats["bound_s"], scheduled_params(config.scheduled)
+        bend_above = params.bend_above if len(start) <= params.bend_above_drones else params.late_above
+        if assignment is None and plan.duration_s > (1 + bend_above) * bound_s:
             try:  # all moving at once may be sooner
                 synchronised = _synchronised(start, end, config, began, up_to=plan.duration_s / max(bound_s, 1e-9))
             except NoBendError:

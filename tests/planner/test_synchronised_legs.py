@@ -81,6 +81,8 @@ def test_a_straight_plan_within_the_target_but_over_bend_above_gives_way_to_shor
     assert brute_force_violations(plan.positions, plan.dt, start, end, LIMITS) == []
     assert plan.stats["bent_legs"] > 0
     assert plan.duration_s < straight.duration_s
+    larger = plan_scheduled(start, end, replace(CONFIG, scheduled={"bend_above_drones": 99}))  # 100 drones: more than that
+    assert "bent_legs" not in larger.stats and larger.duration_s == straight.duration_s
 
 
 def test_bent_legs_try_the_speed_allowances_only_up_to_the_first_at_least_up_to():
