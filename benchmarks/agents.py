@@ -1,14 +1,18 @@
 """Onboard agents on simulated stock PX4 and ArduPilot against the plain simulated fleet, and the agents' faults, in one run.
 
-    nice -n 19 python benchmarks/agents.py [--drones 20] [--fault-drones 10] [--no-faults] [--fault-autopilots px4,ardupilot] [--json out.json]
+    python benchmarks/agents.py [--drones 20] [--fault-drones 10] [--no-faults] [--fault-autopilots px4,ardupilot]
+                                [--realtime both|on|off] [--json out.json]
 
 Flights (the demo show, ``--drones`` each, truth-measured by ``droneshow rehearse``'s report): the plain simulated
 fleet (droneshow's own firmware, the baseline), the same on ``config/faults/lossy-wifi.yaml`` (20 % loss each way,
 20-80 ms latency: the station's LOST alerts counted, all false), then PX4 and ArduPilot with one ``droneshow agent``
-process per drone (``gcs.rehearse_agents``). Printed: drones landed, start spread, max deviation from the plan,
+process per drone (``gcs.rehearse_agents``), at normal priority and under real-time scheduling (``droneshow agent
+--realtime``; ``--realtime on`` or ``off`` flies only that one, and the faults run as it says). Printed: drones landed, start spread, max deviation from the plan,
 smallest flown separation, the spacing of the setpoints as they reached the simulated autopilots' sockets (kernel stamps)
 (every 40 ms planned; the median of the drones' p50, the highest p99 and max, the highest p99 of the distance
-from 40 ms and the highest share of back-to-back setpoints, under 5 ms apart: MAVSDK's resend and a late tick),
+from 40 ms and the highest share of back-to-back setpoints, under 5 ms apart: MAVSDK's resend and a late tick;
+then the same of the setpoint loop's stream alone, without the copies of its last setpoint that MAVSDK goes on
+sending every 50 ms once the agent has stopped at a land or a return, until it sees the autopilot's new mode),
 how late the agents' setpoint loops woke for their ticks (the median of their p50, the highest p99 and max: the
 loop's own lateness, against which the wire spacing shows what MAVSDK, the link and the simulator's
 reading add) and the agents' CPU (share of one core per agent from ready to stop, mean and max).
@@ -66,13 +70,14 @@ async def fly(n: int, agents: AgentOptions | None, workdir: Path, name: str, fau
             "truth": dict(np.load(truth_path)), "takeoff": assets.takeoff}  # fmt: skip
 
 
-def wire_figures(run: dict) -> dict | None:
+def wire_figures(run: dict, loop_only: bool = False) -> dict | None:
     """The setpoint spacing on the wire (ms) over the drones: median p50, highest p99 and max, highest p99 of |spacing - 40|,
-    the highest share (%) of back-to-back setpoints (``gcs.rehearse_agents.BACK_TO_BACK_MS``)."""
+    the highest share (%) of back-to-back setpoints (``gcs.rehearse_agents.BACK_TO_BACK_MS``); ``loop_only``: without
+    MAVSDK's copies of the last setpoint that end a stream, after the agent stopped sending (``wire_spacing_ms``)."""
     arrivals = run["truth"].get("setpoint_arrivals_gps_s")
     if arrivals is None:
         return None
-    per_drone = wire_spacing_ms(arrivals)
+    per_drone = wire_spacing_ms(arrivals, run["truth"]["setpoint_repeats"] if loop_only else None)
     return {"p50": float(np.nanmedian(per_drone[:, 0])), "p99": float(np.nanmax(per_drone[:, 1])),
             "max": float(np.nanmax(per_drone[:, 2])), "jitter_p99": float(np.nanmax(per_drone[:, 3])),
             "back_to_back_pct": float(np.nanmax(per_drone[:, 4]))}  # fmt: skip
@@ -85,13 +90,14 @@ def lost_alerts(run: dict) -> int:
 def flight_row(label: str, run: dict) -> str:
     r = run["report"]
     extra = r.get("extra", {})
-    wire = wire_figures(run)
+    wire, loop = wire_figures(run), wire_figures(run, loop_only=True)
     wire_text = " / ".join(f"{wire[q]:5.1f}" for q in ("p50", "p99", "max", "jitter_p99", "back_to_back_pct")) if wire else "-"
+    loop_text = " / ".join(f"{loop[q]:5.1f}" for q in ("p99", "jitter_p99", "back_to_back_pct")) if loop else "-"
     late = extra.get("tick_lateness_ms")
     late_text = " / ".join(f"{late[q]:5.1f}" for q in ("p50", "p99", "max")) if late else "-"
     cpu = f"{100 * extra['agent_cpu_fraction_mean']:4.1f} / {100 * extra['agent_cpu_fraction_max']:4.1f} %" if "agent_cpu_fraction_max" in extra else "-"
-    return (f"{label:<30} {r['landed']:>3}/{r['drones']:<3} {r['start_spread_ms']:>8.1f} {r['max_deviation_m']:>8.2f} "
-            f"{r['min_separation_m']:>8.2f} {lost_alerts(run):>5}   {wire_text:<39} {late_text:<21} {cpu}")  # fmt: skip
+    return (f"{label:<38} {r['landed']:>3}/{r['drones']:<3} {r['start_spread_ms']:>8.1f} {r['max_deviation_m']:>8.2f} "
+            f"{r['min_separation_m']:>8.2f} {lost_alerts(run):>5}   {wire_text:<39} {loop_text:<21} {late_text:<21} {cpu}")  # fmt: skip
 
 
 
@@ -131,6 +137,8 @@ async def main() -> None:
     parser.add_argument("--fault-drones", type=int, default=10)
     parser.add_argument("--no-faults", action="store_true")
     parser.add_argument("--fault-autopilots", default="px4,ardupilot", help="comma-separated autopilots the faults are run on")
+    parser.add_argument("--realtime", choices=("both", "on", "off"), default="both",
+                        help="fly the agents at normal priority, under real-time scheduling, or both (default %(default)s)")
     parser.add_argument("--json", type=Path, help="write the figures here")
     args = parser.parse_args()
     console = logging.StreamHandler()
@@ -142,23 +150,29 @@ async def main() -> None:
         flights = {
             "plain simulated fleet": await fly(args.drones, None, workdir, "plain"),
             "plain fleet, lossy-wifi": await fly(args.drones, None, workdir, "lossy", LOSSY_WIFI.read_text()),
-            "PX4 + agents": await fly(args.drones, AgentOptions("px4"), workdir, "px4"),
-            "ArduPilot + agents": await fly(args.drones, AgentOptions("ardupilot"), workdir, "ardupilot"),
         }
+        for realtime in {"off": (False,), "on": (True,), "both": (False, True)}[args.realtime]:
+            for autopilot, name in (("px4", "PX4"), ("ardupilot", "ArduPilot")):
+                run = await fly(args.drones, AgentOptions(autopilot, realtime=realtime), workdir, f"{autopilot}-{realtime}")
+                refused = run["report"]["extra"].get("realtime_refused", 0)
+                flights[f"{name} + agents" + (f", real-time{' (refused)' if refused else ''}" if realtime else "")] = run
+        faults_realtime = args.realtime != "off"
         print(f"\nDemo show, {args.drones} drones each (truth-measured; LOST alerts; setpoint spacing on the wire, ms; "
               "the agents' setpoint-loop tick lateness, ms; agent CPU mean / max of one core)")
-        print(f"{'fleet':<30} {'landed':>7} {'spread ms':>9} {'max dev m':>9} {'min sep m':>9} {'LOST':>5}   "
-              f"{'wire p50 / p99 / max / |-40| p99 / <5 %':<39} {'tick late p50/p99/max':<21} agent CPU")  # fmt: skip
+        print(f"{'fleet':<38} {'landed':>7} {'spread ms':>9} {'max dev m':>9} {'min sep m':>9} {'LOST':>5}   "
+              f"{'wire p50 / p99 / max / |-40| p99 / <5 %':<39} {'loop p99/|-40|/<5 %':<21} {'tick late p50/p99/max':<21} "
+              "agent CPU")  # fmt: skip
         for label, run in flights.items():
             print(flight_row(label, run))
             out[label] = {k: v for k, v in run["report"].items() if k != "extra"} | {
                 k: v for k, v in run["report"].get("extra", {}).items() if k != "agent_events"} | {
-                "lost_alerts": lost_alerts(run), "wire_spacing_ms": wire_figures(run)}
+                "lost_alerts": lost_alerts(run), "wire_spacing_ms": wire_figures(run),
+                "loop_wire_spacing_ms": wire_figures(run, loop_only=True)}
         if args.no_faults:
             return _write(args.json, out)
-        print(f"\nFaults ({args.fault_drones} drones, drone {FAULT_DRONE} faulted)")
+        print(f"\nFaults ({args.fault_drones} drones, drone {FAULT_DRONE} faulted, agents {'under real-time scheduling' if faults_realtime else 'at normal priority'})")
         for autopilot in args.fault_autopilots.split(","):
-            kill = await fly(args.fault_drones, AgentOptions(autopilot, AgentFaults(kill_after_s={FAULT_DRONE: 8.0})), workdir, f"{autopilot}-kill")
+            kill = await fly(args.fault_drones, AgentOptions(autopilot, AgentFaults(kill_after_s={FAULT_DRONE: 8.0}), faults_realtime), workdir, f"{autopilot}-kill")
             killed_at = fault_time(kill, "agent killed")
             alert_s = first_after(kill["records"], killed_at, alert_about(FAULT_DRONE, "LOST"))
             height = final_height_m(kill, FAULT_DRONE)
@@ -169,7 +183,7 @@ async def main() -> None:
             out[f"{autopilot} agent killed"] = {"alert_s": alert_s, "final_height_m": height, "landed": r["landed"],
                                                 "min_separation_m": r["min_separation_m"]}  # fmt: skip
 
-            cut = await fly(args.fault_drones, AgentOptions(autopilot, AgentFaults(cut_link={FAULT_DRONE: (8.0, 3.0)})), workdir, f"{autopilot}-cut")
+            cut = await fly(args.fault_drones, AgentOptions(autopilot, AgentFaults(cut_link={FAULT_DRONE: (8.0, 3.0)}), faults_realtime), workdir, f"{autopilot}-cut")
             cut_at = fault_time(cut, "link cut")
             reported_s = first_after(cut["records"], cut_at, lambda rec: rec["kind"] == "event" and "autopilot link lost" in rec.get("text", ""))
             error_s = first_after(cut["records"], cut_at, alert_about(FAULT_DRONE, "RTK not fixed"))
@@ -183,7 +197,7 @@ async def main() -> None:
                                             "min_separation_m": r["min_separation_m"]}  # fmt: skip
 
             outage = f"drones:\n  {FAULT_DRONE}:\n    rtk_outages:\n      - {{start_s: 45.0, duration_s: 8.0}}\n"
-            pause = await fly(args.fault_drones, AgentOptions(autopilot), workdir, f"{autopilot}-pause", outage)
+            pause = await fly(args.fault_drones, AgentOptions(autopilot, realtime=faults_realtime), workdir, f"{autopilot}-pause", outage)
             r = pause["report"]
             changes = clock_changes(pause["records"])
             followed_ms = [1000 * float(np.nanmax(setpoint_delay_s(pause["truth"]["setpoint_arrivals_gps_s"], at))) for _, at in changes]

@@ -43,6 +43,7 @@ STREAM_GAP_S = 1.0
 _READY = re.compile(r"agent: drone (\d+) \((\w+)\) ready on ([\d.]+):(\d+)")
 _STAGE = re.compile(r"drone (\d+): stage (\w+)")
 _CLOCK_CHANGE = re.compile(r"show (pause|continue) at ([-\d.]+) s after the start")
+_REALTIME_REFUSED = re.compile(r"real-time scheduling .* (not permitted|unavailable)")
 _SPACING = re.compile(r"agent: (\d+) setpoints, spacing ms p1 ([\d.]+) p50 ([\d.]+) p99 ([\d.]+) max ([\d.]+); "
                       r"tick lateness ms p50 ([-\d.]+) p99 ([-\d.]+) max ([-\d.]+)")
 
@@ -69,10 +70,12 @@ system id is SYSID_MYGCS), and hears no other system than itself and the agent (
 
 @dataclass(frozen=True)
 class AgentOptions:
-    """A rehearsal on stock autopilots: which one ("px4", "ardupilot"), and the agents' faults."""
+    """A rehearsal on stock autopilots: which one ("px4", "ardupilot"), the agents' faults, and whether they run under
+    real-time scheduling (``droneshow agent --realtime``)."""
 
     autopilot: str
     faults: AgentFaults = AgentFaults()
+    realtime: bool = False
 
     @property
     def params(self) -> dict[str, int | float]:
@@ -126,15 +129,18 @@ class AgentProcesses:
 
     def __init__(
         self, autopilot_ports: list[int], gcs: tuple[str, int], faults: AgentFaults = AgentFaults(),
-        params: dict[str, int | float] | None = None,
+        params: dict[str, int | float] | None = None, realtime: bool = False,
     ) -> None:  # fmt: skip
         self.autopilot_ports = autopilot_ports
+        self.realtime = realtime
         self.gcs = gcs
         self.params = params or {}
         self.faults = faults
         self.spacing_ms: list[tuple[float, ...]] = []
         """Per agent that reported it on exit: setpoint spacing p1, p50, p99, max, its loop's tick lateness p50, p99, max (ms)."""
         self._killed: set[int] = set()
+        self.realtime_refused = 0
+        """Agents that asked for real-time scheduling and were refused it (they run at normal priority)."""
         self.cpu_fraction: list[float] = []
         """Per agent: CPU time over wall time from ready to stop (of one core)."""
         self.processes: list[asyncio.subprocess.Process] = []
@@ -157,6 +163,7 @@ class AgentProcesses:
             command = [sys.executable, "-m", "gcs.cli", "agent", "--autopilot", f"udpout://{HOST}:{target}",
                        "--listen", f"{HOST}:0", "--gcs", f"{self.gcs[0]}:{self.gcs[1]}"]  # fmt: skip
             command += [f"--param={name}={value!r}" for name, value in self.params.items()]
+            command += ["--realtime"] if self.realtime else []
             self.processes.append(await asyncio.create_subprocess_exec(
                 *command, stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.STDOUT,
                 stdin=asyncio.subprocess.DEVNULL, start_new_session=True,
@@ -174,7 +181,11 @@ class AgentProcesses:
             line = await process.stdout.readline()
             if not line:
                 raise RuntimeError(f"agent {k} exited (code {await process.wait()}) before it was ready")
-            match = _READY.search(line.decode(errors="replace"))
+            text = line.decode(errors="replace")
+            if _REALTIME_REFUSED.search(text):
+                self.realtime_refused += 1
+                log.warning("[agent %d] %s", k, text.rstrip())
+            match = _READY.search(text)
             if match:
                 return match.group(3), int(match.group(4))
 
@@ -247,6 +258,7 @@ class AgentProcesses:
             "tick_lateness_ms": {"p50": float(np.median(spacing[:, 4])), "p99": float(spacing[:, 5].max()),
                                  "max": float(spacing[:, 6].max())},  # fmt: skip
             "agent_events": [{"t_unix": t, "drone": k, "what": what} for t, k, what in self.events],
+            "realtime_refused": self.realtime_refused,
         }
 
 
@@ -255,17 +267,25 @@ BACK_TO_BACK_MS = 5.0
 after the previous setpoint) followed at once by the agent's late tick."""
 
 
-def wire_spacing_ms(arrivals_gps_s: np.ndarray) -> np.ndarray:
+def wire_spacing_ms(arrivals_gps_s: np.ndarray, repeats: np.ndarray | None = None) -> np.ndarray:
     """(n, 5) per drone: p50, p99 and max of the spacing (ms) of its setpoints' arrivals within a stream, the p99 of
     their distance from ``1000 / SETPOINT_RATE_HZ`` ms, and the share (%) of spacings under BACK_TO_BACK_MS (NaN for a
-    drone without two); ``arrivals_gps_s`` (n, k), NaN-padded."""
+    drone without two); ``arrivals_gps_s`` (n, k), NaN-padded. With ``repeats`` (n, k) bool (the truth record's
+    ``setpoint_repeats``), the loop's stream only: the repeats that end a stream, after its last new setpoint, are
+    left out (MAVSDK's copies of the last one, sent every 50 ms after the agent stopped at a land or a return, until
+    it sees the autopilot leave offboard or GUIDED); a repeat within the stream counts (a late tick's)."""
     from fleet.drone.agent import SETPOINT_RATE_HZ
 
     period_ms = 1000.0 / SETPOINT_RATE_HZ
     out = np.full((arrivals_gps_s.shape[0], 5), np.nan)
-    for row, arrivals in zip(out, arrivals_gps_s):
-        spacing_ms = 1000.0 * np.diff(arrivals[np.isfinite(arrivals)])
-        spacing_ms = spacing_ms[spacing_ms < 1000.0 * STREAM_GAP_S]
+    for row, arrivals, repeat_row in zip(out, arrivals_gps_s, np.zeros(arrivals_gps_s.shape, bool) if repeats is None else repeats):
+        arrived = np.isfinite(arrivals)
+        arrivals, repeat_row = arrivals[arrived], repeat_row[arrived]
+        spacing_ms = 1000.0 * np.diff(arrivals)
+        stream = np.cumsum(np.r_[0, spacing_ms >= 1000.0 * STREAM_GAP_S])  # stream number of each arrival
+        last_new = {k: i for i, k in enumerate(stream) if not repeat_row[i]}  # each stream's last new setpoint
+        in_loop = np.array([i <= last_new.get(k, -1) for i, k in enumerate(stream)], dtype=bool)
+        spacing_ms = spacing_ms[(spacing_ms < 1000.0 * STREAM_GAP_S) & in_loop[1:]]
         if spacing_ms.size:
             row[:3] = np.percentile(spacing_ms, (50, 99, 100))
             row[3] = np.percentile(np.abs(spacing_ms - period_ms), 99)

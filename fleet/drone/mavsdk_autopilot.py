@@ -146,6 +146,7 @@ class MavsdkAutopilot:
         self._launched = False  # a launch was begun in this flight (telemetry shows the arming up to 1 s later)
         self._takeoff_due = False  # ArduPilot armed: NAV_TAKEOFF when its setpoint first climbs
         self._takeoff_base_z: float | None = None  # the first show setpoint's height in this flight
+        self._start_hold: np.ndarray | None = None  # armed for the start: where it holds until the show's first setpoint
         self._disarm_sent = False
         self.held_by_watchdog = False
         self.launch_failure: str | None = None
@@ -408,12 +409,19 @@ class MavsdkAutopilot:
     # ---- requests ------------------------------------------------------------------------------
     def arm_for_start(self) -> None:
         """Arm on the ground and hold where it stands, on setpoints (PX4 offboard, ArduPilot GUIDED), so that the
-        start itself only has to move: the agent calls this ``ARM_LEAD_S`` before the GPS start time."""
-        if self._launched or self._armed or self.link_lost or self.activity != Activity.GROUND:
+        start itself only has to move: the agent calls this at each tick from ``ARM_LEAD_S`` before the GPS start
+        time until the start. The first call arms; the later ones send the same hold again, so that until the start
+        too the autopilot hears the setpoint loop at its rate rather than MAVSDK's copies every 50 ms."""
+        if self._launched:
+            if self._start_hold is not None and self._streaming and not self.held_by_watchdog and not self.link_lost:
+                self._send_setpoint(self._start_hold, _ZERO, _ZERO)
+            return
+        if self._armed or self.link_lost or self.activity != Activity.GROUND:
             return
         self._launched = True
         self._hold_launch_yaw()
-        self._send_setpoint(self._local.copy(), _ZERO, _ZERO)
+        self._start_hold = self._local.copy()
+        self._send_setpoint(self._start_hold, _ZERO, _ZERO)
         self._loop.create_task(self._launch())
 
     def disarm_on_ground(self) -> None:
@@ -429,6 +437,7 @@ class MavsdkAutopilot:
             return
         if self.activity in (Activity.LANDING, Activity.RETURNING, Activity.FALLING):
             return
+        self._start_hold = None
         launch = not self._launched and not self._armed
         if launch and position[2] - self._ground_z > LAUNCH_MAX_HEIGHT_M:
             return
@@ -526,6 +535,7 @@ class MavsdkAutopilot:
         """The core ends the flight (land, return, motors off): the next show's setpoints launch again.
         Until then a drone its autopilot disarmed (e.g. its land detector) is not launched a second time."""
         self._launched = self._takeoff_due = False
+        self._start_hold = None
         self.launch_failure = None
         self._stop_streaming_quietly()
 

@@ -19,6 +19,7 @@ import sys
 from pathlib import Path
 
 from fleet.drone.mavsdk_autopilot import AGENT_SYSTEM_ID
+from fleet.drone.realtime import REALTIME_PRIORITY, use_realtime_scheduling
 from planner.errors import InputError
 
 CLOSE_TIMEOUT_S = 3.0
@@ -37,6 +38,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--system-id", default=str(AGENT_SYSTEM_ID),
                         help="this agent's MAVLink system id towards the autopilot, 1-255 and not the autopilot's own; ArduPilot's "
                              "SYSID_MYGCS must be set to it for its GCS failsafe to watch the agent (default %(default)s)")
+    parser.add_argument("--realtime", action="store_true",
+                        help=f"run under real-time scheduling (SCHED_FIFO {REALTIME_PRIORITY}), so that the setpoints leave on time on a "
+                             "busy computer; needs CAP_SYS_NICE or an rtprio limit, else it says so in one line and runs on")
     parser.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
 
 
@@ -78,6 +82,10 @@ def run(args: argparse.Namespace) -> int:
 
         key = load_key(args.signing_key)
     logging.basicConfig(level=args.log_level, stream=sys.stdout, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    if args.realtime:  # before MAVSDK starts its threads, which inherit it
+        refused = use_realtime_scheduling()
+        print(f"droneshow agent: {refused}" if refused else f"agent: real-time scheduling SCHED_FIFO {REALTIME_PRIORITY}",
+              file=sys.stderr if refused else sys.stdout, flush=True)  # fmt: skip
     return asyncio.run(_serve(args.autopilot, listen, gcs, key, params, int(args.system_id)))
 
 

@@ -153,7 +153,7 @@ async def rehearse(
                 base_port = free_port_block(len(assets.files))
                 command += ["--gcs", "none", "--base-port", str(base_port), "--autopilot", agents.autopilot]
                 ports = list(range(base_port, base_port + len(assets.files)))
-                agent_processes = AgentProcesses(ports, (host, port), agents.faults, agents.params)
+                agent_processes = AgentProcesses(ports, (host, port), agents.faults, agents.params, agents.realtime)
             if faults is not None:
                 command += ["--faults", str(faults)]
             sitl = await asyncio.create_subprocess_exec(

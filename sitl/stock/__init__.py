@@ -39,12 +39,15 @@ MAVLink mode, ArduPilot's SRx_ defaults); a peer changes them with SET_MESSAGE_I
 
 def setpoint_arrivals(vehicles: list[StockVehicle]) -> dict[str, np.ndarray]:
     """``setpoint_arrivals_gps_s``: (n, k) float64, each drone's SET_POSITION_TARGET_LOCAL_NED arrivals (true GPS s),
-    NaN after its last; the part of the truth record that measures setpoint spacing on the wire."""
+    NaN after its last; ``setpoint_repeats``: (n, k) bool, whether each repeated the one before it field for field,
+    False after its last; the part of the truth record that measures setpoint spacing on the wire."""
     k = max((len(v.setpoint_arrivals_unix_s) for v in vehicles), default=0)
     arrivals = np.full((len(vehicles), k), np.nan)
-    for row, vehicle in zip(arrivals, vehicles):
+    repeats = np.zeros((len(vehicles), k), dtype=bool)
+    for row, repeats_row, vehicle in zip(arrivals, repeats, vehicles):
         row[: len(vehicle.setpoint_arrivals_unix_s)] = vehicle.setpoint_arrivals_unix_s
-    return {"setpoint_arrivals_gps_s": gpstime.unix_to_gps(arrivals)}
+        repeats_row[: len(vehicle.setpoint_repeats)] = vehicle.setpoint_repeats
+    return {"setpoint_arrivals_gps_s": gpstime.unix_to_gps(arrivals), "setpoint_repeats": repeats}
 
 
 def stream_scheduler(n: int, now_s: float, rates_hz: dict[int, float] | None = None, seed: int = 0) -> StreamScheduler:

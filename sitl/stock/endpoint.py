@@ -128,6 +128,10 @@ class StockVehicle(asyncio.DatagramProtocol):
         """Well-formed messages not heard because of their sender (``accepts``)."""
         self.setpoint_arrivals_unix_s: list[float] = []
         """The UNIX time (s, the fleet's true clock) at which each SET_POSITION_TARGET_LOCAL_NED for this drone reached its socket."""
+        self.setpoint_repeats: list[bool] = []
+        """For each of those: whether it repeated the one before it field for field (MAVSDK resends the last setpoint
+        50 ms after it, until its autopilot's heartbeat shows another mode than offboard or GUIDED)."""
+        self._last_setpoint_fields: tuple | None = None
         self._grounded_since_s: float | None = None
         """Loop time it armed (or the model restarted the count after a landing): PREFLIGHT_DISARM_PARAM
         counts from it; None once it has flown."""
@@ -524,6 +528,9 @@ class StockVehicle(asyncio.DatagramProtocol):
             return
         arrived_unix_s = self._kernel_arrival_unix_s()
         self.setpoint_arrivals_unix_s.append(arrived_unix_s)  # the fleet's true clock (sitl.world); GPS time on saving
+        fields = (m.type_mask, m.x, m.y, m.z, m.vx, m.vy, m.vz, m.afx, m.afy, m.afz, m.yaw, m.yaw_rate)
+        self.setpoint_repeats.append(fields == self._last_setpoint_fields)
+        self._last_setpoint_fields = fields
         setpoint = read_setpoint(m, self.world.loop_time() - (time.time() - arrived_unix_s))
         if setpoint is None:
             self.unusable += 1

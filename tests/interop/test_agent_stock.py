@@ -149,6 +149,22 @@ async def test_a_stalled_setpoint_loop_stops_offboard_so_the_px4_holds_instead_o
     assert vehicle.mode.name == "HOLD" and vehicle.setpoint.received_s < stalled_at + SETPOINT_STALL_S + 0.15
 
 
+async def test_armed_for_the_start_the_setpoint_loop_streams_its_hold_every_tick_not_mavsdk_every_50_ms(px4_agent):
+    sim, autopilot = px4_agent
+    arrivals = sim.vehicle.setpoint_arrivals_unix_s
+
+    def tick() -> None:  # the agent's tick in the last ARM_LEAD_S before the start
+        autopilot.loop_ticked()
+        autopilot.arm_for_start()
+
+    await wait_for(lambda: sim.vehicle.armed and sim.vehicle.mode.name == "OFFBOARD", 10.0, every=tick)
+    first = len(arrivals)
+    await wait_for(lambda: len(arrivals) - first > 25, 5.0, every=tick)
+    spacing_ms = 1000 * np.diff(arrivals[first:])
+    assert abs(np.median(spacing_ms) - 1000 * TICK_S) < 5.0, spacing_ms  # MAVSDK's own copies alone would be 50 ms apart
+    assert all(sim.vehicle.setpoint_repeats[first + 1 :])  # the same hold each time
+
+
 async def test_on_an_ardupilot_with_system_id_1_the_agents_own_id_feeds_its_gcs_failsafe_and_is_heard_under_sysid_enforce():
     from pymavlink import mavutil
 
