@@ -272,8 +272,8 @@ def wire_spacing_ms(arrivals_gps_s: np.ndarray, repeats: np.ndarray | None = Non
     their distance from ``1000 / SETPOINT_RATE_HZ`` ms, and the share (%) of spacings under BACK_TO_BACK_MS (NaN for a
     drone without two); ``arrivals_gps_s`` (n, k), NaN-padded. With ``repeats`` (n, k) bool (the truth record's
     ``setpoint_repeats``), the loop's stream only: the repeats that end a stream, after its last new setpoint, are
-    left out (MAVSDK's copies of the last one, sent every 50 ms after the agent stopped at a land or a return, until
-    it sees the autopilot leave offboard or GUIDED); a repeat within the stream counts (a late tick's)."""
+    left out (MAVSDK's copies of the last one, sent every 50 ms once the agent has stopped at a touchdown, a land or
+    a return, until it sees the autopilot leave offboard or GUIDED); a repeat within the stream counts (a late tick's)."""
     from fleet.drone.agent import SETPOINT_RATE_HZ
 
     period_ms = 1000.0 / SETPOINT_RATE_HZ

@@ -27,7 +27,7 @@ from fleet.drone.autopilot import Activity
 from fleet.drone.mavsdk_autopilot import AGENT_SYSTEM_ID, SETPOINT_STALL_S, MavsdkAutopilot
 from gcs.assets import assets_from_plan, show_plan_from
 from gcs.cli.rehearse import BUNDLED_CAPTURE, rehearse
-from gcs.rehearse_agents import AgentFaults, AgentOptions, clock_changes, setpoint_delay_s
+from gcs.rehearse_agents import AgentFaults, AgentOptions, clock_changes, setpoint_delay_s, wire_spacing_ms
 from sitl.fleet import SimFleet
 
 from showkit import ring_show_yaml
@@ -163,6 +163,23 @@ async def test_armed_for_the_start_the_setpoint_loop_streams_its_hold_every_tick
     spacing_ms = 1000 * np.diff(arrivals[first:])
     assert abs(np.median(spacing_ms) - 1000 * TICK_S) < 5.0, spacing_ms  # MAVSDK's own copies alone would be 50 ms apart
     assert all(sim.vehicle.setpoint_repeats[first + 1 :])  # the same hold each time
+
+
+def test_the_loops_wire_spacing_leaves_out_only_the_copies_that_end_a_stream():
+    # a stream every 40 ms with one late tick (MAVSDK's copy at 50 ms, the tick 1 ms after it), then 5 copies of the last
+    # setpoint every 50 ms after the agent stopped; 2 s later a second stream, ended the same way
+    times_ms = [40.0 * k for k in range(30)] + [1210.0, 1211.0] + [1211.0 + 40 * k for k in range(1, 20)]
+    repeats = [False] * 51
+    repeats[30] = True  # the copy before the late tick
+    times_ms += [times_ms[-1] + 50.0 * k for k in range(1, 6)]
+    repeats += [True] * 5
+    second = [4000.0 + 40.0 * k for k in range(20)] + [4760.0 + 50.0 * k for k in range(1, 6)]
+    arrivals = np.array([times_ms + second]) / 1000.0
+    flags = np.array([repeats + [False] * 20 + [True] * 5])
+    every, loop = wire_spacing_ms(arrivals)[0], wire_spacing_ms(arrivals, flags)[0]
+    assert every[2] == pytest.approx(50.0) and loop[2] == pytest.approx(50.0)  # the late tick's copy counts in both
+    assert loop[4] == pytest.approx(100 / (50 + 19))  # one back to back among 50 + 19 spacings of the loop's,
+    assert every[4] == pytest.approx(100 / (55 + 24))  # among 55 + 24 with the copies that end each stream
 
 
 async def test_on_an_ardupilot_with_system_id_1_the_agents_own_id_feeds_its_gcs_failsafe_and_is_heard_under_sysid_enforce():
