@@ -8,16 +8,17 @@ only the one landing ACTIVATE_LANDING names (``fleet.showfile.decode``, its own 
 from __future__ import annotations
 
 import struct
-import zlib
 from dataclasses import dataclass
+
+from fleet.showfile import integrity_crc, with_integrity_crc
 
 MAGIC = b"DSLB"
 VERSION = 1
 HEADER = struct.Struct("<4sHHII")
-"""magic, version, count (landings), crc32 (zlib, of every byte but these four), show_id (the show's)."""
+"""magic, version, count (landings), crc32 (zlib, of every byte but these four, at the show file's CRC_OFFSET:
+``fleet.showfile.integrity_crc``), show_id (the show's)."""
 ENTRY = struct.Struct("<III")
 """One index entry: the landing's show id (its files' header), offset (from the file's start), length (bytes)."""
-CRC_OFFSET = 8
 MAX_LANDINGS = 0xFFFF
 
 
@@ -34,13 +35,8 @@ def encode_bundle(show_id: int, landings: dict[int, bytes]) -> bytes:
     for landing_id, data in landings.items():
         index.append(ENTRY.pack(landing_id & 0xFFFFFFFF, offset, len(data)))
         offset += len(data)
-    body = HEADER.pack(MAGIC, VERSION, len(landings), 0, show_id & 0xFFFFFFFF) + b"".join(index) + b"".join(landings.values())
-    return body[:CRC_OFFSET] + struct.pack("<I", integrity_crc(body)) + body[CRC_OFFSET + 4:]
-
-
-def integrity_crc(data: bytes) -> int:
-    """zlib CRC32 of the bundle with its CRC field left out (as the show file's)."""
-    return zlib.crc32(data[CRC_OFFSET + 4:], zlib.crc32(data[:CRC_OFFSET]))
+    return with_integrity_crc(HEADER.pack(MAGIC, VERSION, len(landings), 0, show_id & 0xFFFFFFFF) + b"".join(index)
+                              + b"".join(landings.values()))
 
 
 @dataclass(frozen=True)

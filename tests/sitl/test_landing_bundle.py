@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from fleet import showfile
-from fleet.landing_bundle import CRC_OFFSET, ENTRY, HEADER, BundleError, LandingBundle, encode_bundle, integrity_crc
+from fleet.landing_bundle import ENTRY, HEADER, BundleError, LandingBundle, encode_bundle
 from fleet.mavlink.commands import LANDING_BUNDLE_PATH, MavResult, arm_disarm, pause_continue
 from fleet.show_clock import PAUSE_RAMP_S
 from fleet.stage import ShowStage
@@ -36,7 +36,7 @@ def damaged_landing(bundle: bytes) -> bytes:
     offset, length = index[LANDING_ID]
     body = bytearray(bundle)
     body[offset + length // 2] ^= 0xFF
-    return bytes(body[:CRC_OFFSET]) + struct.pack("<I", integrity_crc(bytes(body))) + bytes(body[CRC_OFFSET + 4:])
+    return showfile.with_integrity_crc(bytes(body))
 
 
 def test_the_bundle_format_is_refused_when_damaged_and_reads_each_landing_back():
